@@ -1,0 +1,1 @@
+"""remote_site package."""

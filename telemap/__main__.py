@@ -1,0 +1,5 @@
+import sys
+
+from telemap.cli import main
+
+sys.exit(main())

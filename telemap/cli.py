@@ -1,0 +1,66 @@
+"""The ``telemap`` command line: one entry point, one module per subcommand.
+
+Each subcommand module exposes ``add_arguments(parser)`` and ``run(args) -> int``. The
+module of a subcommand is imported only when that subcommand is used, so ``telemap --help``
+stays fast and a broken optional piece cannot break the others.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+from types import ModuleType
+
+from telemap.errors import TelemapError
+
+# name -> (module implementing add_arguments/run, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("telemap.demo", "run a router and both sites on loopback with a virtual operator"),
+    "local": ("local_site.main", "run the local site (the operator's robot)"),
+    "remote": ("remote_site.main", "run the remote site (the robot in the remote workspace)"),
+    "router": ("protocol.router", "run a Zenoh router from Python"),
+    "view": ("telemap.view", "open a run's Rerun recording in a viewer"),
+    "plot-mapping": ("telemap.plot_mapping", "draw the paper's Figure 3: grids under each mapping"),
+}
+
+
+def _load(name: str) -> ModuleType:
+    return importlib.import_module(COMMANDS[name][0])
+
+
+def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
+    """Build the parser; only the chosen subcommand's module is imported."""
+    parser = argparse.ArgumentParser(
+        prog="telemap",
+        description="Bilateral teleoperation with object-adaptive mapping over Zenoh.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    chosen = next((a for a in argv if not a.startswith("-")), None)
+    for name, (_, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        if name == chosen:
+            _load(name).add_arguments(p)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``telemap`` console script."""
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(args_list)
+    args = parser.parse_args(args_list)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        return int(_load(args.command).run(args))
+    except TelemapError as exc:
+        print(f"telemap {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

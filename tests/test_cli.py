@@ -1,0 +1,56 @@
+"""The command line: subcommands are listed, unknown ones refused, values parsed strictly."""
+
+import pytest
+
+from telemap import ConfigError, TelemapError
+from telemap.cli import COMMANDS, main
+from telemap.units import parse_duration_s, parse_fraction
+
+
+def test_help_lists_every_subcommand(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    for name in COMMANDS:
+        assert name in out
+
+
+def test_unknown_subcommand_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["no-such-command"])
+    assert exc.value.code == 2
+    assert "invalid choice" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("text", "seconds"),
+    [
+        ("20ms", 0.02),
+        ("0.02s", 0.02),
+        ("500us", 5e-4),
+        ("1.5", 1.5),
+        (" 2 min ", 120.0),
+        (0.1, 0.1),
+    ],
+)
+def test_durations_parse_to_seconds(text: str, seconds: float) -> None:
+    assert parse_duration_s(text) == pytest.approx(seconds)
+
+
+@pytest.mark.parametrize("text", ["", "fast", "-5ms", "20 parsecs", "nan", "1e400"])
+def test_bad_durations_name_the_value(text: str) -> None:
+    with pytest.raises(ConfigError, match="latency"):
+        parse_duration_s(text, name="latency")
+
+
+def test_fractions_accept_percent_and_reject_out_of_range() -> None:
+    assert parse_fraction("10%") == pytest.approx(0.1)
+    assert parse_fraction("0.25") == pytest.approx(0.25)
+    for bad in ("110%", "-0.1", "lots"):
+        with pytest.raises(ConfigError, match="loss"):
+            parse_fraction(bad, name="loss")
+
+
+def test_config_error_is_a_telemap_error() -> None:
+    assert issubclass(ConfigError, TelemapError)
