@@ -1,0 +1,85 @@
+"""Loop pacing on a monotonic clock, in the manner of *loop-rate-limiters*.
+
+:class:`RateLimiter` has one verb, :meth:`RateLimiter.sleep`: it waits until the next tick
+of a fixed-rate schedule. When the loop is late it re-anchors the schedule from now instead
+of bursting to catch up (a late control loop must not run several ticks back to back), and
+counts the overrun. It measures the loop period, the slack (time left before the deadline
+when the work of a tick was done) and overruns, for recording.
+
+Waiting is a coarse ``time.sleep`` to about ``spin_s`` before the deadline, then a short
+spin on ``time.perf_counter_ns``: Linux sleeps overshoot by 50–100 µs, which a 1 kHz loop
+cannot afford on every tick.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+from telemap.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class LoopTiming:
+    """What the last tick measured.
+
+    Attributes:
+        period_ns: Time between the starts of the last two ticks [ns].
+        slack_ns: Time that was left before the deadline when ``sleep`` was called [ns];
+            negative when the tick overran.
+        overruns: Ticks so far whose work did not fit in the period.
+        ticks: Ticks so far.
+    """
+
+    period_ns: int
+    slack_ns: int
+    overruns: int
+    ticks: int
+
+
+class RateLimiter:
+    """Pace a loop at ``frequency_hz`` on the monotonic clock.
+
+    Args:
+        frequency_hz: Loop rate in [Hz].
+        spin_s: How long before a deadline to stop sleeping and spin, in [s].
+    """
+
+    def __init__(self, frequency_hz: float, *, spin_s: float = 2e-4) -> None:
+        if not (frequency_hz > 0.0) or frequency_hz > 1e5:
+            raise ConfigError(f"loop rate must be in (0, 100000] Hz, got {frequency_hz!r}")
+        self.frequency_hz = float(frequency_hz)
+        self.period_ns = round(1e9 / frequency_hz)
+        self._spin_ns = max(0, round(spin_s * 1e9))
+        self._next_ns = time.perf_counter_ns() + self.period_ns
+        self._last_start_ns = time.perf_counter_ns()
+        self.ticks = 0
+        self.overruns = 0
+        self.last = LoopTiming(self.period_ns, self.period_ns, 0, 0)
+
+    @property
+    def dt_s(self) -> float:
+        """The loop period in [s]."""
+        return self.period_ns * 1e-9
+
+    def sleep(self) -> LoopTiming:
+        """Wait for the next tick; re-anchor from now when late. Returns the tick's timing."""
+        now = time.perf_counter_ns()
+        slack = self._next_ns - now
+        if slack < 0:
+            # Late: count it and re-anchor so the next tick is one full period from now.
+            self.overruns += 1
+            self._next_ns = now + self.period_ns
+        else:
+            coarse = slack - self._spin_ns
+            if coarse > 0:
+                time.sleep(coarse * 1e-9)
+            while time.perf_counter_ns() < self._next_ns:
+                pass
+            self._next_ns += self.period_ns
+        start = time.perf_counter_ns()
+        period = start - self._last_start_ns
+        self._last_start_ns = start
+        self.ticks += 1
+        self.last = LoopTiming(period, slack, self.overruns, self.ticks)
+        return self.last

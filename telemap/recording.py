@@ -1,0 +1,401 @@
+"""Rerun recording for the sites, built so that recording never costs the control loop.
+
+A single ``rr.log`` call costs ~50–100 µs and a ``send_columns`` call a few hundred, far
+too much for a 1 kHz loop that also controls a robot. So the loop only writes numbers into
+preallocated column buffers (:meth:`Recorder.sample`, a few array stores); every
+``flush_period_s`` the full buffer is swapped with an empty one and handed to a writer
+thread, which sends it with ``send_columns`` (one call per entity, all rows at once). Rare
+things (events, object sets) are queued to the same thread.
+
+Both sites log into **one** recording: they share the recording id (the run id), each
+writes its own ``<site>.rrd``, and the viewer merges files with the same id.
+
+Entity layout (``<site>`` is ``local`` or ``remote``; 3D entities are in the world frame of
+that site's workspace):
+
+- ``<site>/world/ee/trajectory``: the end-effector path, as line-strip segments, one per
+  flush; the blueprint shows them over all time, so the strip grows.
+- ``<site>/world/ee/pose``: the current end-effector pose (Transform3D with axes).
+- ``<site>/world/target``: the mapped peer state this site tracks.
+- ``<site>/world/objects``: the object set of the workspace (points with labels).
+- ``<site>/world/grid``: the mapping's reshaped grid (static).
+- ``plots/<name>/<site>``: time series (tracking error, coupling force, latency, …).
+- ``events/<site>``: link and safety events as text logs.
+
+Timelines: ``sim_time`` (the site's simulated or robot time) and ``wall_time``.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from telemap.errors import ConfigError
+
+SITES = ("local", "remote")
+SITE_COLORS = {"local": (66, 135, 245), "remote": (245, 120, 66)}
+
+
+@dataclass(frozen=True)
+class RecordingConfig:
+    """Where a site's recording goes.
+
+    Attributes:
+        run_id: Recording id shared by both sites of one run.
+        path: ``.rrd`` file to write, or None.
+        connect_url: gRPC URL of a running viewer to stream to, or None.
+        spawn_viewer: Start a native viewer (needs a display; refused without one).
+        flush_period_s: How often buffered samples are sent, in [s].
+        capacity: Rows a buffer holds before it is flushed early.
+    """
+
+    run_id: str
+    path: Path | None = None
+    connect_url: str | None = None
+    spawn_viewer: bool = False
+    flush_period_s: float = 0.1
+    capacity: int = 512
+
+    def __post_init__(self) -> None:
+        if not self.run_id:
+            raise ConfigError("recording: run_id must not be empty")
+        if not (0.0 < self.flush_period_s <= 10.0):
+            raise ConfigError(f"recording: flush period {self.flush_period_s} s not in (0, 10]")
+        if self.capacity < 2:
+            raise ConfigError(f"recording: capacity {self.capacity} must be at least 2")
+
+    @property
+    def enabled(self) -> bool:
+        """Whether anything will be recorded."""
+        return self.path is not None or self.connect_url is not None or self.spawn_viewer
+
+
+def has_display() -> bool:
+    """True when a graphical display is reachable (X11 or Wayland)."""
+    import os
+
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+class _Columns:
+    """Preallocated column buffers for one flush period."""
+
+    def __init__(self, capacity: int, n_scalars: int, n_vectors: int) -> None:
+        self.sim_s = np.zeros(capacity)
+        self.wall_ns = np.zeros(capacity, dtype=np.int64)
+        self.scalars = np.zeros((capacity, n_scalars))
+        self.vectors = np.zeros((capacity, n_vectors, 3))
+        self.quat_xyzw = np.zeros((capacity, 4))
+        self.n = 0
+
+
+class Recorder:
+    """Buffered Rerun logging for one site.
+
+    Args:
+        config: Where to record.
+        site: ``"local"`` or ``"remote"``.
+        scalars: Names of the time series sampled by :meth:`sample`, each logged at
+            ``plots/<name>/<site>``.
+        vectors: Names of the 3-vectors sampled by :meth:`sample`; ``"ee"`` is the
+            end-effector position (drawn as the trajectory and the pose), any other is
+            drawn as a point at ``<site>/world/<name>``.
+    """
+
+    def __init__(
+        self,
+        config: RecordingConfig,
+        site: str,
+        scalars: Sequence[str],
+        vectors: Sequence[str] = ("ee", "target"),
+    ) -> None:
+        if site not in SITES:
+            raise ConfigError(f"recording: site must be one of {SITES}, got {site!r}")
+        if "ee" not in vectors:
+            raise ConfigError("recording: the vectors must include 'ee'")
+        import rerun as rr
+
+        self._rr = rr
+        self.config = config
+        self.site = site
+        self.scalar_names = tuple(scalars)
+        self.vector_names = tuple(vectors)
+        self._ee = self.vector_names.index("ee")
+        self._cols = _Columns(config.capacity, len(self.scalar_names), len(self.vector_names))
+        self._spare: list[_Columns] = [
+            _Columns(config.capacity, len(self.scalar_names), len(self.vector_names))
+            for _ in range(2)
+        ]
+        self._flush_ns = round(config.flush_period_s * 1e9)
+        self._next_flush_ns = time.monotonic_ns() + self._flush_ns
+        self._last_point: npt.NDArray[np.float64] | None = None
+        self._wall_anchor_ns = time.time_ns() - time.monotonic_ns()  # wall clock label only
+        self._queue: queue.Queue[Callable[[], None] | None] = queue.Queue()
+        self._lock = threading.Lock()
+        self.rows_sent = 0
+        self.errors = 0
+
+        self.stream = rr.RecordingStream("telemap", recording_id=config.run_id)
+        sinks: list[Any] = []
+        if config.path is not None:
+            Path(config.path).parent.mkdir(parents=True, exist_ok=True)
+            sinks.append(rr.FileSink(str(config.path)))
+        if config.spawn_viewer:
+            if not has_display():
+                raise ConfigError("recording: --spawn-viewer needs a display; use --connect")
+            rr.spawn(connect=False)
+        if config.connect_url is not None or config.spawn_viewer:
+            url = config.connect_url or "rerun+http://127.0.0.1:9876/proxy"
+            sinks.append(rr.GrpcSink(url))
+        if sinks:
+            self.stream.set_sinks(*sinks, default_blueprint=blueprint())
+        self._thread = threading.Thread(target=self._run, name=f"rerun-{site}", daemon=True)
+        self._thread.start()
+
+    # -- the loop's side: cheap ------------------------------------------------------------
+    def sample(
+        self,
+        sim_time_s: float,
+        scalars: npt.NDArray[np.float64] | Sequence[float],
+        vectors: npt.NDArray[np.float64],
+        quat_wxyz: npt.NDArray[np.float64],
+    ) -> None:
+        """Buffer one row: the scalars, the vectors (len(vectors), 3) and the EE orientation."""
+        c = self._cols
+        i = c.n
+        c.sim_s[i] = sim_time_s
+        c.wall_ns[i] = time.monotonic_ns()
+        c.scalars[i] = scalars
+        c.vectors[i] = vectors
+        c.quat_xyzw[i, :3] = quat_wxyz[1:]
+        c.quat_xyzw[i, 3] = quat_wxyz[0]
+        c.n = i + 1
+        if c.n == len(c.sim_s) or c.wall_ns[i] >= self._next_flush_ns:
+            self._hand_over()
+
+    def event(self, sim_time_s: float, text: str, level: str = "INFO") -> None:
+        """Log a text event (link or safety) at ``events/<site>``."""
+        rr = self._rr
+
+        def send() -> None:
+            self.stream.set_time("sim_time", duration=sim_time_s)
+            self.stream.log(f"events/{self.site}", rr.TextLog(text, level=level))
+
+        self._queue.put(send)
+
+    def objects(
+        self,
+        sim_time_s: float,
+        positions_m: npt.NDArray[np.float64],
+        labels: Sequence[str],
+        workspace: str | None = None,
+    ) -> None:
+        """Log an object set at ``<workspace>/world/objects`` (default: this site's)."""
+        rr = self._rr
+        ws = workspace or self.site
+        pos = np.array(positions_m, dtype=float)
+        names = list(labels)
+
+        def send() -> None:
+            self.stream.set_time("sim_time", duration=sim_time_s)
+            self.stream.log(
+                f"{ws}/world/objects",
+                rr.Points3D(pos, labels=names, radii=0.02, colors=(40, 180, 90)),
+            )
+
+        self._queue.put(send)
+
+    def static_lines(self, path: str, strips: Sequence[npt.NDArray[np.float64]]) -> None:
+        """Log static line strips (e.g. the mapping's reshaped grid) at ``path``."""
+        rr = self._rr
+        data = [np.array(s, dtype=float) for s in strips]
+        color = SITE_COLORS[self.site]
+
+        def send() -> None:
+            self.stream.log(path, rr.LineStrips3D(data, radii=0.001, colors=color), static=True)
+
+        self._queue.put(send)
+
+    def close(self) -> None:
+        """Send what is buffered, stop the writer thread and flush the sinks."""
+        if not self._thread.is_alive():
+            return
+        self._hand_over()
+        self._queue.put(None)
+        self._thread.join(timeout=10.0)
+        self.stream.flush()
+        self.stream.disconnect()  # closes the file sink, which writes the footer
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- the writer thread ----------------------------------------------------------------
+    def _hand_over(self) -> None:
+        full = self._cols
+        self._next_flush_ns = time.monotonic_ns() + self._flush_ns
+        if full.n == 0:
+            return
+        with self._lock:
+            fresh = self._spare.pop() if self._spare else None
+        if fresh is None:  # writer is behind: allocate rather than block the loop
+            fresh = _Columns(len(full.sim_s), full.scalars.shape[1], full.vectors.shape[1])
+        fresh.n = 0
+        self._cols = fresh
+        self._queue.put(lambda: self._send(full))
+
+    def _run(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            try:
+                item()
+            except Exception:  # a recording failure must never reach the control loop
+                self.errors += 1
+
+    def _send(self, c: _Columns) -> None:
+        rr = self._rr
+        n = c.n
+        try:
+            times = [
+                rr.TimeColumn("sim_time", duration=c.sim_s[:n].copy()),
+                rr.TimeColumn(
+                    "wall_time",
+                    timestamp=(c.wall_ns[:n] + self._wall_anchor_ns).astype("datetime64[ns]"),
+                ),
+            ]
+            for k, name in enumerate(self.scalar_names):
+                self.stream.send_columns(
+                    f"plots/{name}/{self.site}",
+                    indexes=times,
+                    columns=rr.Scalars.columns(scalars=c.scalars[:n, k].copy()),
+                    strict=True,
+                )
+            ee = c.vectors[:n, self._ee].copy()
+            self.stream.send_columns(
+                f"{self.site}/world/ee/pose",
+                indexes=times,
+                columns=rr.Transform3D.columns(translation=ee, quaternion=c.quat_xyzw[:n].copy()),
+                strict=True,
+            )
+            for k, name in enumerate(self.vector_names):
+                if k == self._ee:
+                    continue
+                self.stream.send_columns(
+                    f"{self.site}/world/{name}",
+                    indexes=times,
+                    columns=rr.Points3D.columns(positions=c.vectors[:n, k].copy()),
+                    strict=True,
+                )
+            # One strip segment per flush, joined to the previous one: a growing line.
+            seg = ee if self._last_point is None else np.vstack([self._last_point, ee])
+            self._last_point = ee[-1].copy()
+            self.stream.set_time("sim_time", duration=float(c.sim_s[n - 1]))
+            self.stream.log(
+                f"{self.site}/world/ee/trajectory",
+                rr.LineStrips3D([seg], radii=0.002, colors=SITE_COLORS[self.site]),
+            )
+            self.rows_sent += n
+        finally:
+            with self._lock:
+                self._spare.append(c)
+
+
+def log_static_setup(recorder: Recorder) -> None:
+    """Log the axes of the end-effector pose entity once (static)."""
+    rr = recorder._rr
+    recorder._queue.put(
+        lambda: recorder.stream.log(
+            f"{recorder.site}/world/ee/pose", rr.TransformAxes3D(0.08), static=True
+        )
+    )
+
+
+PLOTS: tuple[tuple[str, str], ...] = (
+    ("tracking_error_m", "tracking error [m]"),
+    ("coupling_force_n", "coupling force [N]"),
+    ("latency_ms", "one-way latency [ms]"),
+    ("rtt_ms", "round trip [ms]"),
+    ("age_ms", "message age [ms]"),
+    ("drops", "dropped messages"),
+    ("slack_ms", "loop slack [ms]"),
+)
+
+
+def blueprint() -> Any:
+    """The layout: both workspaces side by side in 3D, time series below, events last."""
+    import rerun.blueprint as rrb
+
+    trail = rrb.VisibleTimeRange(
+        "sim_time",
+        start=rrb.TimeRangeBoundary.infinite(),
+        end=rrb.TimeRangeBoundary.cursor_relative(),
+    )
+    views_3d = [
+        rrb.Spatial3DView(origin=f"/{site}/world", name=f"{site} workspace", time_ranges=[trail])
+        for site in SITES
+    ]
+    plots = [rrb.TimeSeriesView(origin=f"/plots/{name}", name=title) for name, title in PLOTS]
+    return rrb.Blueprint(
+        rrb.Vertical(
+            rrb.Horizontal(*views_3d),
+            rrb.Grid(*plots),
+            rrb.Horizontal(
+                rrb.TextLogView(origin="/events", name="events"),
+            ),
+            row_shares=[3, 2, 1],
+        ),
+        collapse_panels=True,
+    )
+
+
+def read_entities(path: str | Path) -> dict[str, int]:
+    """Read a ``.rrd`` back with Rerun's own reader: rows per entity path (static included).
+
+    Uses ``rerun.chunk.RrdReader`` (rerun 0.41 has no ``rerun.dataframe``).
+    """
+    from rerun.chunk import RrdReader
+
+    rows: dict[str, int] = {}
+    for chunk in RrdReader(str(path)).store().stream():
+        entity = chunk.entity_path.lstrip("/")
+        rows[entity] = rows.get(entity, 0) + chunk.num_rows
+    return rows
+
+
+def read_scalars(path: str | Path, entity: str) -> tuple[np.ndarray, np.ndarray]:
+    """Read a scalar series back: (sim_time [s], values), sorted by time."""
+    from rerun.chunk import RrdReader
+
+    times: list[np.ndarray] = []
+    values: list[np.ndarray] = []
+    for chunk in RrdReader(str(path)).store().stream():
+        if chunk.entity_path.lstrip("/") != entity.lstrip("/"):
+            continue
+        batch = chunk.to_record_batch()
+        names = batch.schema.names
+        tcol = next(n for n in names if n.endswith("sim_time"))
+        vcol = next(n for n in names if "Scalars:scalars" in n)
+        t = np.asarray(batch.column(tcol).to_numpy(zero_copy_only=False))
+        v = np.concatenate([np.asarray(x, dtype=float) for x in batch.column(vcol).to_pylist()])
+        times.append(
+            t.astype("timedelta64[ns]").astype(np.int64) * 1e-9 if t.dtype.kind == "m" else t
+        )
+        values.append(v)
+    if not times:
+        raise ConfigError(f"recording {path}: no entity {entity!r}")
+    t_all = np.concatenate(times)
+    v_all = np.concatenate(values)
+    order = np.argsort(t_all, kind="stable")
+    return t_all[order], v_all[order]

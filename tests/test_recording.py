@@ -1,0 +1,60 @@
+"""Recorder: buffered samples reach the .rrd file, read back with Rerun's own reader."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from telemap import ConfigError
+from telemap.recording import Recorder, RecordingConfig, read_entities, read_scalars
+
+
+def test_samples_events_and_objects_are_read_back(tmp_path: Path) -> None:
+    path = tmp_path / "local.rrd"
+    cfg = RecordingConfig(run_id="run-1", path=path, flush_period_s=0.05, capacity=64)
+    rng = np.random.default_rng(0)
+    n = 300
+    with Recorder(cfg, "local", scalars=("tracking_error_m", "latency_ms")) as rec:
+        rec.objects(0.0, rng.normal(size=(5, 3)), [f"cup{i}" for i in range(5)])
+        rec.event(0.0, "peer appeared")
+        for i in range(n):
+            vec = np.array([[i * 1e-3, 0.0, 0.5], [0.0, i * 1e-3, 0.5]])
+            rec.sample(i * 1e-3, [i * 1e-4, 20.0], vec, np.array([1.0, 0, 0, 0]))
+    rows = read_entities(path)
+    for entity in (
+        "local/world/ee/pose",
+        "local/world/ee/trajectory",
+        "local/world/target",
+        "local/world/objects",
+        "plots/tracking_error_m/local",
+        "plots/latency_ms/local",
+        "events/local",
+    ):
+        assert rows.get(entity, 0) > 0, f"{entity} missing from {sorted(rows)}"
+    t, v = read_scalars(path, "plots/tracking_error_m/local")
+    assert len(t) == n
+    np.testing.assert_allclose(t, np.arange(n) * 1e-3, atol=1e-9)
+    np.testing.assert_allclose(v, np.arange(n) * 1e-4)
+    assert rec.errors == 0
+
+
+def test_two_sites_share_one_recording_id(tmp_path: Path) -> None:
+    from rerun.chunk import RrdReader
+
+    for site in ("local", "remote"):
+        cfg = RecordingConfig(run_id="shared-run", path=tmp_path / f"{site}.rrd")
+        with Recorder(cfg, site, scalars=("age_ms",)) as rec:
+            rec.sample(0.0, [1.0], np.zeros((2, 3)), np.array([1.0, 0, 0, 0]))
+    ids = {
+        e.recording_id
+        for site in ("local", "remote")
+        for e in RrdReader(str(tmp_path / f"{site}.rrd")).recordings()
+    }
+    assert ids == {"shared-run"}
+
+
+def test_bad_configs_are_refused() -> None:
+    with pytest.raises(ConfigError, match="run_id"):
+        RecordingConfig(run_id="")
+    with pytest.raises(ConfigError, match="flush period"):
+        RecordingConfig(run_id="x", flush_period_s=0.0)
