@@ -1,0 +1,57 @@
+"""telemap view: refuses a run with no recording; headless, serves the web viewer on localhost."""
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from telemap.cli import main
+from telemap.recording import Recorder, RecordingConfig
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_a_run_without_recordings_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["view", str(tmp_path)]) == 2
+    assert "holds no .rrd" in capsys.readouterr().err
+    assert main(["view", str(tmp_path / "missing")]) == 2
+    assert "no run at" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_headless_view_serves_the_web_viewer(tmp_path: Path) -> None:
+    with Recorder(RecordingConfig(run_id="v", path=tmp_path / "local.rrd"), "local", ()) as rec:
+        rec.sample(0.0, [], np.zeros((2, 3)), np.array([1.0, 0, 0, 0]))
+    web, grpc = _free_port(), _free_port()
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    cmd = [sys.executable, "-m", "telemap", "view", str(tmp_path)]
+    cmd += ["--web-port", str(web), "--grpc-port", str(grpc)]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        status = None
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and proc.poll() is None:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=2) as r:
+                    status = r.status
+                    break
+            except OSError:
+                time.sleep(0.3)
+        assert status == 200
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out = proc.communicate(timeout=20)[0].decode()
+    assert f"http://127.0.0.1:{web}/?url=rerun+http://127.0.0.1:{grpc}/proxy" in out
