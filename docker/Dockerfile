@@ -1,0 +1,26 @@
+# telemap: one image for the router and both sites (the command picks the role).
+FROM python:3.11-slim
+
+ENV PYTHONDONTWRITEBYTECODE=1 \
+    PYTHONUNBUFFERED=1 \
+    MUJOCO_GL=egl \
+    PIP_NO_CACHE_DIR=1
+
+# libgl/libegl: MuJoCo's wheel links them even when nothing is rendered.
+RUN apt-get update \
+ && apt-get install -y --no-install-recommends libgl1 libegl1 libglib2.0-0 \
+ && rm -rf /var/lib/apt/lists/*
+
+WORKDIR /opt/telemap
+COPY pyproject.toml README.md ./
+COPY mapping mapping
+COPY protocol protocol
+COPY robot robot
+COPY local_site local_site
+COPY remote_site remote_site
+COPY telemap telemap
+RUN pip install .
+
+WORKDIR /runs
+ENTRYPOINT ["telemap"]
+CMD ["--help"]
