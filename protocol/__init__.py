@@ -1,1 +1,104 @@
-"""protocol package."""
+"""The wire between the two sites: messages, msgpack codec, Zenoh transport, injection.
+
+Public API (everything a site, the demo or an experiment needs)::
+
+    from protocol import (
+        EEState, ObjectSet, Command, CommandKind, Chart,   # messages (frozen, validated)
+        encode, decode, ProtocolError,                      # codec
+        SessionConfig, open_session,                        # Zenoh session
+        add_session_arguments, session_config_from_args,    # --mode/--connect/--listen/...
+        InjectionConfig, add_injection_arguments,           # --latency/--jitter/--loss/...
+        injection_config_from_args, DelayLine, TickClock,
+        Link, publish_command,                              # per-site transport + stats
+    )
+
+Modules: :mod:`~protocol.messages`, :mod:`~protocol.codec`, :mod:`~protocol.keys`
+(key expressions and their QoS), :mod:`~protocol.session`, :mod:`~protocol.injection`,
+:mod:`~protocol.scheduler` (real-time delivery thread), :mod:`~protocol.stats`,
+:mod:`~protocol.link`, :mod:`~protocol.router` (the ``telemap router`` subcommand).
+Zenoh itself is imported only when a session or link is used.
+"""
+
+from protocol.codec import DECODE_REASONS, MAX_MESSAGE_BYTES, decode, encode
+from protocol.errors import ProtocolError
+from protocol.injection import (
+    DelayLine,
+    InjectionConfig,
+    Injector,
+    TickClock,
+    add_injection_arguments,
+    injection_config_from_args,
+    parse_outage,
+)
+from protocol.keys import (
+    COMMAND_QOS,
+    OBJECTS_QOS,
+    STATE_QOS,
+    command_key,
+    liveliness_key,
+    objects_key,
+    state_key,
+)
+from protocol.link import Link, publish_command
+from protocol.messages import (
+    MAX_OBJECTS,
+    NO_CHART,
+    QUATERNION_TOLERANCE,
+    SCHEMA_VERSION,
+    SITES,
+    Chart,
+    Command,
+    CommandKind,
+    EEState,
+    Message,
+    ObjectSet,
+    Site,
+)
+from protocol.session import (
+    SessionConfig,
+    add_session_arguments,
+    open_session,
+    session_config_from_args,
+)
+from protocol.stats import LinkStats
+
+__all__ = [
+    "COMMAND_QOS",
+    "DECODE_REASONS",
+    "MAX_MESSAGE_BYTES",
+    "MAX_OBJECTS",
+    "NO_CHART",
+    "OBJECTS_QOS",
+    "QUATERNION_TOLERANCE",
+    "SCHEMA_VERSION",
+    "SITES",
+    "STATE_QOS",
+    "Chart",
+    "Command",
+    "CommandKind",
+    "DelayLine",
+    "EEState",
+    "InjectionConfig",
+    "Injector",
+    "Link",
+    "LinkStats",
+    "Message",
+    "ObjectSet",
+    "ProtocolError",
+    "SessionConfig",
+    "Site",
+    "TickClock",
+    "add_injection_arguments",
+    "add_session_arguments",
+    "command_key",
+    "decode",
+    "encode",
+    "injection_config_from_args",
+    "liveliness_key",
+    "objects_key",
+    "open_session",
+    "parse_outage",
+    "publish_command",
+    "session_config_from_args",
+    "state_key",
+]

@@ -1,0 +1,473 @@
+"""Latency injection: constant delay, jitter, random loss and periodic outages, seeded.
+
+The model, per message sent at time t (in the clock's units):
+
+- with probability ``loss`` the message is dropped (reason ``"loss"``);
+- during an outage — the windows [offset + k·period, offset + k·period + duration), k ≥ 0,
+  counted from the first message — every message is dropped (reason ``"outage"``);
+- otherwise it is delivered at t + d, d = delay + ε, where ε ~ U(−jitter, +jitter)
+  (``"uniform"``) or ε ~ N(0, jitter²) (``"normal"``), clipped so that d ≥ 0;
+- with ``keep_order`` (default) a message is never delivered before the previous one,
+  as on one TCP link (d is raised to the previous delivery time); without it, jitter
+  larger than the send period reorders messages, and receivers drop the late ones.
+
+Reliable streams (commands) are never lost: loss does not apply, and a command sent
+during an outage is held until the outage ends.
+
+Two clocks, one model: :class:`Injector` and :class:`DelayLine` are pure (no threads, no
+clock reads); times are integers in units of ``unit_ns`` nanoseconds — ``1`` for real
+``time.monotonic_ns()`` stamps, the control period in [ns] for simulated ticks (delays are
+then rounded to whole ticks). Same seed, same sends, same decisions, in either clock.
+:class:`protocol.scheduler.DelayedSender` delivers a real-time :class:`DelayLine` from a
+thread; a zero-delay, lossless config bypasses all of it (:attr:`InjectionConfig.is_identity`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import heapq
+import math
+import random
+import re
+from dataclasses import dataclass
+from typing import Generic, Literal, TypeVar
+
+from protocol.errors import ProtocolError
+
+JitterDist = Literal["uniform", "normal"]
+JITTER_DISTS: tuple[JitterDist, ...] = ("uniform", "normal")
+MAX_DELAY_S = 60.0
+"""Largest accepted delay + jitter [s]."""
+
+_T = TypeVar("_T")
+
+
+def _config_error(message: str) -> ProtocolError:
+    return ProtocolError("value", message)
+
+
+@dataclass(frozen=True)
+class InjectionConfig:
+    """What to inject on one direction of a link. Validated at construction.
+
+    Attributes:
+        delay_s: Constant one-way delay added to every message [s].
+        jitter_s: Jitter amplitude [s]: half-width for ``"uniform"``, standard deviation
+            for ``"normal"``.
+        jitter_dist: ``"uniform"`` or ``"normal"``.
+        loss: Probability in [0, 1] that a message is dropped.
+        outage_s: Duration of each outage [s]; 0 for none.
+        outage_period_s: Time between outage starts [s]; required when ``outage_s > 0``.
+        outage_offset_s: Start of the first outage after the first message [s]; None means
+            one period (so a run starts clean).
+        seed: Seed of the random generator (loss and jitter draws).
+        keep_order: Never deliver a message before the previous one.
+    """
+
+    delay_s: float = 0.0
+    jitter_s: float = 0.0
+    jitter_dist: JitterDist = "uniform"
+    loss: float = 0.0
+    outage_s: float = 0.0
+    outage_period_s: float = 0.0
+    outage_offset_s: float | None = None
+    seed: int = 0
+    keep_order: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("delay_s", "jitter_s", "outage_s", "outage_period_s"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise _config_error(f"injection {name} must be a number of seconds, got {value!r}")
+            if not (math.isfinite(value) and value >= 0.0):
+                raise _config_error(f"injection {name} must be finite and >= 0, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        if self.delay_s + self.jitter_s > MAX_DELAY_S:
+            raise _config_error(
+                f"injection delay {self.delay_s} s + jitter {self.jitter_s} s exceeds "
+                f"{MAX_DELAY_S} s"
+            )
+        if self.jitter_dist not in JITTER_DISTS:
+            raise _config_error(
+                f"injection jitter_dist {self.jitter_dist!r} must be one of {list(JITTER_DISTS)}"
+            )
+        if isinstance(self.loss, bool) or not isinstance(self.loss, (int, float)):
+            raise _config_error(f"injection loss must be a probability, got {self.loss!r}")
+        if not (0.0 <= self.loss <= 1.0):
+            raise _config_error(f"injection loss {self.loss!r} must be in [0, 1]")
+        object.__setattr__(self, "loss", float(self.loss))
+        if self.outage_s > 0.0 and self.outage_period_s <= self.outage_s:
+            raise _config_error(
+                f"injection outage of {self.outage_s} s needs a period longer than it, "
+                f"got outage_period_s={self.outage_period_s} (e.g. --outage 200ms/5s)"
+            )
+        if self.outage_offset_s is not None:
+            off = self.outage_offset_s
+            if (
+                isinstance(off, bool)
+                or not isinstance(off, (int, float))
+                or not (math.isfinite(off) and off >= 0.0)
+            ):
+                raise _config_error(f"injection outage_offset_s must be >= 0, got {off!r}")
+            object.__setattr__(self, "outage_offset_s", float(off))
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int):
+            raise _config_error(f"injection seed must be an integer, got {self.seed!r}")
+        if not isinstance(self.keep_order, bool):
+            raise _config_error(f"injection keep_order must be a bool, got {self.keep_order!r}")
+
+    @property
+    def is_identity(self) -> bool:
+        """True when nothing is injected: no delay, jitter, loss or outage (bypass)."""
+        return (
+            self.delay_s == 0.0
+            and self.jitter_s == 0.0
+            and self.loss == 0.0
+            and (self.outage_s == 0.0)
+        )
+
+    @classmethod
+    def from_strings(
+        cls,
+        *,
+        latency: str = "0",
+        jitter: str = "0",
+        jitter_dist: str = "uniform",
+        loss: str = "0",
+        outage: str = "none",
+        seed: int = 0,
+        keep_order: bool = True,
+    ) -> InjectionConfig:
+        """Build from command-line strings, e.g. ``latency="20ms", loss="10%",
+        outage="200ms/5s"``. Bare numbers are seconds.
+
+        Raises:
+            ProtocolError: A string cannot be read; the message names it and an example.
+        """
+        from telemap.errors import ConfigError
+        from telemap.units import parse_duration_s, parse_fraction
+
+        try:
+            delay_s = parse_duration_s(latency, name="--latency")
+            jitter_s = parse_duration_s(jitter, name="--jitter")
+            loss_p = parse_fraction(loss, name="--loss")
+        except ConfigError as exc:
+            raise _config_error(str(exc)) from None
+        outage_s, period_s = parse_outage(outage)
+        return cls(
+            delay_s=delay_s,
+            jitter_s=jitter_s,
+            jitter_dist=jitter_dist,  # type: ignore[arg-type]  # validated in __post_init__
+            loss=loss_p,
+            outage_s=outage_s,
+            outage_period_s=period_s,
+            seed=seed,
+            keep_order=keep_order,
+        )
+
+    def to_cli_args(self, *, prefix: str = "") -> list[str]:
+        """The options that :func:`add_injection_arguments` parses back into this config.
+
+        For a launcher (``telemap demo``) that forwards a direction's settings to a child.
+        ``outage_offset_s`` is not representable and must be left at its default.
+        """
+        p = f"--{prefix}"
+        args = [
+            f"{p}latency",
+            f"{self.delay_s!r}s",
+            f"{p}jitter",
+            f"{self.jitter_s!r}s",
+            f"{p}jitter-dist",
+            self.jitter_dist,
+            f"{p}loss",
+            repr(self.loss),
+            f"{p}outage",
+            f"{self.outage_s!r}s/{self.outage_period_s!r}s" if self.outage_s > 0 else "none",
+            f"{p}injection-seed",
+            str(self.seed),
+        ]
+        if not self.keep_order:
+            args.append(f"{p}reorder")
+        return args
+
+
+_OUTAGE = re.compile(r"^\s*(\S+?)\s*(?:/|\s+every\s+)\s*(\S+)\s*$")
+
+
+def parse_outage(text: str) -> tuple[float, float]:
+    """Parse ``"200ms/5s"`` or ``"200ms every 5s"`` into (duration [s], period [s]).
+
+    ``"none"``, ``"off"``, ``"0"`` and ``""`` mean no outage: (0, 0).
+
+    Raises:
+        ProtocolError: The text cannot be read, or the period is not longer than the outage.
+    """
+    from telemap.errors import ConfigError
+    from telemap.units import parse_duration_s
+
+    raw = str(text).strip()
+    if raw.lower() in ("", "none", "off", "0"):
+        return 0.0, 0.0
+    m = _OUTAGE.match(raw)
+    if m is None:
+        raise _config_error(
+            f"--outage: cannot read {text!r} (examples: 200ms/5s, '200ms every 5s', none)"
+        )
+    try:
+        duration = parse_duration_s(m.group(1), name="--outage duration")
+        period = parse_duration_s(m.group(2), name="--outage period")
+    except ConfigError as exc:
+        raise _config_error(str(exc)) from None
+    if duration > 0.0 and period <= duration:
+        raise _config_error(
+            f"--outage {text!r}: the period ({period} s) must be longer than the outage "
+            f"({duration} s)"
+        )
+    return duration, period
+
+
+def add_injection_arguments(
+    parser: argparse.ArgumentParser, *, prefix: str = "", direction: str = "outgoing"
+) -> None:
+    """Add ``--latency --jitter --jitter-dist --loss --outage --injection-seed --reorder``.
+
+    Args:
+        parser: The parser to extend.
+        prefix: Prepended to every option name (``"l2r-"`` gives ``--l2r-latency``), for a
+            launcher that sets both directions.
+        direction: Words for the help text (e.g. ``"local → remote"``).
+    """
+    p = f"--{prefix}"
+    g = parser.add_argument_group(f"latency injection ({direction} messages)")
+    g.add_argument(
+        f"{p}latency",
+        default="0",
+        metavar="DURATION",
+        help="constant one-way delay, e.g. 20ms, 0.02s (default: 0)",
+    )
+    g.add_argument(
+        f"{p}jitter",
+        default="0",
+        metavar="DURATION",
+        help="jitter: half-width (uniform) or std deviation (normal) (default: 0)",
+    )
+    g.add_argument(
+        f"{p}jitter-dist",
+        choices=JITTER_DISTS,
+        default="uniform",
+        help="jitter distribution (default: uniform)",
+    )
+    g.add_argument(
+        f"{p}loss",
+        default="0",
+        metavar="FRACTION",
+        help="probability of dropping a message, e.g. 10%% or 0.1 (default: 0)",
+    )
+    g.add_argument(
+        f"{p}outage",
+        default="none",
+        metavar="DURATION/PERIOD",
+        help="periodic blackout, e.g. 200ms/5s (default: none)",
+    )
+    g.add_argument(
+        f"{p}injection-seed",
+        type=int,
+        default=0,
+        metavar="INT",
+        help="seed of the loss and jitter draws (default: 0)",
+    )
+    g.add_argument(
+        f"{p}reorder",
+        action="store_true",
+        help="let jitter reorder messages (default: keep sending order)",
+    )
+
+
+def injection_config_from_args(args: argparse.Namespace, *, prefix: str = "") -> InjectionConfig:
+    """Build the :class:`InjectionConfig` parsed by :func:`add_injection_arguments`.
+
+    Raises:
+        ProtocolError: A value is invalid; the message names the option and the value.
+    """
+    a = prefix.replace("-", "_")
+    return InjectionConfig.from_strings(
+        latency=getattr(args, f"{a}latency"),
+        jitter=getattr(args, f"{a}jitter"),
+        jitter_dist=getattr(args, f"{a}jitter_dist"),
+        loss=getattr(args, f"{a}loss"),
+        outage=getattr(args, f"{a}outage"),
+        seed=getattr(args, f"{a}injection_seed"),
+        keep_order=not getattr(args, f"{a}reorder"),
+    )
+
+
+class Injector:
+    """The pure decision of :class:`InjectionConfig`: drop, or deliver at which time.
+
+    Times are integers in units of ``unit_ns`` [ns] (1: monotonic ns; the control period:
+    ticks). Holds only the random generator, the previous delivery time, the time of the
+    first message (the origin of outage windows) and counters.
+
+    Attributes:
+        sent: Messages offered to :meth:`schedule`.
+        dropped: Messages dropped, by reason (``"loss"``, ``"outage"``).
+        last_drop_reason: Reason of the newest drop, None before the first.
+    """
+
+    def __init__(self, config: InjectionConfig, *, unit_ns: int = 1) -> None:
+        if isinstance(unit_ns, bool) or not isinstance(unit_ns, int) or unit_ns < 1:
+            raise _config_error(f"unit_ns must be a positive integer, got {unit_ns!r}")
+        self.config = config
+        self.unit_ns = unit_ns
+        self._rng = random.Random(config.seed)
+        scale = 1e9 / unit_ns
+        self._delay = config.delay_s * scale
+        self._jitter = config.jitter_s * scale
+        self._normal = config.jitter_dist == "normal"
+        self._outage = round(config.outage_s * scale)
+        self._period = max(1, round(config.outage_period_s * scale))
+        offset_s = (
+            config.outage_period_s if config.outage_offset_s is None else (config.outage_offset_s)
+        )
+        self._offset = round(offset_s * scale)
+        self._origin: int | None = None
+        self._last_due: int | None = None
+        self.sent = 0
+        self.dropped: dict[str, int] = {"loss": 0, "outage": 0}
+        self.last_drop_reason: str | None = None
+
+    def outage_end(self, now: int) -> int | None:
+        """End of the outage window containing ``now``, or None when not in an outage."""
+        if self._outage <= 0 or self._origin is None:
+            return None
+        t = now - self._origin - self._offset
+        if t < 0:
+            return None
+        phase = t % self._period
+        return now - phase + self._outage if phase < self._outage else None
+
+    def schedule(self, now: int, *, reliable: bool = False) -> int | None:
+        """Decide the fate of a message offered at ``now``.
+
+        Args:
+            now: Current time in clock units.
+            reliable: A reliable message (command): never lost, held through outages.
+
+        Returns:
+            The delivery time in clock units (>= now), or None if dropped.
+        """
+        self.sent += 1
+        if self._origin is None:
+            self._origin = now
+        rng = self._rng
+        # Draw both numbers for every message, so the sequence of decisions of the
+        # unreliable stream does not depend on which messages were reliable.
+        u_loss = rng.random()
+        if self._normal:
+            eps = rng.gauss(0.0, 1.0) * self._jitter if self._jitter > 0 else 0.0
+        else:
+            eps = (2.0 * rng.random() - 1.0) * self._jitter if self._jitter > 0 else 0.0
+        start = now
+        end = self.outage_end(now)
+        if end is not None:
+            if not reliable:
+                self.dropped["outage"] += 1
+                self.last_drop_reason = "outage"
+                return None
+            start = end
+        if not reliable and u_loss < self.config.loss:
+            self.dropped["loss"] += 1
+            self.last_drop_reason = "loss"
+            return None
+        due = start + max(0, round(self._delay + eps))
+        if self.config.keep_order and self._last_due is not None and due < self._last_due:
+            due = self._last_due
+        self._last_due = due
+        return due
+
+
+class DelayLine(Generic[_T]):
+    """A seeded :class:`Injector` with a queue: push items now, pop them when due.
+
+    Pure and single-threaded: the caller supplies ``now`` (monotonic ns or tick count, in
+    units of ``unit_ns``). Used directly in simulated-tick experiments and, in real time,
+    by :class:`protocol.scheduler.DelayedSender`.
+
+    Example (simulated time, 1 kHz ticks, 20 ms delay = 20 ticks)::
+
+        line = DelayLine(InjectionConfig(delay_s=0.02), unit_ns=1_000_000)
+        line.push(msg, now=tick)
+        for msg in line.pop_due(now=tick): ...
+    """
+
+    def __init__(self, config: InjectionConfig, *, unit_ns: int = 1) -> None:
+        self.injector = Injector(config, unit_ns=unit_ns)
+        self._heap: list[tuple[int, int, _T]] = []
+        self._count = 0
+
+    def push(self, item: _T, now: int, *, reliable: bool = False) -> int | None:
+        """Offer ``item`` at time ``now``; returns its delivery time, or None if dropped."""
+        due = self.injector.schedule(now, reliable=reliable)
+        if due is not None:
+            heapq.heappush(self._heap, (due, self._count, item))
+            self._count += 1
+        return due
+
+    def next_due(self) -> int | None:
+        """Delivery time of the earliest queued item, or None if the line is empty."""
+        return self._heap[0][0] if self._heap else None
+
+    def pop_due(self, now: int) -> list[_T]:
+        """Remove and return, in delivery order, every item due at or before ``now``."""
+        heap = self._heap
+        out: list[_T] = []
+        while heap and heap[0][0] <= now:
+            out.append(heapq.heappop(heap)[2])
+        return out
+
+    def pop_due_with_time(self, now: int) -> list[tuple[int, _T]]:
+        """Like :meth:`pop_due`, with each item's scheduled delivery time."""
+        heap = self._heap
+        out: list[tuple[int, _T]] = []
+        while heap and heap[0][0] <= now:
+            due, _, item = heapq.heappop(heap)
+            out.append((due, item))
+        return out
+
+    def clear(self) -> int:
+        """Drop every queued item; returns how many there were."""
+        n = len(self._heap)
+        self._heap.clear()
+        return n
+
+    def __len__(self) -> int:
+        return len(self._heap)
+
+
+class TickClock:
+    """Simulated time counted in control ticks, for deterministic experiments.
+
+    The loop advances it once per tick; a :class:`protocol.Link` built with it delays
+    messages by whole ticks (delay / period, rounded) instead of real time.
+
+    Args:
+        period_s: Duration of one tick [s] (e.g. 0.001 at 1 kHz).
+    """
+
+    def __init__(self, period_s: float) -> None:
+        if not (isinstance(period_s, (int, float)) and math.isfinite(period_s) and period_s > 0):
+            raise _config_error(
+                f"tick period must be a positive number of seconds, got {period_s!r}"
+            )
+        self.period_ns = max(1, round(period_s * 1e9))
+        self.tick = 0
+
+    def now(self) -> int:
+        """The current tick."""
+        return self.tick
+
+    def advance(self, ticks: int = 1) -> int:
+        """Move time forward by ``ticks``; returns the new tick."""
+        if ticks < 0:
+            raise _config_error(f"a tick clock cannot go backwards (advance by {ticks})")
+        self.tick += ticks
+        return self.tick

@@ -1,0 +1,468 @@
+"""A site's link to its peer over Zenoh: publish own streams, receive the peer's, stats.
+
+One :class:`Link` per site process. It declares its publishers, subscribers and
+liveliness token once, at construction, and undeclares them in :meth:`close` (or at the
+end of a ``with`` block); the caller owns and closes the Zenoh session afterwards::
+
+    with open_session(cfg) as session, Link(session, "demo", "local", "remote", inj) as link:
+        while running:
+            peer = link.latest_state()            # (EEState, receive_ns) or None, no blocking
+            for cmd in link.drain_commands(): ...
+            echo_stamp_ns, echo_age_ns = link.echo()
+            link.publish_state(EEState(..., echo_stamp_ns=echo_stamp_ns,
+                                       echo_age_ns=echo_age_ns))
+
+Injection happens on the **sending** side, for the direction this process sends, so each
+process is configured with its own outgoing delay/jitter/loss; message age and round trip
+are measured on the receiving side. With an identity injection config nothing is queued
+and no thread exists: ``publish_state`` encodes and puts.
+
+Threading model:
+    - Zenoh runs the subscriber and liveliness callbacks on its own threads. A state or
+      object callback decodes, checks the sender and the sequence number, and swaps a
+      one-slot mailbox: an immutable ``(message, receive_ns)`` tuple assigned to an
+      attribute, which is atomic in CPython, so :meth:`latest_state` never blocks and
+      never sees a half-written value. Commands go to a ``collections.deque`` (append and
+      popleft are thread-safe).
+    - Statistics are recorded under ``stats.lock`` (a few hundred ns, never held across I/O).
+    - ``publish_state``/``publish_objects`` are meant to be called by one thread (the
+      control loop); ``send_command`` may be called from any thread.
+    - With injected delay, a :class:`~protocol.scheduler.DelayedSender` thread puts the
+      payloads at their scheduled times. In simulated-tick mode (``clock`` a
+      :class:`~protocol.injection.TickClock`) there is no thread: due payloads are put by
+      ``publish_*`` and :meth:`flush`, so call :meth:`flush` once per tick.
+
+Sequence numbers: a state, object set or command whose ``seq`` is not greater than the
+last accepted one from that sender is dropped (``"duplicate"`` or ``"out_of_order"``).
+When the peer's liveliness token disappears the trackers reset, so a restarted peer
+(starting again from seq 0) is accepted.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from types import TracebackType
+from typing import TYPE_CHECKING, Any
+
+from protocol.codec import decode, encode
+from protocol.errors import ProtocolError
+from protocol.injection import DelayLine, InjectionConfig, TickClock
+from protocol.keys import (
+    COMMAND_QOS,
+    OBJECTS_QOS,
+    STATE_QOS,
+    command_key,
+    liveliness_key,
+    objects_key,
+    state_key,
+    validate_session_name,
+)
+from protocol.messages import SITES, Command, EEState, ObjectSet
+from protocol.scheduler import DelayedSender
+from protocol.stats import LinkStats
+
+if TYPE_CHECKING:
+    import zenoh
+
+PeerCallback = Callable[[bool], object]
+
+_IDENTITY = InjectionConfig()
+
+
+class Link:
+    """The link of ``own_site`` to ``peer_site`` in one telemap session.
+
+    Args:
+        session: An open Zenoh session (owned by the caller, closed after the link).
+        session_name: Namespace of the keys (``telemap/<session_name>/...``).
+        own_site: ``"local"`` or ``"remote"``: the site this process runs.
+        peer_site: The other site.
+        injection: What to inject on this process's **outgoing** messages (default: none).
+        clock: None for real time (monotonic ns); a :class:`TickClock` for simulated ticks.
+        on_peer_change: Called with True/False when the peer's liveliness token appears or
+            disappears (on a Zenoh thread; keep it short).
+
+    Raises:
+        ProtocolError: Bad site names or session name.
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        session_name: str,
+        own_site: str,
+        peer_site: str,
+        injection: InjectionConfig | None = None,
+        clock: TickClock | None = None,
+        *,
+        on_peer_change: PeerCallback | None = None,
+    ) -> None:
+        validate_session_name(session_name)
+        if own_site not in SITES or peer_site not in SITES or own_site == peer_site:
+            raise ProtocolError(
+                "value",
+                f"a link joins the two sites {list(SITES)}, got own={own_site!r}, "
+                f"peer={peer_site!r}",
+            )
+        self.session_name = session_name
+        self.own_site = own_site
+        self.peer_site = peer_site
+        self.injection = injection if injection is not None else _IDENTITY
+        self.clock = clock
+        self.stats = LinkStats(own_site, peer_site)
+        self._on_peer_change = on_peer_change
+        self._closed = False
+
+        self._state_slot: tuple[EEState, int] | None = None
+        self._objects_slot: tuple[ObjectSet, int] | None = None
+        self._commands: deque[Command] = deque(maxlen=1024)
+        self._last_seq: dict[str, int] = {}
+        self._peer_present = threading.Event()
+        self.peer_alive = False
+
+        self._sender: DelayedSender | None = None
+        self._line: DelayLine[tuple[Callable[[bytes], None], bytes]] | None = None
+        if clock is not None:
+            self._line = DelayLine(self.injection, unit_ns=clock.period_ns)
+        elif not self.injection.is_identity:
+            self._sender = DelayedSender(
+                self.injection,
+                lateness=self.stats.outgoing.lateness,
+                lock=self.stats.lock,
+                name=f"telemap-delay-{own_site}",
+            )
+
+        self._declared: list[Any] = []
+        try:
+            self._state_pub = self._keep(
+                session.declare_publisher(
+                    state_key(session_name, own_site), **STATE_QOS.publisher_options()
+                )
+            )
+            self._objects_pub = self._keep(
+                session.declare_publisher(
+                    objects_key(session_name, own_site), **OBJECTS_QOS.publisher_options()
+                )
+            )
+            self._cmd_pub = self._keep(
+                session.declare_publisher(
+                    command_key(session_name, peer_site), **COMMAND_QOS.publisher_options()
+                )
+            )
+            self._keep(
+                session.declare_subscriber(state_key(session_name, peer_site), self._on_state)
+            )
+            self._keep(
+                session.declare_subscriber(objects_key(session_name, peer_site), self._on_objects)
+            )
+            self._keep(
+                session.declare_subscriber(command_key(session_name, own_site), self._on_command)
+            )
+            liveliness = session.liveliness()
+            self._keep(
+                liveliness.declare_subscriber(
+                    liveliness_key(session_name, peer_site), self._on_liveliness, history=True
+                )
+            )
+            self._keep(liveliness.declare_token(liveliness_key(session_name, own_site)))
+        except BaseException:
+            self.close()
+            raise
+
+    def _keep(self, entity: Any) -> Any:
+        self._declared.append(entity)
+        return entity
+
+    # ------------------------------------------------------------------ sending
+
+    def publish_state(self, msg: EEState) -> None:
+        """Publish this site's state (latest-value QoS; injection applies).
+
+        Raises:
+            ProtocolError: ``msg`` is not an EEState of this site.
+        """
+        if type(msg) is not EEState or msg.site != self.own_site:
+            raise ProtocolError(
+                "wrong_site",
+                f"publish_state: expected an EEState of site {self.own_site!r}, got {msg!r}",
+            )
+        self._send(self._put_state, encode(msg), "state", reliable=False)
+
+    def publish_objects(self, msg: ObjectSet) -> None:
+        """Publish this site's object set (republish it periodically; injection applies).
+
+        Raises:
+            ProtocolError: ``msg`` is not an ObjectSet of this site.
+        """
+        if type(msg) is not ObjectSet or msg.site != self.own_site:
+            raise ProtocolError(
+                "wrong_site",
+                f"publish_objects: expected an ObjectSet of site {self.own_site!r}, got {msg!r}",
+            )
+        self._send(self._put_objects, encode(msg), "objects", reliable=False)
+
+    def send_command(self, cmd: Command) -> None:
+        """Send a command to the peer (reliable, blocking; delayed but never lost).
+
+        Raises:
+            ProtocolError: ``cmd`` is not a Command.
+        """
+        if type(cmd) is not Command:
+            raise ProtocolError("type", f"send_command: expected a Command, got {cmd!r}")
+        self._send(self._put_command, encode(cmd), "cmd", reliable=True)
+
+    def echo(self, now_ns: int | None = None) -> tuple[int, int]:
+        """``(echo_stamp_ns, echo_age_ns)`` to put in the next outgoing :class:`EEState`.
+
+        The stamp of the newest accepted peer state and how long ago it arrived [ns];
+        ``(0, 0)`` before the first one.
+        """
+        slot = self._state_slot
+        if slot is None:
+            return 0, 0
+        now = time.monotonic_ns() if now_ns is None else now_ns
+        return slot[0].stamp_ns, max(0, now - slot[1])
+
+    def flush(self) -> int:
+        """Simulated-tick mode: put every payload due at the clock's current tick.
+
+        Returns the number put; 0 and no effect in real-time mode.
+        """
+        line = self._line
+        if line is None or self.clock is None:
+            return 0
+        due = line.pop_due(self.clock.now())
+        for put, payload in due:
+            put(payload)
+        return len(due)
+
+    def _send(
+        self, put: Callable[[bytes], None], payload: bytes, stream: str, *, reliable: bool
+    ) -> None:
+        if self._closed:
+            raise ProtocolError("closed", f"link {self.own_site}->{self.peer_site} is closed")
+        if self._sender is not None:
+            due = self._sender.submit(put, payload, reliable=reliable)
+            if due is None:
+                self._count_drop(self._sender.last_drop_reason or "shutdown")
+        elif self._line is not None and self.clock is not None:
+            due = self._line.push((put, payload), self.clock.now(), reliable=reliable)
+            if due is None:
+                self._count_drop(self._line.injector.last_drop_reason or "shutdown")
+            self.flush()
+        else:
+            put(payload)
+
+    def _count_drop(self, reason: str) -> None:
+        with self.stats.lock:
+            self.stats.outgoing.dropped[reason] += 1
+
+    def _put_state(self, payload: bytes) -> None:
+        self._state_pub.put(payload)
+        with self.stats.lock:
+            self.stats.outgoing.sent["state"] += 1
+
+    def _put_objects(self, payload: bytes) -> None:
+        self._objects_pub.put(payload)
+        with self.stats.lock:
+            self.stats.outgoing.sent["objects"] += 1
+
+    def _put_command(self, payload: bytes) -> None:
+        self._cmd_pub.put(payload)
+        with self.stats.lock:
+            self.stats.outgoing.sent["cmd"] += 1
+
+    # ---------------------------------------------------------------- receiving
+
+    def latest_state(self) -> tuple[EEState, int] | None:
+        """The newest valid peer state and its receive time (monotonic [ns]), or None."""
+        return self._state_slot
+
+    def latest_objects(self) -> tuple[ObjectSet, int] | None:
+        """The newest valid peer object set and its receive time (monotonic [ns]), or None."""
+        return self._objects_slot
+
+    def drain_commands(self) -> list[Command]:
+        """Every command received since the last call, oldest first."""
+        out: list[Command] = []
+        q = self._commands
+        while q:
+            out.append(q.popleft())
+        return out
+
+    def wait_for_peer(self, timeout_s: float) -> bool:
+        """Block until the peer's liveliness token is seen (or ``timeout_s`` [s] passes)."""
+        return self._peer_present.wait(timeout_s)
+
+    def reset_peer(self) -> None:
+        """Forget the peer's sequence numbers (accept a restarted peer from seq 0)."""
+        with self.stats.lock:
+            self._last_seq.clear()
+
+    def _accept(self, stream: str, sender: str, seq: int) -> bool:
+        """Sequence check under ``stats.lock``: count and refuse duplicates/out-of-order."""
+        key = f"{stream}/{sender}"
+        last = self._last_seq.get(key)
+        if last is not None and seq <= last:
+            self.stats.incoming.dropped["duplicate" if seq == last else "out_of_order"] += 1
+            return False
+        self._last_seq[key] = seq
+        self.stats.incoming.received[stream] += 1
+        return True
+
+    def _decode(self, sample: zenoh.Sample) -> Any:
+        try:
+            return decode(sample.payload.to_bytes())
+        except ProtocolError as exc:
+            with self.stats.lock:
+                self.stats.incoming.dropped[exc.reason] += 1
+            return None
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        now = time.monotonic_ns()
+        msg = self._decode(sample)
+        if msg is None:
+            return
+        stats = self.stats
+        with stats.lock:
+            inc = stats.incoming
+            if type(msg) is not EEState:
+                inc.dropped["wrong_type"] += 1
+                return
+            if msg.site != self.peer_site:
+                inc.dropped["wrong_site"] += 1
+                return
+            if not self._accept("state", msg.site, msg.seq):
+                return
+            self._state_slot = (msg, now)
+            inc.age.add(now - msg.stamp_ns)
+            inc.arrival(now)
+            if msg.echo_stamp_ns:
+                rtt = now - msg.echo_stamp_ns - msg.echo_age_ns
+                if rtt >= 0:
+                    inc.rtt.add(rtt)
+
+    def _on_objects(self, sample: zenoh.Sample) -> None:
+        now = time.monotonic_ns()
+        msg = self._decode(sample)
+        if msg is None:
+            return
+        with self.stats.lock:
+            inc = self.stats.incoming
+            if type(msg) is not ObjectSet:
+                inc.dropped["wrong_type"] += 1
+                return
+            if msg.site != self.peer_site:
+                inc.dropped["wrong_site"] += 1
+                return
+            if not self._accept("objects", msg.site, msg.seq):
+                return
+            self._objects_slot = (msg, now)
+
+    def _on_command(self, sample: zenoh.Sample) -> None:
+        msg = self._decode(sample)
+        if msg is None:
+            return
+        with self.stats.lock:
+            if type(msg) is not Command:
+                self.stats.incoming.dropped["wrong_type"] += 1
+                return
+            if not self._accept("cmd", msg.site, msg.seq):
+                return
+        self._commands.append(msg)
+
+    def _on_liveliness(self, sample: zenoh.Sample) -> None:
+        import zenoh
+
+        alive = sample.kind == zenoh.SampleKind.PUT
+        with self.stats.lock:
+            if alive == self.peer_alive:
+                return
+            self.peer_alive = alive
+            if alive:
+                self.stats.peer_appeared += 1
+            else:
+                self.stats.peer_disappeared += 1
+                self._last_seq.clear()
+        if alive:
+            self._peer_present.set()
+        else:
+            self._peer_present.clear()
+        callback = self._on_peer_change
+        if callback is not None:
+            with contextlib.suppress(Exception):  # must not kill Zenoh's thread
+                callback(alive)
+
+    # ---------------------------------------------------------------- lifecycle
+
+    def snapshot(self) -> dict[str, Any]:
+        """Statistics as plain data (see :meth:`LinkStats.snapshot`), plus the injection."""
+        snap = self.stats.snapshot()
+        snap["peer_alive"] = self.peer_alive
+        inj = self.injection
+        snap["injection"] = {
+            "delay_ms": inj.delay_s * 1e3,
+            "jitter_ms": inj.jitter_s * 1e3,
+            "jitter_dist": inj.jitter_dist,
+            "loss": inj.loss,
+            "outage_ms": inj.outage_s * 1e3,
+            "outage_period_ms": inj.outage_period_s * 1e3,
+            "seed": inj.seed,
+        }
+        if self._sender is not None:
+            snap["pending"] = self._sender.pending()
+        elif self._line is not None:
+            snap["pending"] = len(self._line)
+        return snap
+
+    def close(self) -> None:
+        """Stop the delay thread, undeclare subscribers, publishers and the token.
+
+        Idempotent. The session itself stays open (its owner closes it).
+        """
+        if self._closed:
+            return
+        self._closed = True
+        if self._sender is not None:
+            self._sender.close()
+            with self.stats.lock:
+                if self._sender.discarded:
+                    self.stats.outgoing.dropped["shutdown"] += self._sender.discarded
+        for entity in reversed(self._declared):
+            with contextlib.suppress(Exception):  # already gone with a closed session
+                entity.undeclare()
+        self._declared.clear()
+
+    def __enter__(self) -> Link:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+def publish_command(
+    session: zenoh.Session, session_name: str, target_site: str, cmd: Command
+) -> None:
+    """Send one command to ``target_site`` from a tool that is not a site (e.g. the demo).
+
+    Uses the command QoS (reliable, blocking); declares and undeclares a publisher, so
+    it is for occasional use, not for a loop.
+    """
+    if type(cmd) is not Command:
+        raise ProtocolError("type", f"publish_command: expected a Command, got {cmd!r}")
+    pub = session.declare_publisher(
+        command_key(session_name, target_site), **COMMAND_QOS.publisher_options()
+    )
+    try:
+        pub.put(encode(cmd))
+    finally:
+        pub.undeclare()

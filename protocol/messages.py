@@ -1,0 +1,522 @@
+"""The messages exchanged by the two sites: end-effector state, object set, command.
+
+Every message is a small immutable value, validated when it is built, whichever way it is
+built (keyword constructor, :func:`msgspec.structs.replace`, or :func:`protocol.decode`):
+a message that exists is a message a controller may use.
+
+Why :class:`msgspec.Struct` and tuples rather than frozen dataclasses holding numpy arrays:
+the 1 kHz loop builds one :class:`EEState` per tick and decodes one per tick, and on this
+class of machine a frozen dataclass ``__init__`` alone costs ~5 µs and each read-only
+numpy copy ~1.5 µs, so the pair would blow the ≤ 10 µs encode+decode budget. A frozen
+Struct is built in well under a microsecond, its typed msgpack decoder checks the types,
+the tuple lengths and the tag in C, and it calls the same ``__post_init__`` validation as
+the constructor does, so there is exactly one place where the rules live. Vectors are
+stored as tuples of ``float``: immutable copies, never aliased to a caller's buffer, and
+``np.asarray(state.position_m)`` gives an array when one is needed (do not do arithmetic
+on the tuples themselves: ``tuple * 2`` repeats). Constructors accept numpy arrays, lists or
+tuples and convert them.
+
+Conventions (the same everywhere in telemap):
+    - positions in [m] in the world frame of the sender's own workspace (table frame, z up);
+    - velocities in [m/s] and [rad/s] in that frame;
+    - quaternions ``(w, x, y, z)``, unit norm within :data:`QUATERNION_TOLERANCE`;
+    - ``*_ns`` stamps from the sender's ``time.monotonic_ns()``; ``*_s`` floats in seconds.
+
+Schema: every message carries ``v`` (:data:`SCHEMA_VERSION`) and, on the wire, a ``type``
+tag (``"ee_state"``, ``"object_set"``, ``"command"``). Any change to a field bumps the
+version; receivers refuse versions they do not speak.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Sequence
+from typing import Any, Literal, NamedTuple
+
+import msgspec
+import numpy as np
+from msgspec.structs import force_setattr
+
+from protocol.errors import ProtocolError
+
+_isfinite = math.isfinite
+
+SCHEMA_VERSION = 1
+"""Version of the message schema written in every message's ``v`` field."""
+
+QUATERNION_TOLERANCE = 1e-6
+"""Largest accepted | ‖q‖ − 1 | of an orientation quaternion."""
+
+MAX_OBJECTS = 256
+"""Largest number of objects in an :class:`ObjectSet`."""
+
+MAX_ID_LENGTH = 64
+"""Longest object id [characters]."""
+
+MAX_INT = 2**63 - 1
+"""Largest sequence number or stamp (int64 on the wire)."""
+
+Site = Literal["local", "remote"]
+"""Name of a site: ``"local"`` (operator's robot) or ``"remote"`` (remote workspace)."""
+
+SITES: tuple[Site, Site] = ("local", "remote")
+
+Origin = Literal["local", "remote", "operator"]
+"""Sender of a command: a site, or ``"operator"`` for any other tool (the demo, a GUI)."""
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+
+
+class Chart(NamedTuple):
+    """The mapping chart a sender used: centre ``n1``, axis ``n2``, sector ``c``..``d``.
+
+    Indices are into the object set; ``-1`` when not applicable (e.g. a mapping without
+    charts, or not engaged). On the wire a chart is the array ``[n1, n2, c, d]``.
+    """
+
+    n1: int = -1
+    n2: int = -1
+    c: int = -1
+    d: int = -1
+
+
+NO_CHART = Chart()
+
+
+class CommandKind(str, enum.Enum):
+    """What a :class:`Command` asks the receiving site to do."""
+
+    ENGAGE = "engage"
+    DISENGAGE = "disengage"
+    CLUTCH = "clutch"
+    UNCLUTCH = "unclutch"
+    GRIPPER_OPEN = "gripper_open"
+    GRIPPER_CLOSE = "gripper_close"
+    STOP = "stop"
+
+
+_STRUCT_OPTIONS: dict[str, Any] = {
+    "frozen": True,
+    "kw_only": True,
+    "forbid_unknown_fields": True,
+    "tag_field": "type",
+}
+
+
+def _fail(reason: str, message: str) -> ProtocolError:
+    return ProtocolError(reason, message)
+
+
+def _vector(owner: str, name: str, value: Any, n: int) -> tuple[float, ...]:
+    """Return ``value`` as a tuple of ``n`` finite Python floats, or raise ProtocolError."""
+    if type(value) is not tuple or len(value) != n or not all(type(v) is float for v in value):
+        if isinstance(value, np.ndarray):
+            if value.shape != (n,) or value.dtype.kind not in "fiu":
+                raise _fail(
+                    "shape",
+                    f"{owner}.{name} must be {n} numbers, got an array of shape "
+                    f"{value.shape} and dtype {value.dtype}",
+                )
+            value = tuple(float(v) for v in value.tolist())
+        elif isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
+            raise _fail("type", f"{owner}.{name} must be {n} numbers, got {value!r}")
+        elif len(value) != n:
+            raise _fail("shape", f"{owner}.{name} must be {n} numbers, got {len(value)}: {value!r}")
+        else:
+            value = tuple(_real(owner, name, v) for v in value)
+    if not all(map(math.isfinite, value)):
+        raise _fail("non_finite", f"{owner}.{name} must be finite, got {value!r}")
+    return value
+
+
+def _array_to_tuple(msg: Any, name: str, value: np.ndarray) -> Any:
+    """Replace a float64 1-D array field by a tuple of floats (fast path of the constructor).
+
+    Other dtypes and shapes are left for the slow path, which names the problem.
+    """
+    if value.dtype == np.float64 and value.ndim == 1:
+        converted = tuple(value.tolist())
+        force_setattr(msg, name, converted)
+        return converted
+    return value
+
+
+def _real(owner: str, name: str, value: Any) -> float:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
+        raise _fail("type", f"{owner}.{name} must hold numbers, got {value!r}")
+    return float(value)
+
+
+def _scalar(owner: str, name: str, value: Any, *, minimum: float | None = None) -> float:
+    if type(value) is not float:
+        value = _real(owner, name, value)
+    if not math.isfinite(value):
+        raise _fail("non_finite", f"{owner}.{name} must be finite, got {value!r}")
+    if minimum is not None and value < minimum:
+        raise _fail("range", f"{owner}.{name} must be >= {minimum}, got {value!r}")
+    return value
+
+
+def _integer(owner: str, name: str, value: Any, *, minimum: int = 0) -> int:
+    if type(value) is not int:
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+            raise _fail("type", f"{owner}.{name} must be an integer, got {value!r}")
+        value = int(value)
+    if not (minimum <= value <= MAX_INT):
+        raise _fail("range", f"{owner}.{name} must be in [{minimum}, 2**63-1], got {value!r}")
+    return value
+
+
+def _flag(owner: str, name: str, value: Any) -> bool:
+    if type(value) is bool:
+        return value
+    if isinstance(value, np.bool_):
+        return bool(value)
+    raise _fail("type", f"{owner}.{name} must be a bool, got {value!r}")
+
+
+def _choice(owner: str, name: str, value: Any, allowed: Sequence[str]) -> None:
+    if value not in allowed or type(value) is not str:
+        raise _fail("value", f"{owner}.{name} must be one of {list(allowed)}, got {value!r}")
+
+
+def _version(owner: str, value: Any) -> None:
+    if value != SCHEMA_VERSION or type(value) is not int:
+        raise _fail(
+            "version",
+            f"{owner}: unsupported schema version {value!r} (this build speaks {SCHEMA_VERSION})",
+        )
+
+
+class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
+    """The end-effector state of one site, published every control tick.
+
+    Round trip without synchronised clocks: the sender copies the ``stamp_ns`` of the last
+    peer state it received into ``echo_stamp_ns`` and how long it held it into
+    ``echo_age_ns``; the peer then measures, on its own clock,
+    RTT = now − echo_stamp_ns − echo_age_ns [ns]. :meth:`protocol.Link.echo` fills both.
+
+    Attributes:
+        site: The sender, ``"local"`` or ``"remote"``.
+        seq: Sequence number, strictly increasing per sender from 0.
+        stamp_ns: Sender's ``time.monotonic_ns()`` when the state was sampled [ns].
+        echo_stamp_ns: ``stamp_ns`` of the last peer state received, 0 if none [ns].
+        echo_age_ns: How long the sender held that echo before sending [ns].
+        position_m: End-effector position in the sender's workspace world frame [m].
+        linear_velocity_m_s: End-effector linear velocity in that frame [m/s].
+        orientation_wxyz: End-effector orientation, unit quaternion (w, x, y, z).
+        angular_velocity_rad_s: End-effector angular velocity in that frame [rad/s].
+        gripper_closed: Gripper state (or command, for the local site): closed when True.
+        gripper_width_m: Gripper opening [m], >= 0.
+        chart: Mapping chart used by the sender (see :class:`Chart`).
+        engaged: Coupling engaged (the site follows its peer).
+        holding: The site is holding its pose (watchdog or peer lost).
+        clutched: Clutch pressed (direct mapping re-anchors on release).
+        sim_time_s: Sender's simulated time [s], >= 0.
+        passivity_energy_j: Sender's passivity energy tank [J] (0 when unused).
+        v: Schema version, :data:`SCHEMA_VERSION`.
+    """
+
+    site: Site
+    seq: int
+    stamp_ns: int
+    position_m: Vec3
+    orientation_wxyz: Quat
+    linear_velocity_m_s: Vec3 = (0.0, 0.0, 0.0)
+    angular_velocity_rad_s: Vec3 = (0.0, 0.0, 0.0)
+    echo_stamp_ns: int = 0
+    echo_age_ns: int = 0
+    gripper_closed: bool = False
+    gripper_width_m: float = 0.0
+    chart: Chart = NO_CHART
+    engaged: bool = False
+    holding: bool = False
+    clutched: bool = False
+    sim_time_s: float = 0.0
+    passivity_energy_j: float = 0.0
+    v: int = SCHEMA_VERSION
+
+    def __post_init__(self) -> None:
+        # Fast path, inlined (this runs twice per control tick): exact types, finite,
+        # in range, unit quaternion. Anything else goes to the slow path, which converts
+        # array-likes and raises with the precise reason.
+        p = self.position_m
+        lv = self.linear_velocity_m_s
+        q = self.orientation_wxyz
+        av = self.angular_velocity_rad_s
+        ch = self.chart
+        if type(p) is np.ndarray:
+            p = _array_to_tuple(self, "position_m", p)
+        if type(lv) is np.ndarray:
+            lv = _array_to_tuple(self, "linear_velocity_m_s", lv)
+        if type(q) is np.ndarray:
+            q = _array_to_tuple(self, "orientation_wxyz", q)
+        if type(av) is np.ndarray:
+            av = _array_to_tuple(self, "angular_velocity_rad_s", av)
+        if type(ch) is tuple and len(ch) == 4:
+            ch = Chart(*ch)
+            force_setattr(self, "chart", ch)
+        seq = self.seq
+        st = self.stamp_ns
+        es = self.echo_stamp_ns
+        ea = self.echo_age_ns
+        gw = self.gripper_width_m
+        sim = self.sim_time_s
+        en = self.passivity_energy_j
+        if (
+            type(p) is tuple
+            and type(lv) is tuple
+            and type(q) is tuple
+            and type(av) is tuple
+            and len(p) == 3
+            and len(lv) == 3
+            and len(q) == 4
+            and len(av) == 3
+            and type(p[0]) is float
+            and type(p[1]) is float
+            and type(p[2]) is float
+            and type(lv[0]) is float
+            and type(lv[1]) is float
+            and type(lv[2]) is float
+            and type(q[0]) is float
+            and type(q[1]) is float
+            and type(q[2]) is float
+            and type(q[3]) is float
+            and type(av[0]) is float
+            and type(av[1]) is float
+            and type(av[2]) is float
+            and type(gw) is float
+            and type(sim) is float
+            and type(en) is float
+            and _isfinite(
+                p[0] + p[1] + p[2] + lv[0] + lv[1] + lv[2] + av[0] + av[1] + av[2] + gw + sim + en
+            )
+            and abs(math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]) - 1.0)
+            <= QUATERNION_TOLERANCE
+            and gw >= 0.0
+            and sim >= 0.0
+            and type(seq) is int
+            and type(st) is int
+            and type(es) is int
+            and type(ea) is int
+            and 0 <= seq <= MAX_INT
+            and 0 <= st <= MAX_INT
+            and 0 <= es <= MAX_INT
+            and 0 <= ea <= MAX_INT
+            and type(self.gripper_closed) is bool
+            and type(self.engaged) is bool
+            and type(self.holding) is bool
+            and type(self.clutched) is bool
+            and type(ch) is Chart
+            and type(ch[0]) is int
+            and type(ch[1]) is int
+            and type(ch[2]) is int
+            and type(ch[3]) is int
+            and -1 <= ch[0] <= MAX_INT
+            and -1 <= ch[1] <= MAX_INT
+            and -1 <= ch[2] <= MAX_INT
+            and -1 <= ch[3] <= MAX_INT
+            and (self.site == "local" or self.site == "remote")
+            and type(self.site) is str
+            and self.v == SCHEMA_VERSION
+            and type(self.v) is int
+        ):
+            return
+        self._normalise()
+
+    def _normalise(self) -> None:
+        """Slow path of validation: convert array-likes, or raise with the reason."""
+        o = "EEState"
+        _version(o, self.v)
+        _choice(o, "site", self.site, SITES)
+        set_ = force_setattr
+        for name in ("seq", "stamp_ns", "echo_stamp_ns", "echo_age_ns"):
+            set_(self, name, _integer(o, name, getattr(self, name)))
+        set_(self, "position_m", _vector(o, "position_m", self.position_m, 3))
+        set_(
+            self,
+            "linear_velocity_m_s",
+            _vector(o, "linear_velocity_m_s", self.linear_velocity_m_s, 3),
+        )
+        q = _vector(o, "orientation_wxyz", self.orientation_wxyz, 4)
+        norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        if not abs(norm - 1.0) <= QUATERNION_TOLERANCE:
+            raise _fail(
+                "quaternion",
+                f"EEState.orientation_wxyz must be a unit quaternion, got norm {norm!r}: {q!r}",
+            )
+        set_(self, "orientation_wxyz", q)
+        set_(
+            self,
+            "angular_velocity_rad_s",
+            _vector(o, "angular_velocity_rad_s", self.angular_velocity_rad_s, 3),
+        )
+        set_(
+            self,
+            "gripper_width_m",
+            _scalar(o, "gripper_width_m", self.gripper_width_m, minimum=0.0),
+        )
+        set_(self, "sim_time_s", _scalar(o, "sim_time_s", self.sim_time_s, minimum=0.0))
+        set_(
+            self,
+            "passivity_energy_j",
+            _scalar(o, "passivity_energy_j", self.passivity_energy_j),
+        )
+        for name in ("gripper_closed", "engaged", "holding", "clutched"):
+            set_(self, name, _flag(o, name, getattr(self, name)))
+        chart = self.chart
+        if isinstance(chart, (str, bytes)) or not isinstance(chart, (Sequence, np.ndarray)):
+            raise _fail("type", f"EEState.chart must be 4 integers, got {chart!r}")
+        if len(chart) != 4:
+            raise _fail("shape", f"EEState.chart must be 4 integers (n1, n2, c, d), got {chart!r}")
+        set_(
+            self,
+            "chart",
+            Chart(*(_integer(o, f"chart[{k}]", chart[k], minimum=-1) for k in range(4))),
+        )
+
+
+class ObjectSet(msgspec.Struct, tag="object_set", **_STRUCT_OPTIONS):
+    """The objects of interest in one site's workspace, in its world frame.
+
+    Published by each site (the remote's may move; the local's are usually static) at a
+    low rate and whenever they change; both sites rebuild the mapping from the newest
+    valid set. Object ``i`` of the local set corresponds to object ``i`` of the remote set.
+
+    Attributes:
+        site: The sender, ``"local"`` or ``"remote"``.
+        seq: Sequence number, strictly increasing per sender from 0.
+        stamp_ns: Sender's ``time.monotonic_ns()`` when the set was measured [ns].
+        ids: Object names, unique, 1..:data:`MAX_ID_LENGTH` characters each.
+        positions_m: (N, 3) object positions [m], one row per id.
+        orientations_wxyz: Optional (N, 4) unit quaternions (w, x, y, z).
+        v: Schema version, :data:`SCHEMA_VERSION`.
+    """
+
+    site: Site
+    seq: int
+    stamp_ns: int
+    ids: tuple[str, ...]
+    positions_m: tuple[Vec3, ...]
+    orientations_wxyz: tuple[Quat, ...] | None = None
+    v: int = SCHEMA_VERSION
+
+    def __post_init__(self) -> None:
+        o = "ObjectSet"
+        _version(o, self.v)
+        _choice(o, "site", self.site, SITES)
+        _integer(o, "seq", self.seq)
+        _integer(o, "stamp_ns", self.stamp_ns)
+        ids = self.ids
+        if isinstance(ids, (str, bytes)) or not isinstance(ids, (Sequence, np.ndarray)):
+            raise _fail("type", f"ObjectSet.ids must be a sequence of strings, got {ids!r}")
+        ids = tuple(ids)
+        n = len(ids)
+        if n > MAX_OBJECTS:
+            raise _fail("too_large", f"ObjectSet holds {n} objects, at most {MAX_OBJECTS}")
+        for i in ids:
+            if type(i) is not str or not (1 <= len(i) <= MAX_ID_LENGTH):
+                raise _fail(
+                    "value",
+                    f"ObjectSet.ids must be strings of 1..{MAX_ID_LENGTH} characters, got {i!r}",
+                )
+        if len(set(ids)) != n:
+            dupes = sorted({i for i in ids if ids.count(i) > 1})
+            raise _fail("value", f"ObjectSet.ids must be unique, repeated: {dupes}")
+        force_setattr(self, "ids", ids)
+        force_setattr(self, "positions_m", _rows(o, "positions_m", self.positions_m, n, 3))
+        if self.orientations_wxyz is not None:
+            rows = _rows(o, "orientations_wxyz", self.orientations_wxyz, n, 4)
+            for k, q in enumerate(rows):
+                norm = math.sqrt(sum(c * c for c in q))
+                if abs(norm - 1.0) > QUATERNION_TOLERANCE:
+                    raise _fail(
+                        "quaternion",
+                        f"ObjectSet.orientations_wxyz[{k}] (object {ids[k]!r}) must be a unit "
+                        f"quaternion, got norm {norm!r}: {q!r}",
+                    )
+            force_setattr(self, "orientations_wxyz", rows)
+
+    @property
+    def positions_array(self) -> np.ndarray:
+        """A fresh read-only (N, 3) float64 array of :attr:`positions_m` [m]."""
+        a = np.array(self.positions_m, dtype=np.float64).reshape(len(self.ids), 3)
+        a.setflags(write=False)
+        return a
+
+    @property
+    def orientations_array(self) -> np.ndarray | None:
+        """A fresh read-only (N, 4) float64 array of :attr:`orientations_wxyz`, or None."""
+        if self.orientations_wxyz is None:
+            return None
+        a = np.array(self.orientations_wxyz, dtype=np.float64).reshape(len(self.ids), 4)
+        a.setflags(write=False)
+        return a
+
+
+def _rows(owner: str, name: str, value: Any, n: int, width: int) -> tuple[tuple[float, ...], ...]:
+    if isinstance(value, np.ndarray):
+        if value.shape != (n, width):
+            raise _fail(
+                "shape",
+                f"{owner}.{name} must have shape ({n}, {width}), got {value.shape}",
+            )
+        value = list(value)
+    elif isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
+        raise _fail("type", f"{owner}.{name} must be {n} rows of {width} numbers, got {value!r}")
+    if len(value) != n:
+        raise _fail("shape", f"{owner}.{name} must have {n} rows (one per id), got {len(value)}")
+    return tuple(_vector(owner, f"{name}[{k}]", row, width) for k, row in enumerate(value))
+
+
+class Command(msgspec.Struct, tag="command", **_STRUCT_OPTIONS):
+    """A control message: engage, disengage, clutch, gripper open/close, stop.
+
+    Sent reliably (never dropped by congestion, never by injected loss) to the key of the
+    receiving site.
+
+    Attributes:
+        kind: What to do (:class:`CommandKind`).
+        site: The sender: ``"local"``, ``"remote"`` or ``"operator"`` (any other tool).
+        seq: Sequence number, strictly increasing per sender from 0.
+        stamp_ns: Sender's ``time.monotonic_ns()`` when the command was issued [ns].
+        reason: Free text for logs, at most 200 characters (e.g. why a STOP was sent).
+        v: Schema version, :data:`SCHEMA_VERSION`.
+    """
+
+    kind: CommandKind
+    site: Origin
+    seq: int
+    stamp_ns: int
+    reason: str = ""
+    v: int = SCHEMA_VERSION
+
+    def __post_init__(self) -> None:
+        o = "Command"
+        _version(o, self.v)
+        kind = self.kind
+        if type(kind) is not CommandKind:
+            try:
+                kind = CommandKind(kind)
+            except ValueError:
+                raise _fail(
+                    "value",
+                    f"Command.kind must be one of {[k.value for k in CommandKind]}, got {kind!r}",
+                ) from None
+            force_setattr(self, "kind", kind)
+        _choice(o, "site", self.site, ("local", "remote", "operator"))
+        _integer(o, "seq", self.seq)
+        _integer(o, "stamp_ns", self.stamp_ns)
+        if type(self.reason) is not str or len(self.reason) > 200:
+            raise _fail(
+                "value",
+                f"Command.reason must be a string of <= 200 characters, got {self.reason!r}",
+            )
+
+
+Message = EEState | ObjectSet | Command
+"""Any message of the protocol."""
+
+MESSAGE_TYPES: tuple[type[EEState], type[ObjectSet], type[Command]] = (EEState, ObjectSet, Command)

@@ -1,0 +1,215 @@
+"""Zenoh session setup from a validated :class:`SessionConfig`, and the shared CLI options.
+
+Every telemap process opens its session through :func:`open_session`, which applies, in
+this order: the optional Zenoh JSON5 config file (for everything telemap does not expose:
+TLS, authentication, access control, ...), then the explicit options (mode, endpoints,
+multicast scouting, lease). Multicast scouting is off unless asked for, so processes only
+meet through explicit endpoints (loopback in tests). The lease is ~1 s: a frozen peer is
+declared dead after about that long, a killed one as soon as its TCP link closes.
+
+A zenoh-python process with an open session and a Python callback subscriber may never
+exit, so a session is always used as a context manager (``with open_session(cfg) as s:``)
+or closed in ``finally``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Literal
+
+from protocol.errors import ProtocolError
+from protocol.keys import validate_session_name
+
+if TYPE_CHECKING:
+    import zenoh
+
+Mode = Literal["peer", "client", "router"]
+MODES: tuple[Mode, ...] = ("peer", "client", "router")
+_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream", "serial")
+
+DEFAULT_SESSION_NAME = "default"
+DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+def validate_endpoint(endpoint: str) -> str:
+    """Return ``endpoint`` if it looks like a Zenoh locator ``<proto>/<address>``.
+
+    Raises:
+        ProtocolError: Naming the endpoint and showing an accepted form.
+    """
+    proto, sep, address = endpoint.partition("/") if isinstance(endpoint, str) else ("", "", "")
+    if not sep or proto not in _PROTOCOLS or not address:
+        raise ProtocolError(
+            "value",
+            f"endpoint {endpoint!r} must look like tcp/127.0.0.1:7447 "
+            f"(protocol one of {', '.join(_PROTOCOLS)})",
+        )
+    return endpoint
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    """How to open a Zenoh session.
+
+    Attributes:
+        mode: ``"peer"``, ``"client"`` (connects to a router only) or ``"router"``.
+        connect: Endpoints to connect to, e.g. ``("tcp/127.0.0.1:7447",)``.
+        listen: Endpoints to listen on; empty means Zenoh's default for the mode
+            (a peer listens on a random TCP port, a router on port 7447).
+        multicast_scouting: Discover peers by UDP multicast (off by default).
+        lease_s: Session lease [s]: how long a silent peer is considered alive.
+        config_file: Optional Zenoh JSON5 configuration file applied first.
+        session_name: Namespace of the key expressions (``telemap/<session_name>/...``).
+    """
+
+    mode: Mode = "peer"
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    multicast_scouting: bool = False
+    lease_s: float = 1.0
+    config_file: Path | None = None
+    session_name: str = DEFAULT_SESSION_NAME
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ProtocolError("value", f"mode {self.mode!r} must be one of {list(MODES)}")
+        object.__setattr__(self, "connect", tuple(validate_endpoint(e) for e in self.connect))
+        object.__setattr__(self, "listen", tuple(validate_endpoint(e) for e in self.listen))
+        if not isinstance(self.lease_s, (int, float)) or not (
+            math.isfinite(self.lease_s) and 0.1 <= self.lease_s <= 3600.0
+        ):
+            raise ProtocolError("value", f"lease_s {self.lease_s!r} must be in [0.1, 3600] s")
+        if self.mode == "client" and not self.connect:
+            raise ProtocolError(
+                "value", "mode 'client' needs at least one --connect endpoint (a router)"
+            )
+        if self.config_file is not None:
+            path = Path(self.config_file)
+            if not path.is_file():
+                raise ProtocolError("value", f"Zenoh config file {str(path)!r} does not exist")
+            object.__setattr__(self, "config_file", path)
+        validate_session_name(self.session_name)
+
+    def to_zenoh(self) -> zenoh.Config:
+        """Build the ``zenoh.Config``: the JSON5 file first, then these options on top.
+
+        Raises:
+            ProtocolError: The JSON5 file cannot be read or parsed by Zenoh.
+        """
+        import zenoh
+
+        if self.config_file is not None:
+            try:
+                conf = zenoh.Config.from_json5(self.config_file.read_text())
+            except (OSError, zenoh.ZError) as exc:
+                raise ProtocolError(
+                    "value", f"cannot load Zenoh config {str(self.config_file)!r}: {exc}"
+                ) from None
+        else:
+            conf = zenoh.Config()
+        conf.insert_json5("mode", json.dumps(self.mode))
+        conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        if self.connect:
+            conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        if self.listen:
+            conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        conf.insert_json5("transport/link/tx/lease", json.dumps(int(self.lease_s * 1000)))
+        return conf
+
+
+def open_session(cfg: SessionConfig) -> zenoh.Session:
+    """Open a Zenoh session; use it as a context manager so it is always closed.
+
+    Raises:
+        ProtocolError: Zenoh refused the configuration or an endpoint (e.g. port in use).
+    """
+    import zenoh
+
+    conf = cfg.to_zenoh()
+    try:
+        return zenoh.open(conf)
+    except zenoh.ZError as exc:
+        raise ProtocolError(
+            "session",
+            f"cannot open Zenoh session (mode={cfg.mode}, listen={list(cfg.listen)}, "
+            f"connect={list(cfg.connect)}): {exc}",
+        ) from None
+
+
+def add_session_arguments(parser: argparse.ArgumentParser, *, default_mode: Mode = "peer") -> None:
+    """Add ``--mode --connect --listen --config --session --lease --scouting`` to ``parser``."""
+    g = parser.add_argument_group("Zenoh session")
+    g.add_argument(
+        "--mode",
+        choices=MODES,
+        default=default_mode,
+        help=f"Zenoh mode (default: {default_mode})",
+    )
+    g.add_argument(
+        "--connect",
+        "-e",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
+    )
+    g.add_argument(
+        "--listen",
+        "-l",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint to listen on, e.g. tcp/127.0.0.1:7448 (repeatable)",
+    )
+    g.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="Zenoh JSON5 config file (TLS, auth, ...); the options above override it",
+    )
+    g.add_argument(
+        "--session",
+        default=DEFAULT_SESSION_NAME,
+        metavar="NAME",
+        help=f"namespace of the key expressions telemap/NAME/... (default: {DEFAULT_SESSION_NAME})",
+    )
+    g.add_argument(
+        "--lease",
+        default="1s",
+        metavar="DURATION",
+        help="Zenoh session lease: a silent peer is dropped after this long (default: 1s)",
+    )
+    g.add_argument(
+        "--scouting",
+        action="store_true",
+        help="enable UDP multicast scouting (off by default: use explicit endpoints)",
+    )
+
+
+def session_config_from_args(args: argparse.Namespace) -> SessionConfig:
+    """Build a validated :class:`SessionConfig` from :func:`add_session_arguments` options.
+
+    Raises:
+        ProtocolError: A value is invalid; the message names it.
+    """
+    from telemap.errors import ConfigError
+    from telemap.units import parse_duration_s
+
+    try:
+        lease_s = parse_duration_s(args.lease, name="--lease")
+    except ConfigError as exc:
+        raise ProtocolError("value", str(exc)) from None
+    return SessionConfig(
+        mode=args.mode,
+        connect=tuple(args.connect),
+        listen=tuple(args.listen),
+        multicast_scouting=bool(args.scouting),
+        lease_s=lease_s,
+        config_file=args.config,
+        session_name=args.session,
+    )

@@ -1,0 +1,184 @@
+"""Link statistics: counts, drops by reason, message age, round trip, rate, per direction.
+
+Recording is O(1) and allocation-free (fixed-resolution histograms allocated at
+construction), because it runs in Zenoh callbacks next to a 1 kHz loop; percentiles are
+computed only by :meth:`LinkStats.snapshot`. Percentiles cover the whole run (for the
+summary); ``last_*`` fields give the newest values (for live plots).
+
+Definitions (receiver side of a direction):
+    - age = receive time − sender ``stamp_ns``, both ``time.monotonic_ns()`` [ns]. Valid
+      only when both processes share CLOCK_MONOTONIC (one host); across hosts use RTT.
+    - RTT = now − echo_stamp_ns − echo_age_ns [ns], all on the receiver's clock.
+    - rate = 1 / (exponentially averaged inter-arrival time) [Hz].
+
+Thread safety: each recorder method is called from one Zenoh callback thread at a time
+for a given direction; :meth:`LinkStats.snapshot` may run on any thread and takes the
+same lock, so it sees consistent counters.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import Counter
+from typing import Any
+
+
+class Histogram:
+    """Fixed-resolution histogram of non-negative durations [ns], for exact-enough percentiles.
+
+    Args:
+        resolution_ns: Bin width [ns] (default 10 µs).
+        max_ns: Values at or above this go to the overflow bin (default 2 s).
+    """
+
+    def __init__(self, resolution_ns: int = 10_000, max_ns: int = 2_000_000_000) -> None:
+        self.resolution_ns = resolution_ns
+        self._n_bins = max_ns // resolution_ns + 1
+        self._bins = [0] * self._n_bins
+        self.count = 0
+        self.total_ns = 0
+        self.min_ns: int | None = None
+        self.max_ns: int | None = None
+        self.last_ns: int | None = None
+
+    def add(self, value_ns: int) -> None:
+        """Record one duration [ns]; negative values (clock disagreement) count as 0."""
+        v = value_ns if value_ns > 0 else 0
+        i = v // self.resolution_ns
+        self._bins[i if i < self._n_bins else self._n_bins - 1] += 1
+        self.count += 1
+        self.total_ns += v
+        self.last_ns = value_ns
+        if self.min_ns is None or v < self.min_ns:
+            self.min_ns = v
+        if self.max_ns is None or v > self.max_ns:
+            self.max_ns = v
+
+    def percentile_ns(self, q: float) -> float | None:
+        """The ``q``-quantile (q in [0, 1]) as the centre of its bin [ns], None when empty."""
+        if self.count == 0:
+            return None
+        rank = max(1, int(q * self.count + 0.999999))
+        acc = 0
+        for i, c in enumerate(self._bins):
+            acc += c
+            if acc >= rank:
+                centre = (i + 0.5) * self.resolution_ns
+                return float(min(max(centre, self.min_ns or 0), self.max_ns or 0))
+        return float(self.max_ns or 0)
+
+    def summary_ms(self) -> dict[str, float | int | None]:
+        """``{"count", "p50", "p90", "p99", "mean", "min", "max", "last"}``, times in [ms]."""
+
+        def ms(v: float | int | None) -> float | None:
+            return None if v is None else round(v * 1e-6, 4)
+
+        return {
+            "count": self.count,
+            "p50": ms(self.percentile_ns(0.5)),
+            "p90": ms(self.percentile_ns(0.9)),
+            "p99": ms(self.percentile_ns(0.99)),
+            "mean": ms(self.total_ns / self.count) if self.count else None,
+            "min": ms(self.min_ns),
+            "max": ms(self.max_ns),
+            "last": ms(self.last_ns),
+        }
+
+
+class DirectionStats:
+    """Statistics of one direction of a link (e.g. ``remote → local`` seen at local).
+
+    Attributes:
+        received: Valid messages accepted, by stream (``"state"``, ``"objects"``, ``"cmd"``).
+        dropped: Messages refused, by reason (decode reasons, ``"duplicate"``,
+            ``"out_of_order"``, ``"wrong_site"``, ``"wrong_type"``; on the sending side
+            ``"loss"``, ``"outage"``, ``"shutdown"``).
+        sent: Messages handed to Zenoh, by stream (sending side).
+        age: Histogram of state message age [ns] (receiving side).
+        rtt: Histogram of measured round trip [ns] (receiving side).
+        lateness: Histogram of injected-delivery lateness vs schedule [ns] (sending side).
+    """
+
+    def __init__(self) -> None:
+        self.received: Counter[str] = Counter()
+        self.dropped: Counter[str] = Counter()
+        self.sent: Counter[str] = Counter()
+        self.age = Histogram()
+        self.rtt = Histogram()
+        self.lateness = Histogram(resolution_ns=1_000, max_ns=1_000_000_000)
+        self._last_arrival_ns: int | None = None
+        self._mean_dt_ns: float | None = None
+        self.first_arrival_ns: int | None = None
+        self.last_arrival_ns: int | None = None
+
+    def arrival(self, now_ns: int) -> None:
+        """Record the arrival time of a valid state message, for the rate."""
+        if self._last_arrival_ns is not None:
+            dt = now_ns - self._last_arrival_ns
+            m = self._mean_dt_ns
+            self._mean_dt_ns = float(dt) if m is None else m + 0.02 * (dt - m)
+        else:
+            self.first_arrival_ns = now_ns
+        self._last_arrival_ns = now_ns
+        self.last_arrival_ns = now_ns
+
+    @property
+    def rate_hz(self) -> float:
+        """Recent state message rate [Hz] (EWMA over ~50 messages), 0 before two arrivals."""
+        m = self._mean_dt_ns
+        return 1e9 / m if m else 0.0
+
+    def snapshot(self) -> dict[str, Any]:
+        """Plain-data view (JSON-ready)."""
+        n = self.received.get("state", 0)
+        span = (
+            (self.last_arrival_ns - self.first_arrival_ns) * 1e-9
+            if self.first_arrival_ns is not None and self.last_arrival_ns is not None
+            else 0.0
+        )
+        return {
+            "received": dict(self.received),
+            "dropped": dict(self.dropped),
+            "dropped_total": sum(self.dropped.values()),
+            "sent": dict(self.sent),
+            "age_ms": self.age.summary_ms(),
+            "rtt_ms": self.rtt.summary_ms(),
+            "injection_lateness_ms": self.lateness.summary_ms(),
+            "rate_hz": round(self.rate_hz, 3),
+            "mean_rate_hz": round((n - 1) / span, 3) if n > 1 and span > 0 else 0.0,
+        }
+
+
+class LinkStats:
+    """Statistics of both directions of a site's link.
+
+    Attributes:
+        incoming: Peer → own site, measured here (age, RTT, drops of bad input).
+        outgoing: Own site → peer, measured here (sent, injected drops, lateness).
+        lock: Taken by the recorders and by :meth:`snapshot`.
+        peer_appeared: Times the peer's liveliness token appeared.
+        peer_disappeared: Times it disappeared.
+    """
+
+    def __init__(self, own_site: str, peer_site: str) -> None:
+        self.own_site = own_site
+        self.peer_site = peer_site
+        self.incoming = DirectionStats()
+        self.outgoing = DirectionStats()
+        self.lock = threading.Lock()
+        self.peer_appeared = 0
+        self.peer_disappeared = 0
+
+    def snapshot(self) -> dict[str, Any]:
+        """Both directions as plain data, keyed ``"<from>_to_<to>"``, plus peer events.
+
+        Example: at the local site, ``snapshot()["remote_to_local"]["age_ms"]["p50"]`` is
+        the measured one-way latency remote → local.
+        """
+        with self.lock:
+            return {
+                f"{self.peer_site}_to_{self.own_site}": self.incoming.snapshot(),
+                f"{self.own_site}_to_{self.peer_site}": self.outgoing.snapshot(),
+                "peer_appeared": self.peer_appeared,
+                "peer_disappeared": self.peer_disappeared,
+            }
