@@ -1,0 +1,375 @@
+"""Chart construction of the locally linear mapping (conventions 2, 4, 6, 7).
+
+Pure Python floats on purpose: with N = 5 a chart has 3 sectors, and numpy's per-call
+overhead would cost more than the arithmetic. Charts are built lazily per centre: the
+constructor and ``update`` check that *every* centre has a valid chart (stopping at the
+first valid axis), build the best chart of the centre in use, and build the others the
+first time they are needed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from mapping.base import FloatArray
+from mapping.errors import MappingError
+
+AXIS_TOL = 1e-3
+"""A projected object closer to the axis than this fraction of its distance to x_n1 is on it."""
+ANGLE_TOL_RAD = 1e-3
+"""A sector whose width is within this [rad] of 0, π or 2π is degenerate."""
+_TWO_PI = 2.0 * math.pi
+_PI = math.pi
+_MAX_REASONS = 6
+
+P3 = tuple[float, float, float]
+
+
+class CentreChart:
+    """The chart of one centre, as plain Python floats and lists for the per-call path."""
+
+    __slots__ = (
+        "A",
+        "Ainv",
+        "_np",
+        "c",
+        "d",
+        "frame_x",
+        "frame_y",
+        "n1",
+        "n2",
+        "origin_x",
+        "origin_y",
+        "remote_sector",
+        "rho",
+        "theta",
+        "vartheta",
+    )
+
+    def __init__(
+        self,
+        n1: int,
+        n2: int,
+        rho: float,
+        origin_x: P3,
+        origin_y: P3,
+        frame_x: tuple[float, ...],
+        frame_y: tuple[float, ...],
+        theta: list[float],
+        vartheta: list[float],
+        remote_sector: list[int],
+        c: list[int],
+        d: list[int],
+        A: list[tuple[float, ...]],
+        Ainv: list[tuple[float, ...]],
+    ) -> None:
+        self.n1 = n1
+        self.n2 = n2
+        self.rho = rho
+        self.origin_x = origin_x
+        self.origin_y = origin_y
+        self.frame_x = frame_x  # rows n_x, n_y of the local chart frame, 6 floats
+        self.frame_y = frame_y  # rows n_x, n_y of the remote chart frame
+        self.theta = theta  # sorted local sector start angles [rad]; sector k = [θ_k, θ_k+1)
+        self.vartheta = vartheta  # sorted remote sector start angles [rad]
+        self.remote_sector = remote_sector  # position in ``vartheta`` -> sector index
+        self.c = c  # per sector: start object
+        self.d = d  # per sector: end object
+        self.A = A  # per sector β α⁻¹, row-major 9 floats
+        self.Ainv = Ainv  # per sector α β⁻¹
+        self._np: tuple[FloatArray, ...] | None = None
+
+    def arrays(self) -> tuple[FloatArray, ...]:
+        """numpy tables for the batch path: θ, ϑ, remote sector, frames (2,3), A, A⁻¹ (S,3,3)."""
+        if self._np is None:
+            self._np = (
+                np.array(self.theta),
+                np.array(self.vartheta),
+                np.array(self.remote_sector, dtype=np.intp),
+                np.array(self.frame_x).reshape(2, 3),
+                np.array(self.frame_y).reshape(2, 3),
+                np.array(self.A).reshape(-1, 3, 3),
+                np.array(self.Ainv).reshape(-1, 3, 3),
+                np.array(self.origin_x),
+                np.array(self.origin_y),
+            )
+        return self._np
+
+
+class ChartSet:
+    """Objects of both sides and the lazily built chart of every centre (one snapshot)."""
+
+    __slots__ = ("X", "Y", "charts", "members", "n", "objects_x", "objects_y")
+
+    def __init__(
+        self, X: FloatArray, Y: FloatArray, neighbors: int | None, eager: int | None
+    ) -> None:
+        """Validate that every centre has a valid chart; build the chart of ``eager``.
+
+        Raises:
+            MappingError: Some centre has no valid chart (message names objects, reason).
+        """
+        self.X = X
+        self.Y = Y
+        n = X.shape[0]
+        self.n = n
+        self.objects_x: list[P3] = [(a, b, c) for a, b, c in X.tolist()]
+        self.objects_y: list[P3] = [(a, b, c) for a, b, c in Y.tolist()]
+        self.members = _members(self.objects_x, neighbors)
+        self.charts: list[CentreChart | None] = [None] * n
+        for n1 in range(n):
+            if n1 == eager:
+                self.charts[n1] = self.build(n1)
+            else:
+                _best_axis(self.objects_x, self.objects_y, n1, self.members[n1], first=True)
+
+    def get(self, n1: int) -> CentreChart:
+        """The chart of centre ``n1`` (built on first use)."""
+        ch = self.charts[n1]
+        if ch is None:
+            ch = self.build(n1)
+            self.charts[n1] = ch
+        return ch
+
+    def build(self, n1: int) -> CentreChart:
+        """Build the best chart (smallest ρ) of centre ``n1``."""
+        X, Y = self.objects_x, self.objects_y
+        rho, n2, fx, fy, srt, th, vth = _best_axis(X, Y, n1, self.members[n1], first=False)
+        m2 = len(srt)
+        c = srt
+        d = srt[1:] + srt[:1]
+        ox, oy = X[n1], Y[n1]
+        a2 = _sub(X[n2], ox)
+        b2 = _sub(Y[n2], oy)
+        A: list[tuple[float, ...]] = []
+        Ainv: list[tuple[float, ...]] = []
+        for k in range(m2):
+            alpha = _columns(a2, _sub(X[c[k]], ox), _sub(X[d[k]], ox))
+            beta = _columns(b2, _sub(Y[c[k]], oy), _sub(Y[d[k]], oy))
+            ia, det_a = _inv3(alpha)
+            ib, det_b = _inv3(beta)
+            if not det_a * det_b > 0.0:
+                raise MappingError(
+                    f"the sector between objects {c[k]} and {d[k]} around axis {n1}→{n2} has "
+                    f"a singular or orientation-reversing map (det α = {det_a:.3g}, det β = "
+                    f"{det_b:.3g}); the objects are nearly degenerate"
+                )
+            A.append(_mul3(beta, ia))
+            Ainv.append(_mul3(alpha, ib))
+        rsec = sorted(range(m2), key=vth.__getitem__)
+        return CentreChart(
+            n1,
+            n2,
+            rho,
+            ox,
+            oy,
+            fx,
+            fy,
+            th,
+            [vth[k] for k in rsec],
+            rsec,
+            c,
+            d,
+            A,
+            Ainv,
+        )
+
+
+def _members(objects: list[P3], neighbors: int | None) -> list[list[int]]:
+    """For each centre, the other objects its charts use (all, or its K nearest locally)."""
+    n = len(objects)
+    if neighbors is None or neighbors >= n - 1:
+        return [[j for j in range(n) if j != i] for i in range(n)]
+    out = []
+    for a, b, c in objects:
+        d2 = [
+            ((p[0] - a) ** 2 + (p[1] - b) ** 2 + (p[2] - c) ** 2, j) for j, p in enumerate(objects)
+        ]
+        d2.sort()
+        out.append(sorted(j for _, j in d2[1 : neighbors + 1]))
+    return out
+
+
+def _sub(p: P3, o: P3) -> P3:
+    return (p[0] - o[0], p[1] - o[1], p[2] - o[2])
+
+
+def _columns(a: P3, b: P3, c: P3) -> tuple[float, ...]:
+    """Row-major 3×3 matrix with columns a, b, c."""
+    return (a[0], b[0], c[0], a[1], b[1], c[1], a[2], b[2], c[2])
+
+
+def _inv3(m: tuple[float, ...]) -> tuple[tuple[float, ...], float]:
+    """Inverse (row-major 9 floats) and determinant of a 3×3 matrix, by cofactors."""
+    a, b, c, d, e, f, g, h, i = m
+    c00 = e * i - f * h
+    c01 = f * g - d * i
+    c02 = d * h - e * g
+    det = a * c00 + b * c01 + c * c02
+    if det == 0.0:
+        return (math.nan,) * 9, 0.0
+    r = 1.0 / det
+    return (
+        c00 * r,
+        (c * h - b * i) * r,
+        (b * f - c * e) * r,
+        c01 * r,
+        (a * i - c * g) * r,
+        (c * d - a * f) * r,
+        c02 * r,
+        (b * g - a * h) * r,
+        (a * e - b * d) * r,
+    ), det
+
+
+def _mul3(p: tuple[float, ...], q: tuple[float, ...]) -> tuple[float, ...]:
+    """Product of two row-major 3×3 matrices."""
+    a, b, c, d, e, f, g, h, i = p
+    j, k, l, m, n, o, r, s, t = q  # noqa: E741
+    return (
+        a * j + b * m + c * r,
+        a * k + b * n + c * s,
+        a * l + b * o + c * t,
+        d * j + e * m + f * r,
+        d * k + e * n + f * s,
+        d * l + e * o + f * t,
+        g * j + h * m + i * r,
+        g * k + h * n + i * s,
+        g * l + h * o + i * t,
+    )
+
+
+def _project(
+    P: list[P3], n1: int, n2: int, rest: Sequence[int]
+) -> tuple[tuple[float, ...], list[float]] | int:
+    """Chart frame (rows n_x, n_y) and angles [rad] of ``rest`` around axis n1→n2.
+
+    The frame is right-handed with z along x_n2 − x_n1 and x from the coordinate axis least
+    aligned with z (the choice only rotates every angle). Returns the index of an object
+    lying on the axis instead, if there is one.
+    """
+    ox, oy, oz = P[n1]
+    q = P[n2]
+    zx, zy, zz = q[0] - ox, q[1] - oy, q[2] - oz
+    r = 1.0 / math.sqrt(zx * zx + zy * zy + zz * zz)
+    zx, zy, zz = zx * r, zy * r, zz * r
+    ax, ay, az = abs(zx), abs(zy), abs(zz)
+    if ax <= ay and ax <= az:
+        ux, uy, uz = 1.0 - zx * zx, -zx * zy, -zx * zz
+    elif ay <= az:
+        ux, uy, uz = -zy * zx, 1.0 - zy * zy, -zy * zz
+    else:
+        ux, uy, uz = -zz * zx, -zz * zy, 1.0 - zz * zz
+    r = 1.0 / math.sqrt(ux * ux + uy * uy + uz * uz)
+    ux, uy, uz = ux * r, uy * r, uz * r
+    vx, vy, vz = zy * uz - zz * uy, zz * ux - zx * uz, zx * uy - zy * ux
+    tol2 = AXIS_TOL * AXIS_TOL
+    angles = []
+    atan2 = math.atan2
+    for k in rest:
+        p = P[k]
+        px, py, pz = p[0] - ox, p[1] - oy, p[2] - oz
+        u = ux * px + uy * py + uz * pz
+        v = vx * px + vy * py + vz * pz
+        if u * u + v * v < tol2 * (px * px + py * py + pz * pz):
+            return k
+        angles.append(atan2(v, u))
+    return (ux, uy, uz, vx, vy, vz), angles
+
+
+_Best = tuple[float, int, tuple[float, ...], tuple[float, ...], list[int], list[float], list[float]]
+
+_LO = ANGLE_TOL_RAD
+_MID_LO = _PI - ANGLE_TOL_RAD
+_MID_HI = _PI + ANGLE_TOL_RAD
+_HI = _TWO_PI - ANGLE_TOL_RAD
+
+
+def _evaluate(X: list[P3], Y: list[P3], n1: int, n2: int, rest: list[int]) -> _Best | str:
+    """Check the chart (n1, n2): the chart data if valid, else the reason (convention 2)."""
+    loc = _project(X, n1, n2, rest)
+    if isinstance(loc, int):
+        return f"object {loc} lies on the axis {n1}→{n2} in the local workspace"
+    rem = _project(Y, n1, n2, rest)
+    if isinstance(rem, int):
+        return f"object {rem} lies on the axis {n1}→{n2} in the remote workspace"
+    fx, thL = loc
+    fy, thR = rem
+    m2 = len(rest)
+    order = sorted(range(m2), key=thL.__getitem__)
+    order_r = sorted(range(m2), key=thR.__getitem__)
+    # same cyclic order: the remote order is a rotation of the local one
+    s = order_r.index(order[0])
+    if order_r[s:] + order_r[:s] != order:
+        rank_r = [0] * m2
+        for i, k in enumerate(order_r):
+            rank_r[k] = i
+        i = next(i for i in range(m2) if (rank_r[order[i - m2 + 1]] - rank_r[order[i]]) % m2 != 1)
+        j = (i + 1) % m2
+        return (
+            f"objects {rest[order[i]]} and {rest[order[j]]} are in a different angular order "
+            f"around axis {n1}→{n2} in the remote workspace"
+        )
+    th = [thL[k] for k in order]
+    vth = [thR[k] for k in order]  # remote angles in local sector order
+    rho = 0.0
+    prev_l = th[-1] - _TWO_PI
+    prev_r = vth[-1]
+    for i in range(m2):
+        tl = th[i]
+        tr = vth[i]
+        wl = tl - prev_l
+        wr = (tr - prev_r) % _TWO_PI
+        prev_l = tl
+        prev_r = tr
+        if not (
+            (_LO < wl < _MID_LO or _MID_HI < wl < _HI)
+            and (_LO < wr < _MID_LO or _MID_HI < wr < _HI)
+            and (wl > _PI) == (wr > _PI)
+        ):
+            return _sector_reason(n1, n2, rest[order[i - 1]], rest[order[i]], wl, wr)
+        rho += wl / wr if wl > wr else wr / wl  # exp(|ln(Δθ/Δϑ)|)
+    return rho, n2, fx, fy, [rest[k] for k in order], th, vth
+
+
+def _sector_reason(n1: int, n2: int, c: int, d: int, wl: float, wr: float) -> str:
+    """Why the sector [θ_c, θ_d) of chart (n1, n2) is refused."""
+    between = f"the sector between objects {c} and {d} around axis {n1}→{n2}"
+    for w, side in ((wl, "local"), (wr, "remote")):
+        if not (_LO < w < _MID_LO or _MID_HI < w < _HI):
+            return (
+                f"{between} is degenerate in the {side} workspace (width {w:.4g} rad; "
+                f"objects coplanar with the axis or aligned)"
+            )
+    return (
+        f"{between} is {wl:.4g} rad wide locally but {wr:.4g} rad remotely (one wider "
+        f"than π, the other not: its map would fold space)"
+    )
+
+
+def _best_axis(X: list[P3], Y: list[P3], n1: int, members: list[int], *, first: bool) -> _Best:
+    """The valid axis of centre n1 with the smallest ρ (or the first valid one).
+
+    Raises:
+        MappingError: No axis of n1 gives a valid chart; every axis's reason is listed.
+    """
+    best: _Best | None = None
+    reasons = []
+    for n2 in members:
+        rest = [k for k in members if k != n2]
+        res = _evaluate(X, Y, n1, n2, rest)
+        if isinstance(res, str):
+            reasons.append(res)
+            continue
+        if first:
+            return res
+        if best is None or res[0] < best[0]:
+            best = res
+    if best is None:
+        more = len(reasons) - _MAX_REASONS
+        text = "; ".join(reasons[:_MAX_REASONS]) + (f"; and {more} more axes" if more > 0 else "")
+        raise MappingError(f"no valid chart around object {n1}: {text}")
+    return best
