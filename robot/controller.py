@@ -1,0 +1,245 @@
+"""The stateful impedance controller one site runs at 1 kHz around :func:`impedance_law`.
+
+It owns the buffers, the torque-rate limiter's memory, the pose captured for HOLD and the
+optional target slew limiter, and it records what the sites log (coupling wrench, largest
+torque, torque rate, TCP speed).
+
+Usage, every tick::
+
+    ee = ctl.observe(backend.read())          # Cartesian state of the TCP
+    tau = ctl.compute(target, ControlMode.TRACK)
+    backend.write(tau)
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from robot.errors import RobotError
+from robot.law import ImpedanceGains, SafetyLimits, impedance_law, limit_torque
+from robot.model import PandaModel
+from robot.types import N_JOINTS, CartesianState, CartesianTarget, ControlMode, JointState
+
+__all__ = ["ImpedanceController"]
+
+FloatArray = NDArray[np.float64]
+
+
+class ImpedanceController:
+    """Cartesian impedance controller (paper eq. 1-2) with modes and safety limits.
+
+    Args:
+        model: The arm model (its base pose defines the workspace frame).
+        gains: Impedance gains (paper defaults).
+        limits: Safety limits; the torque-rate limit uses ``dt_s``.
+        dt_s: Control period [s].
+        q_null: Posture for the null-space task [rad]; default: the first observed q.
+
+    Attributes:
+        last_tau: Torque commanded by the last :meth:`compute` [N m] (7,).
+        last_wrench: Wrench f of eq. 2 used by the last compute [N, N m] (6,); f[:3] is the
+            coupling force the operator feels on the local side.
+        last_tau_rate_nm_per_s: max_i |τ_i - τ_prev,i| / dt of the last tick [N m/s].
+        last_ee_speed_mps: TCP speed at the last observe [m/s].
+        last_target_position_m: Target position actually used (clamped, slewed) [m] (3,).
+        max_abs_tau_nm, max_tau_rate_nm_per_s, max_ee_speed_mps: Running maxima since
+            construction or :meth:`reset_statistics`.
+    """
+
+    def __init__(
+        self,
+        model: PandaModel,
+        gains: ImpedanceGains | None = None,
+        limits: SafetyLimits | None = None,
+        *,
+        dt_s: float = 0.001,
+        q_null: FloatArray | None = None,
+    ) -> None:
+        if not (math.isfinite(dt_s) and 0.0 < dt_s <= 0.1):
+            raise RobotError(f"ImpedanceController: dt_s must be in (0, 0.1] s, got {dt_s!r}")
+        self.model = model
+        self.gains = gains if gains is not None else ImpedanceGains()
+        self.limits = limits if limits is not None else SafetyLimits()
+        self.dt_s = float(dt_s)
+        self._q = np.zeros(N_JOINTS)
+        self._dq = np.zeros(N_JOINTS)
+        self._q_null = np.zeros(N_JOINTS)
+        self._q_null_set = False
+        if q_null is not None:
+            qn = np.array(q_null, dtype=float)
+            if qn.shape != (N_JOINTS,) or not np.isfinite(qn).all():
+                raise RobotError(f"ImpedanceController: q_null must be 7 finite numbers: {qn}")
+            self._q_null[:] = qn
+            self._q_null_set = True
+        self._observed = False
+        self._tau_prev = np.zeros(N_JOINTS)
+        self._have_prev = False
+        self._mode: ControlMode | None = None
+        self._hold_position = np.zeros(3)
+        self._hold_rotation = np.eye(3)
+        self._slew_position = np.zeros(3)
+        self._slew_valid = False
+        self._zero3 = np.zeros(3)
+        self.last_tau = np.zeros(N_JOINTS)
+        self.last_wrench = np.zeros(6)
+        self.last_tau_rate_nm_per_s = 0.0
+        self.last_ee_speed_mps = 0.0
+        self.last_target_position_m = np.zeros(3)
+        self.max_abs_tau_nm = 0.0
+        self.max_tau_rate_nm_per_s = 0.0
+        self.max_ee_speed_mps = 0.0
+
+    # -- state ---------------------------------------------------------------------------
+    def observe(self, state: JointState) -> CartesianState:
+        """Run the model at the measured state; return the TCP state (workspace frame)."""
+        self._q = state.q
+        self._dq = state.dq
+        t = self.model.compute(self._q, self._dq)
+        if not self._q_null_set:
+            self._q_null[:] = self._q
+            self._q_null_set = True
+        self._observed = True
+        v = t.twist
+        vx, vy, vz = v[0], v[1], v[2]
+        self.last_ee_speed_mps = math.sqrt(float(vx * vx + vy * vy + vz * vz))
+        self.max_ee_speed_mps = max(self.max_ee_speed_mps, self.last_ee_speed_mps)
+        return CartesianState.from_model(t.position_m, t.rotation, v, state.time_s)
+
+    @property
+    def mode(self) -> ControlMode | None:
+        """Mode of the last :meth:`compute` (None before the first)."""
+        return self._mode
+
+    @property
+    def hold_position_m(self) -> FloatArray:
+        """TCP position HOLD keeps [m] (copy)."""
+        return self._hold_position.copy()
+
+    def hold_here(self) -> None:
+        """Capture the current TCP pose as the HOLD pose (done on every entry into HOLD)."""
+        self._require_observed()
+        self._hold_position[:] = self.model.terms.position_m
+        self._hold_rotation[:, :] = self.model.terms.rotation
+
+    def set_posture(self, q_null: FloatArray) -> None:
+        """Change the null-space posture [rad] (7,)."""
+        qn = np.asarray(q_null, dtype=float)
+        if qn.shape != (N_JOINTS,) or not np.isfinite(qn).all():
+            raise RobotError(f"set_posture: q_null must be 7 finite numbers, got {qn.tolist()}")
+        self._q_null[:] = qn
+        self._q_null_set = True
+
+    def reset(self) -> None:
+        """Forget the torque history: the next command starts from g(q) + c (no jump)."""
+        self._have_prev = False
+        self._slew_valid = False
+        self._mode = None
+
+    def reset_statistics(self) -> None:
+        """Zero the running maxima."""
+        self.max_abs_tau_nm = 0.0
+        self.max_tau_rate_nm_per_s = 0.0
+        self.max_ee_speed_mps = 0.0
+
+    # -- control -------------------------------------------------------------------------
+    def compute(self, target: CartesianTarget | None, mode: ControlMode) -> FloatArray:
+        """Torques for this tick [N m] (7,), all safety limits applied.
+
+        Args:
+            target: The desired motion (needed in TRACK; ignored in HOLD and FREE).
+            mode: TRACK, HOLD (pose captured on entering HOLD) or FREE (g + c only).
+
+        Raises:
+            RobotError: :meth:`observe` was not called, or TRACK without a target.
+        """
+        self._require_observed()
+        t = self.model.terms
+        if not self._have_prev:
+            # Start from the model's gravity/Coriolis torque so the arm does not drop.
+            self._tau_prev[:] = np.clip(
+                t.g + t.c, -self.limits.torque_max_nm, self.limits.torque_max_nm
+            )
+            self._have_prev = True
+        if mode is ControlMode.HOLD and self._mode is not ControlMode.HOLD:
+            self.hold_here()
+        if mode is not ControlMode.TRACK:
+            self._slew_valid = False
+        self._mode = mode
+
+        if mode is ControlMode.FREE:
+            limit_torque(t.g + t.c, self._tau_prev, self.limits, self.dt_s, out=self.last_tau)
+            self.last_wrench[:] = 0.0
+            self.last_target_position_m[:] = t.position_m
+        else:
+            xd: FloatArray = self._hold_position
+            vd: FloatArray = self._zero3
+            Rd: FloatArray | None = self._hold_rotation
+            wd: FloatArray = self._zero3
+            if mode is ControlMode.TRACK:
+                if target is None:
+                    raise RobotError("ImpedanceController.compute: TRACK needs a CartesianTarget")
+                xd = self._slewed(target.position_m)
+                Rd = target.rotation
+                if target.linear_velocity is not None:
+                    vd = target.linear_velocity
+                if target.angular_velocity is not None:
+                    wd = target.angular_velocity
+            impedance_law(
+                self._q,
+                self._dq,
+                t.position_m,
+                t.rotation,
+                t.J,
+                t.g,
+                t.c,
+                xd,
+                vd,
+                Rd,
+                wd,
+                self.gains,
+                self.limits,
+                q_null=self._q_null,
+                tau_prev=self._tau_prev,
+                dt_s=self.dt_s,
+                twist=t.twist,
+                out_tau=self.last_tau,
+                out_wrench=self.last_wrench,
+            )
+            lo, hi = self.limits.workspace_min_m, self.limits.workspace_max_m
+            if lo is not None and hi is not None:
+                np.clip(xd, lo, hi, out=self.last_target_position_m)
+            else:
+                self.last_target_position_m[:] = xd
+        tau = self.last_tau
+        delta = tau - self._tau_prev
+        rate = max(float(delta.max()), -float(delta.min())) / self.dt_s
+        self.last_tau_rate_nm_per_s = rate
+        if rate > self.max_tau_rate_nm_per_s:
+            self.max_tau_rate_nm_per_s = rate
+        peak = max(float(tau.max()), -float(tau.min()))
+        if peak > self.max_abs_tau_nm:
+            self.max_abs_tau_nm = peak
+        self._tau_prev[:] = tau
+        return tau.copy()
+
+    def _slewed(self, requested_m: FloatArray) -> FloatArray:
+        vmax = self.limits.target_speed_max_mps
+        if vmax is None:
+            return requested_m
+        if not self._slew_valid:
+            self._slew_position[:] = self.model.terms.position_m
+            self._slew_valid = True
+        step = requested_m - self._slew_position
+        n = math.sqrt(float(step @ step))
+        max_step = vmax * self.dt_s
+        if n > max_step:
+            step *= max_step / n
+        self._slew_position += step
+        return self._slew_position
+
+    def _require_observed(self) -> None:
+        if not self._observed:
+            raise RobotError("ImpedanceController: call observe(state) before compute()")

@@ -1,0 +1,65 @@
+"""Value types validate themselves and are immutable."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from robot.errors import RobotError
+from robot.rotations import rotation_about_z
+from robot.types import CartesianState, CartesianTarget, JointState, Pose
+
+
+def test_joint_state_copies_and_freezes() -> None:
+    q = np.zeros(7)
+    s = JointState(q, np.zeros(7), 1.0)
+    q[0] = 5.0
+    assert s.q[0] == 0.0
+    with pytest.raises(ValueError, match="read-only"):
+        s.q[0] = 1.0
+
+
+@pytest.mark.parametrize(
+    ("q", "match"),
+    [(np.zeros(6), "shape"), (np.full(7, np.nan), "finite"), ("abc", "cannot read")],
+)
+def test_joint_state_rejects_bad_input(q: object, match: str) -> None:
+    with pytest.raises(RobotError, match=match):
+        JointState(q, np.zeros(7))  # type: ignore[arg-type]
+
+
+def test_target_derives_quaternion_and_rotation() -> None:
+    R = rotation_about_z(0.4)
+    t = CartesianTarget([0.1, 0.2, 0.3], rotation=R)
+    assert t.quat_wxyz is not None
+    np.testing.assert_allclose(t.quat_wxyz, [math.cos(0.2), 0, 0, math.sin(0.2)], atol=1e-12)
+    t2 = CartesianTarget([0.1, 0.2, 0.3], quat_wxyz=t.quat_wxyz)
+    assert t2.rotation is not None
+    np.testing.assert_allclose(t2.rotation, R, atol=1e-12)
+    np.testing.assert_array_equal(t2.linear_velocity, np.zeros(3))
+
+
+def test_target_rejects_non_rotation_and_both_orientations() -> None:
+    with pytest.raises(RobotError, match="not a rotation"):
+        CartesianTarget(np.zeros(3), rotation=np.diag([1.0, 1.0, -1.0]))
+    with pytest.raises(RobotError, match="not both"):
+        CartesianTarget(np.zeros(3), rotation=np.eye(3), quat_wxyz=[1, 0, 0, 0])
+    with pytest.raises(RobotError, match="norm"):
+        CartesianTarget(np.zeros(3), quat_wxyz=[0, 0, 0, 0.1])
+
+
+def test_cartesian_state_from_model_matches_validated_constructor() -> None:
+    R = rotation_about_z(-1.0)
+    twist = np.arange(6.0)
+    a = CartesianState.from_model(np.ones(3), R, twist, 2.0)
+    b = CartesianState(np.ones(3), R, a.quat_wxyz, twist[:3], twist[3:], 2.0)
+    for name in ("position_m", "rotation", "quat_wxyz", "linear_velocity", "angular_velocity"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        assert not getattr(a, name).flags.writeable
+
+
+def test_pose_transform() -> None:
+    p = Pose.from_xyz_yaw([1.0, 0.0, 0.0], math.pi / 2)
+    np.testing.assert_allclose(p.transform_point([1.0, 0.0, 0.0]), [1.0, 1.0, 0.0], atol=1e-12)
