@@ -9,11 +9,15 @@ All implement :class:`Mapping`; every error is a :class:`MappingError`.
 """
 
 from mapping.base import Chart, Mapping
+from mapping.diffeomorphic import DiffeomorphicMapping
+from mapping.direct import DirectMapping
 from mapping.errors import MappingError
 from mapping.locally_linear import LocallyLinearMapping
 
 __all__ = [
     "Chart",
+    "DiffeomorphicMapping",
+    "DirectMapping",
     "LocallyLinearMapping",
     "Mapping",
     "MappingError",
