@@ -73,16 +73,17 @@ class Chart(NamedTuple):
     """The mapping chart a sender used: centre ``n1``, axis ``n2``, sector ``c``..``d``.
 
     Indices are into the object set; ``-1`` when not applicable (e.g. a mapping without
-    charts, or not engaged). On the wire a chart is the array ``[n1, n2, c, d]``.
+    charts, or not engaged: :data:`NO_CHART`). On the wire a chart is the array
+    ``[n1, n2, c, d]`` (exactly four integers).
     """
 
-    n1: int = -1
-    n2: int = -1
-    c: int = -1
-    d: int = -1
+    n1: int
+    n2: int
+    c: int
+    d: int
 
 
-NO_CHART = Chart()
+NO_CHART = Chart(-1, -1, -1, -1)
 
 
 class CommandKind(str, enum.Enum):

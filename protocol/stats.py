@@ -18,9 +18,13 @@ same lock, so it sees consistent counters.
 
 from __future__ import annotations
 
+import array
+import math
 import threading
 from collections import Counter
 from typing import Any
+
+import numpy as np
 
 
 class Histogram:
@@ -34,11 +38,13 @@ class Histogram:
     def __init__(self, resolution_ns: int = 10_000, max_ns: int = 2_000_000_000) -> None:
         self.resolution_ns = resolution_ns
         self._n_bins = max_ns // resolution_ns + 1
-        self._bins = [0] * self._n_bins
+        # array.array: ~3x cheaper to increment than a numpy array, and numpy reads it
+        # without a copy (np.frombuffer) when percentiles are asked for.
+        self._bins = array.array("q", bytes(8 * self._n_bins))
         self.count = 0
         self.total_ns = 0
-        self.min_ns: int | None = None
-        self.max_ns: int | None = None
+        self._min = 2**63
+        self._max = -1
         self.last_ns: int | None = None
 
     def add(self, value_ns: int) -> None:
@@ -49,23 +55,51 @@ class Histogram:
         self.count += 1
         self.total_ns += v
         self.last_ns = value_ns
-        if self.min_ns is None or v < self.min_ns:
-            self.min_ns = v
-        if self.max_ns is None or v > self.max_ns:
-            self.max_ns = v
+        if v < self._min:
+            self._min = v
+        if v > self._max:
+            self._max = v
+
+    @property
+    def min_ns(self) -> int | None:
+        """Smallest recorded value [ns] (negatives as 0), None when empty."""
+        return self._min if self.count else None
+
+    @property
+    def max_ns(self) -> int | None:
+        """Largest recorded value [ns], None when empty."""
+        return self._max if self.count else None
 
     def percentile_ns(self, q: float) -> float | None:
-        """The ``q``-quantile (q in [0, 1]) as the centre of its bin [ns], None when empty."""
-        if self.count == 0:
-            return None
-        rank = max(1, int(q * self.count + 0.999999))
-        acc = 0
-        for i, c in enumerate(self._bins):
-            acc += c
-            if acc >= rank:
-                centre = (i + 0.5) * self.resolution_ns
-                return float(min(max(centre, self.min_ns or 0), self.max_ns or 0))
-        return float(self.max_ns or 0)
+        """The ``q``-quantile (q in [0, 1]) as the centre of its bin [ns], None when empty.
+
+        Exact for q = 0 (min) and q = 1 (max); otherwise within half a bin of the sample
+        quantile, clipped to [min, max].
+        """
+        return self.percentiles_ns((q,))[0]
+
+    def percentiles_ns(self, qs: tuple[float, ...]) -> list[float | None]:
+        """Several quantiles at once (one cumulative sum), see :meth:`percentile_ns`."""
+        if self.count == 0 or self.min_ns is None or self.max_ns is None:
+            return [None] * len(qs)
+        cum = np.cumsum(np.frombuffer(self._bins, dtype=np.int64))
+        last = self._n_bins - 1
+        out: list[float | None] = []
+        for q in qs:
+            if q <= 0.0:
+                out.append(float(self.min_ns))
+                continue
+            if q >= 1.0:
+                out.append(float(self.max_ns))
+                continue
+            rank = max(1, math.ceil(q * self.count))
+            i = int(np.searchsorted(cum, rank))
+            if i >= last:  # overflow bin: the largest value is the best estimate
+                out.append(float(self.max_ns))
+                continue
+            centre = (i + 0.5) * self.resolution_ns
+            out.append(float(min(max(centre, self.min_ns), self.max_ns)))
+        return out
 
     def summary_ms(self) -> dict[str, float | int | None]:
         """``{"count", "p50", "p90", "p99", "mean", "min", "max", "last"}``, times in [ms]."""
@@ -73,11 +107,12 @@ class Histogram:
         def ms(v: float | int | None) -> float | None:
             return None if v is None else round(v * 1e-6, 4)
 
+        p50, p90, p99 = self.percentiles_ns((0.5, 0.9, 0.99))
         return {
             "count": self.count,
-            "p50": ms(self.percentile_ns(0.5)),
-            "p90": ms(self.percentile_ns(0.9)),
-            "p99": ms(self.percentile_ns(0.99)),
+            "p50": ms(p50),
+            "p90": ms(p90),
+            "p99": ms(p99),
             "mean": ms(self.total_ns / self.count) if self.count else None,
             "min": ms(self.min_ns),
             "max": ms(self.max_ns),

@@ -107,5 +107,14 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago (for explicit test endpoints)."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
 if __name__ == "__main__":
     sys.exit(main())

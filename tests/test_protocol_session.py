@@ -1,0 +1,126 @@
+"""Session configs are validated when built and reach Zenoh; sessions open and close."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import pytest
+from protocol_peer import free_port
+
+from protocol import (
+    ProtocolError,
+    SessionConfig,
+    add_session_arguments,
+    open_session,
+    session_config_from_args,
+)
+
+
+def test_defaults_are_a_peer_without_multicast_and_a_one_second_lease() -> None:
+    cfg = SessionConfig()
+    conf = cfg.to_zenoh()
+    assert cfg.mode == "peer"
+    assert json.loads(conf.get_json("mode")) == "peer"
+    assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(conf.get_json("transport/link/tx/lease")) == 1000
+
+
+def test_options_reach_the_zenoh_config() -> None:
+    cfg = SessionConfig(
+        mode="client",
+        connect=("tcp/127.0.0.1:7447", "tcp/127.0.0.1:7448"),
+        listen=("tcp/127.0.0.1:7449",),
+        multicast_scouting=True,
+        lease_s=2.5,
+    )
+    conf = cfg.to_zenoh()
+    assert json.loads(conf.get_json("mode")) == "client"
+    assert json.loads(conf.get_json("connect/endpoints")) == list(cfg.connect)
+    assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7449"]
+    assert json.loads(conf.get_json("scouting/multicast/enabled")) is True
+    assert json.loads(conf.get_json("transport/link/tx/lease")) == 2500
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "needle"),
+    [
+        ({"mode": "server"}, "mode"),
+        ({"connect": ("127.0.0.1:7447",)}, "endpoint"),
+        ({"listen": ("carrier-pigeon/coop",)}, "endpoint"),
+        ({"lease_s": 0.0}, "lease"),
+        ({"lease_s": float("nan")}, "lease"),
+        ({"mode": "client"}, "router"),
+        ({"config_file": Path("/nonexistent/zenoh.json5")}, "does not exist"),
+        ({"session_name": "a/b"}, "session name"),
+    ],
+)
+def test_bad_configs_are_refused_with_the_value(kwargs: dict[str, object], needle: str) -> None:
+    with pytest.raises(ProtocolError, match=needle):
+        SessionConfig(**kwargs)  # type: ignore[arg-type]
+
+
+def test_a_json5_file_is_applied_first_and_options_override_it(tmp_path: Path) -> None:
+    path = tmp_path / "zenoh.json5"
+    path.write_text(
+        "{\n  // comments and trailing commas are JSON5\n"
+        '  mode: "router",\n  scouting: { multicast: { enabled: true } },\n'
+        "  queries_default_timeout: 1234,\n}\n"
+    )
+    conf = SessionConfig(config_file=path, mode="peer").to_zenoh()
+    assert json.loads(conf.get_json("queries_default_timeout")) == 1234
+    assert json.loads(conf.get_json("mode")) == "peer"
+    assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
+
+
+def test_an_unparsable_json5_file_is_a_protocol_error(tmp_path: Path) -> None:
+    path = tmp_path / "bad.json5"
+    path.write_text("{ mode: ")
+    with pytest.raises(ProtocolError, match=r"bad\.json5"):
+        SessionConfig(config_file=path).to_zenoh()
+
+
+def test_cli_helper_builds_the_config() -> None:
+    parser = argparse.ArgumentParser()
+    add_session_arguments(parser)
+    args = parser.parse_args(
+        ["--mode", "client", "-e", "tcp/127.0.0.1:7447", "--session", "exp1", "--lease", "500ms"]
+    )
+    cfg = session_config_from_args(args)
+    assert cfg == SessionConfig(
+        mode="client", connect=("tcp/127.0.0.1:7447",), session_name="exp1", lease_s=0.5
+    )
+    with pytest.raises(ProtocolError, match="--lease"):
+        session_config_from_args(parser.parse_args(["--lease", "soon"]))
+
+
+def test_two_sessions_meet_over_explicit_loopback_endpoints() -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    got: list[bytes] = []
+    with (
+        open_session(SessionConfig(listen=(endpoint,))) as a,
+        open_session(SessionConfig(connect=(endpoint,))) as b,
+    ):
+        sub = b.declare_subscriber("telemap/test/x", lambda s: got.append(s.payload.to_bytes()))
+        try:
+            deadline = time.monotonic() + 5.0
+            while not got and time.monotonic() < deadline:
+                a.put("telemap/test/x", b"hello")
+                time.sleep(0.02)
+        finally:
+            sub.undeclare()
+    assert got
+    assert got[0] == b"hello"
+    assert a.is_closed()
+    assert b.is_closed()
+
+
+def test_a_taken_port_is_a_protocol_error() -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with (
+        open_session(SessionConfig(listen=(endpoint,))),
+        pytest.raises(ProtocolError, match=endpoint.split(":")[-1]),
+    ):
+        open_session(SessionConfig(listen=(endpoint,)))

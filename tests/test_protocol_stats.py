@@ -1,0 +1,66 @@
+"""Link statistics: percentiles match exact ones within a bin; snapshots are plain data."""
+
+from __future__ import annotations
+
+import json
+import random
+
+import numpy as np
+import pytest
+
+from protocol import LinkStats
+from protocol.stats import DirectionStats, Histogram
+
+
+def test_histogram_percentiles_match_numpy_within_one_bin() -> None:
+    rng = random.Random(0)
+    values = [int(rng.lognormvariate(16.5, 0.4)) for _ in range(20_000)]  # ~15 ms
+    h = Histogram(resolution_ns=10_000)
+    for v in values:
+        h.add(v)
+    for q in (0.01, 0.5, 0.9, 0.99):
+        p = h.percentile_ns(q)
+        assert p is not None
+        assert abs(p - float(np.percentile(values, 100 * q))) <= 10_000
+    assert h.count == len(values)
+    assert h.min_ns == min(values)
+    assert h.max_ns == max(values)
+
+
+def test_histogram_edges_empty_negative_and_overflow() -> None:
+    h = Histogram(resolution_ns=1_000, max_ns=1_000_000)
+    assert h.percentile_ns(0.5) is None
+    assert h.summary_ms()["p50"] is None
+    h.add(-500)  # clocks disagreeing: counted as zero age, last value kept as seen
+    h.add(5_000_000_000)  # overflow bin, max still exact
+    assert h.min_ns == 0
+    assert h.max_ns == 5_000_000_000
+    assert h.last_ns == 5_000_000_000
+    assert h.percentile_ns(1.0) == 5_000_000_000
+    assert h.percentile_ns(0.0) == 0
+
+
+def test_rate_follows_the_arrival_period() -> None:
+    d = DirectionStats()
+    assert d.rate_hz == 0.0
+    for k in range(500):
+        d.arrival(k * 2_000_000)  # 500 Hz
+        d.received["state"] += 1
+    assert d.rate_hz == pytest.approx(500.0)
+    assert d.snapshot()["mean_rate_hz"] == pytest.approx(500.0)
+
+
+def test_snapshot_is_json_ready_and_keyed_by_direction() -> None:
+    s = LinkStats("local", "remote")
+    s.incoming.received["state"] += 3
+    s.incoming.dropped["duplicate"] += 2
+    s.incoming.age.add(20_000_000)
+    s.outgoing.dropped["loss"] += 1
+    snap = json.loads(json.dumps(s.snapshot()))
+    assert set(snap) == {"remote_to_local", "local_to_remote", "peer_appeared", "peer_disappeared"}
+    inc = snap["remote_to_local"]
+    assert inc["received"] == {"state": 3}
+    assert inc["dropped"] == {"duplicate": 2}
+    assert inc["dropped_total"] == 2
+    assert inc["age_ms"]["p50"] == pytest.approx(20.0, abs=0.01)
+    assert snap["local_to_remote"]["dropped"] == {"loss": 1}
