@@ -99,15 +99,56 @@ class CentreChart:
         return self._np
 
 
+class Side:
+    """One workspace's objects and a cache of their projections per chart (n1, n2).
+
+    A snapshot whose objects did not change on this side (e.g. only the remote objects
+    moved) reuses the cache: the projections depend on this side's objects only.
+    """
+
+    __slots__ = ("cache", "objects")
+
+    def __init__(self, objects: list[P3]) -> None:
+        self.objects = objects
+        self.cache: dict[tuple[int, int], _Projection] = {}
+
+    def project(self, n1: int, n2: int, rest: list[int]) -> _Projection:
+        """Frame, angles and angular order of ``rest`` around axis n1→n2 (memoized)."""
+        key = (n1, n2)
+        res = self.cache.get(key)
+        if res is None:
+            res = _project(self.objects, n1, n2, rest)
+            self.cache[key] = res
+        return res
+
+
 class ChartSet:
     """Objects of both sides and the lazily built chart of every centre (one snapshot)."""
 
-    __slots__ = ("X", "Y", "charts", "members", "n", "objects_x", "objects_y")
+    __slots__ = ("X", "Y", "charts", "members", "n", "objects_x", "objects_y", "side_x", "side_y")
+
+    side_x: Side
+    side_y: Side
+    members: list[list[int]]
 
     def __init__(
-        self, X: FloatArray, Y: FloatArray, neighbors: int | None, eager: int | None
+        self,
+        X: FloatArray,
+        Y: FloatArray,
+        neighbors: int | None,
+        eager: int | None,
+        previous: ChartSet | None = None,
     ) -> None:
         """Validate that every centre has a valid chart; build the chart of ``eager``.
+
+        Args:
+            X: Local objects (N,3) [m], validated.
+            Y: Remote objects (N,3) [m], validated.
+            neighbors: Neighbourhood size K, or None.
+            eager: Centre whose chart is built now (the others are built on first use).
+            previous: The snapshot this one replaces (same N and options): the cached
+                projections of a side whose objects are unchanged are reused, and each
+                centre's previous axis is tried first.
 
         Raises:
             MappingError: Some centre has no valid chart (message names objects, reason).
@@ -116,15 +157,32 @@ class ChartSet:
         self.Y = Y
         n = X.shape[0]
         self.n = n
-        self.objects_x: list[P3] = [(a, b, c) for a, b, c in X.tolist()]
-        self.objects_y: list[P3] = [(a, b, c) for a, b, c in Y.tolist()]
-        self.members = _members(self.objects_x, neighbors)
+        if previous is not None and np.array_equal(previous.X, X):
+            self.side_x = previous.side_x
+            self.members = previous.members
+        else:
+            self.side_x = Side([(a, b, c) for a, b, c in X.tolist()])
+            self.members = _members(self.side_x.objects, neighbors)
+        if previous is not None and np.array_equal(previous.Y, Y):
+            self.side_y = previous.side_y
+        else:
+            self.side_y = Side([(a, b, c) for a, b, c in Y.tolist()])
+        self.objects_x = self.side_x.objects
+        self.objects_y = self.side_y.objects
         self.charts: list[CentreChart | None] = [None] * n
         for n1 in range(n):
             if n1 == eager:
                 self.charts[n1] = self.build(n1)
             else:
-                _best_axis(self.objects_x, self.objects_y, n1, self.members[n1], first=True)
+                old = previous.charts[n1] if previous is not None else None
+                _best_axis(
+                    self.side_x,
+                    self.side_y,
+                    n1,
+                    self.members[n1],
+                    first=True,
+                    prefer=None if old is None else old.n2,
+                )
 
     def get(self, n1: int) -> CentreChart:
         """The chart of centre ``n1`` (built on first use)."""
@@ -137,7 +195,9 @@ class ChartSet:
     def build(self, n1: int) -> CentreChart:
         """Build the best chart (smallest ρ) of centre ``n1``."""
         X, Y = self.objects_x, self.objects_y
-        rho, n2, fx, fy, srt, th, vth = _best_axis(X, Y, n1, self.members[n1], first=False)
+        rho, n2, fx, fy, srt, th, vth = _best_axis(
+            self.side_x, self.side_y, n1, self.members[n1], first=False
+        )
         m2 = len(srt)
         c = srt
         d = srt[1:] + srt[:1]
@@ -242,10 +302,11 @@ def _mul3(p: tuple[float, ...], q: tuple[float, ...]) -> tuple[float, ...]:
     )
 
 
-def _project(
-    P: list[P3], n1: int, n2: int, rest: Sequence[int]
-) -> tuple[tuple[float, ...], list[float]] | int:
-    """Chart frame (rows n_x, n_y) and angles [rad] of ``rest`` around axis n1→n2.
+_Projection = tuple[tuple[float, ...], list[float], list[int]] | int
+
+
+def _project(P: list[P3], n1: int, n2: int, rest: Sequence[int]) -> _Projection:
+    """Chart frame (rows n_x, n_y), angles [rad] and angular order of ``rest`` around n1→n2.
 
     The frame is right-handed with z along x_n2 − x_n1 and x from the coordinate axis least
     aligned with z (the choice only rotates every angle). Returns the index of an object
@@ -277,7 +338,7 @@ def _project(
         if u * u + v * v < tol2 * (px * px + py * py + pz * pz):
             return k
         angles.append(atan2(v, u))
-    return (ux, uy, uz, vx, vy, vz), angles
+    return (ux, uy, uz, vx, vy, vz), angles, sorted(range(len(angles)), key=angles.__getitem__)
 
 
 _Best = tuple[float, int, tuple[float, ...], tuple[float, ...], list[int], list[float], list[float]]
@@ -288,19 +349,17 @@ _MID_HI = _PI + ANGLE_TOL_RAD
 _HI = _TWO_PI - ANGLE_TOL_RAD
 
 
-def _evaluate(X: list[P3], Y: list[P3], n1: int, n2: int, rest: list[int]) -> _Best | str:
+def _evaluate(sx: Side, sy: Side, n1: int, n2: int, rest: list[int]) -> _Best | str:
     """Check the chart (n1, n2): the chart data if valid, else the reason (convention 2)."""
-    loc = _project(X, n1, n2, rest)
+    loc = sx.project(n1, n2, rest)
     if isinstance(loc, int):
         return f"object {loc} lies on the axis {n1}→{n2} in the local workspace"
-    rem = _project(Y, n1, n2, rest)
+    rem = sy.project(n1, n2, rest)
     if isinstance(rem, int):
         return f"object {rem} lies on the axis {n1}→{n2} in the remote workspace"
-    fx, thL = loc
-    fy, thR = rem
+    fx, thL, order = loc
+    fy, thR, order_r = rem
     m2 = len(rest)
-    order = sorted(range(m2), key=thL.__getitem__)
-    order_r = sorted(range(m2), key=thR.__getitem__)
     # same cyclic order: the remote order is a rotation of the local one
     s = order_r.index(order[0])
     if order_r[s:] + order_r[:s] != order:
@@ -350,17 +409,23 @@ def _sector_reason(n1: int, n2: int, c: int, d: int, wl: float, wr: float) -> st
     )
 
 
-def _best_axis(X: list[P3], Y: list[P3], n1: int, members: list[int], *, first: bool) -> _Best:
-    """The valid axis of centre n1 with the smallest ρ (or the first valid one).
+def _best_axis(
+    sx: Side, sy: Side, n1: int, members: list[int], *, first: bool, prefer: int | None = None
+) -> _Best:
+    """The valid axis of centre n1 with the smallest ρ (or, with ``first``, any valid one,
+    trying ``prefer`` first).
 
     Raises:
         MappingError: No axis of n1 gives a valid chart; every axis's reason is listed.
     """
     best: _Best | None = None
     reasons = []
-    for n2 in members:
+    axes = members
+    if first and prefer is not None and prefer in members:
+        axes = [prefer] + [k for k in members if k != prefer]
+    for n2 in axes:
         rest = [k for k in members if k != n2]
-        res = _evaluate(X, Y, n1, n2, rest)
+        res = _evaluate(sx, sy, n1, n2, rest)
         if isinstance(res, str):
             reasons.append(res)
             continue

@@ -174,6 +174,12 @@ def object_pair(X: ArrayLike, Y: ArrayLike, min_objects: int) -> tuple[FloatArra
     """Validate corresponding local/remote object sets; return read-only copies."""
     Xv = object_set(X, "local")
     Yv = object_set(Y, "remote")
+    check_pair(Xv, Yv, min_objects)
+    return Xv, Yv
+
+
+def check_pair(Xv: FloatArray, Yv: FloatArray, min_objects: int) -> None:
+    """Check that validated local/remote sets correspond and are numerous enough."""
     if Xv.shape != Yv.shape:
         raise MappingError(
             f"X and Y must have the same shape (one remote object per local object), "
@@ -181,7 +187,6 @@ def object_pair(X: ArrayLike, Y: ArrayLike, min_objects: int) -> tuple[FloatArra
         )
     if Xv.shape[0] < min_objects:
         raise MappingError(f"needs at least {min_objects} objects per side, got {Xv.shape[0]}")
-    return Xv, Yv
 
 
 def read_only_copy(arr: FloatArray) -> FloatArray:

@@ -64,7 +64,17 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from mapping._charts import CentreChart, ChartSet
-from mapping.base import Chart, FloatArray, Mapping, object_pair, points, read_only_copy, vec3
+from mapping.base import (
+    Chart,
+    FloatArray,
+    Mapping,
+    check_pair,
+    object_pair,
+    object_set,
+    points,
+    read_only_copy,
+    vec3,
+)
 from mapping.errors import MappingError
 
 
@@ -417,9 +427,17 @@ class LocallyLinearMapping(Mapping):
                 charts and centre stay in place.
         """
         old = self._state
-        Xv, Yv = object_pair(old.X if X is None else X, old.Y if Y is None else Y, 4)
+        Xv = old.X if X is None else object_set(X, "local")
+        Yv = old.Y if Y is None else object_set(Y, "remote")
+        check_pair(Xv, Yv, 4)
         same_n = Xv.shape[0] == old.n
-        new = ChartSet(Xv, Yv, self._neighbors, eager=self._last_center if same_n else None)
+        new = ChartSet(
+            Xv,
+            Yv,
+            self._neighbors,
+            eager=self._last_center if same_n else None,
+            previous=old if same_n else None,
+        )
         if not same_n:
             self._held = None
             self._last_center = None

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from mapping import Chart, LocallyLinearMapping, MappingError
-from mapping._charts import _evaluate
+from mapping._charts import Side, _evaluate
 
 
 def random_pair(seed: int, n: int = 5, noise_m: float = 0.03) -> tuple[np.ndarray, np.ndarray]:
@@ -277,7 +277,7 @@ def test_a_folding_sector_is_refused() -> None:
     ang_l, ang_r = np.radians([0.0, 200.0]), np.radians([0.0, 160.0])
     X = [(0.0, 0.0, 0.0), (0.0, 0.0, 1.0)] + [(np.cos(a), np.sin(a), 0.3) for a in ang_l]
     Y = [(0.0, 0.0, 0.0), (0.0, 0.0, 1.0)] + [(np.cos(a), np.sin(a), 0.3) for a in ang_r]
-    reason = _evaluate(X, Y, 0, 1, [2, 3])
+    reason = _evaluate(Side(X), Side(Y), 0, 1, [2, 3])
     assert isinstance(reason, str)
     assert "fold" in reason
     assert "2" in reason
