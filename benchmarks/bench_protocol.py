@@ -1,0 +1,456 @@
+"""Protocol speed: codec cost, one-way latency vs bare Zenoh, injection accuracy.
+
+Run ``python -m benchmarks.bench_protocol`` (about 1 minute; ``--quick`` for ~20 s). It
+prints tables and writes ``benchmarks/results/bench_protocol.json``.
+
+1. Codec: build + encode + decode of one :class:`EEState` (target: encode+decode ≤ 10 µs).
+2. Zero-delay cost: ``Link.publish_state`` with an identity injection vs a bare
+   ``Publisher.put(encode(msg))`` on the same session (target: no measurable difference).
+3. One-way latency over loopback at 1 kHz between two processes, p50/p99: telemap
+   (stamp → valid message in the receiver's mailbox, decode included) next to a bare
+   zenoh-python publisher/subscriber with a payload of the same size and the same QoS
+   (target: telemap within 20 % of bare Zenoh). Both use the host's shared monotonic clock.
+4. Injection accuracy: 1 kHz, 50 ms injected delay, delivery time vs schedule on the
+   sender (target: 99 % within 0.5 ms), while the same process also receives the peer's
+   1 kHz stream (realistic GIL contention); plus the delay measured at the receiver.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmarks._common import print_table, time_per_call_s, write_results
+from protocol import (
+    STATE_QOS,
+    EEState,
+    InjectionConfig,
+    Link,
+    SessionConfig,
+    decode,
+    encode,
+    open_session,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+SESSION = "bench"
+
+
+def _state(seq: int = 1) -> EEState:
+    return EEState(
+        site="local",
+        seq=seq,
+        stamp_ns=time.monotonic_ns(),
+        position_m=(0.45, -0.12, 0.31),
+        linear_velocity_m_s=(0.01, 0.02, -0.03),
+        orientation_wxyz=(0.0, 1.0, 0.0, 0.0),
+        angular_velocity_rad_s=(0.1, 0.0, -0.2),
+        echo_stamp_ns=123_456_789,
+        echo_age_ns=250_000,
+        gripper_width_m=0.04,
+        chart=(2, 0, 1, 3),
+        engaged=True,
+        sim_time_s=12.345,
+    )
+
+
+def bench_codec() -> dict[str, float]:
+    """Per-call times [µs] of building, encoding and decoding one state message."""
+    msg = _state()
+    payload = encode(msg)
+    p = np.array([0.45, -0.12, 0.31])
+    q = np.array([0.0, 1.0, 0.0, 0.0])
+
+    def build_from_arrays() -> EEState:
+        return EEState(
+            site="local",
+            seq=1,
+            stamp_ns=1,
+            position_m=p,
+            linear_velocity_m_s=p,
+            orientation_wxyz=q,
+            angular_velocity_rad_s=p,
+            chart=(2, 0, 1, 3),
+        )
+
+    res = {
+        "build_from_tuples_us": time_per_call_s(_state) * 1e6,
+        "build_from_arrays_us": time_per_call_s(build_from_arrays) * 1e6,
+        "encode_us": time_per_call_s(lambda: encode(msg)) * 1e6,
+        "decode_us": time_per_call_s(lambda: decode(payload)) * 1e6,
+        "encode_decode_us": time_per_call_s(lambda: decode(encode(msg))) * 1e6,
+        "payload_bytes": float(len(payload)),
+    }
+    print_table(
+        "codec (EEState), per call",
+        ["what", "value", "target"],
+        [
+            ["build from tuples [µs]", res["build_from_tuples_us"], ""],
+            ["build from numpy arrays [µs]", res["build_from_arrays_us"], ""],
+            ["encode [µs]", res["encode_us"], ""],
+            ["decode + validate [µs]", res["decode_us"], ""],
+            ["encode + decode [µs]", res["encode_decode_us"], "<= 10"],
+            ["payload [bytes]", int(res["payload_bytes"]), ""],
+        ],
+    )
+    return res
+
+
+def bench_zero_delay_cost() -> dict[str, float]:
+    """Cost of ``publish_state`` with identity injection vs a bare put [µs]."""
+    msg = _state()
+    with open_session(SessionConfig()) as session:
+        link = Link(session, SESSION, "local", "remote")
+        pub = session.declare_publisher(
+            "telemap/bench-bare/local/state", **STATE_QOS.publisher_options()
+        )
+        try:
+            bare = time_per_call_s(lambda: pub.put(encode(msg))) * 1e6
+            telemap = time_per_call_s(lambda: link.publish_state(msg)) * 1e6
+        finally:
+            pub.undeclare()
+            link.close()
+    res = {"bare_put_us": bare, "link_publish_us": telemap, "overhead_us": telemap - bare}
+    print_table(
+        "zero-delay publish cost (encode + put, no subscriber), per call",
+        ["path", "µs"],
+        [
+            ["bare Publisher.put(encode(msg))", bare],
+            ["Link.publish_state(msg)", telemap],
+            ["difference", telemap - bare],
+        ],
+    )
+    return res
+
+
+# ---------------------------------------------------------------- process roles
+
+
+class _TimedLink(Link):
+    """A Link that also records stamp → mailbox latency exactly (decode included) [ns]."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.latencies_ns: list[int] = []
+
+    def _on_state(self, sample: Any) -> None:
+        super()._on_state(sample)
+        slot = self._state_slot
+        if slot is not None:
+            self.latencies_ns.append(time.monotonic_ns() - slot[0].stamp_ns)
+
+
+def _pace(rate_hz: float, duration_s: float, tick: Any) -> int:
+    period_ns = int(1e9 / rate_hz)
+    n = int(duration_s * rate_hz)
+    t_next = time.monotonic_ns()
+    for k in range(n):
+        now = time.monotonic_ns()
+        if t_next > now:
+            time.sleep((t_next - now) * 1e-9)
+        t_next += period_ns
+        tick(k)
+    return n
+
+
+def role_bare_rx(args: argparse.Namespace) -> dict[str, Any]:
+    lat: list[int] = []
+    ready = threading.Event()
+
+    def on_sample(sample: Any) -> None:
+        data = sample.payload.to_bytes()
+        lat.append(time.monotonic_ns() - int.from_bytes(data[:8], "little"))
+        ready.set()
+
+    with open_session(SessionConfig(listen=(args.endpoint,))) as session:
+        sub = session.declare_subscriber("telemap/bench-bare/local/state", on_sample)
+        try:
+            print("READY", flush=True)
+            ready.wait(30)
+            time.sleep(args.duration + 1.0)
+        finally:
+            sub.undeclare()
+    return {"latency_ns": lat}
+
+
+def role_bare_tx(args: argparse.Namespace) -> dict[str, Any]:
+    size = len(encode(_state()))
+    pad = b"\x00" * (size - 8)
+    with open_session(SessionConfig(connect=(args.endpoint,))) as session:
+        pub = session.declare_publisher(
+            "telemap/bench-bare/local/state", **STATE_QOS.publisher_options()
+        )
+        try:
+            time.sleep(0.5)  # let the subscription propagate
+            print("READY", flush=True)
+            n = _pace(
+                args.rate,
+                args.duration,
+                lambda k: pub.put(time.monotonic_ns().to_bytes(8, "little") + pad),
+            )
+        finally:
+            pub.undeclare()
+    return {"sent": n}
+
+
+def role_link_rx(args: argparse.Namespace) -> dict[str, Any]:
+    """Remote site: receives local's states; publishes its own (with echo) at the rate."""
+    inj = InjectionConfig(delay_s=args.latency_s)
+    with (
+        open_session(SessionConfig(listen=(args.endpoint,))) as session,
+        _TimedLink(session, SESSION, "remote", "local", inj) as link,
+    ):
+        print("READY", flush=True)
+        link.wait_for_peer(30)
+        deadline = time.monotonic() + 30
+        while link.latest_state() is None and time.monotonic() < deadline:
+            time.sleep(0.001)
+
+        def tick(k: int) -> None:
+            stamp, age = link.echo()
+            link.publish_state(
+                EEState(
+                    site="remote",
+                    seq=k,
+                    stamp_ns=time.monotonic_ns(),
+                    position_m=(0.0, 0.0, 0.0),
+                    orientation_wxyz=(1.0, 0.0, 0.0, 0.0),
+                    echo_stamp_ns=stamp,
+                    echo_age_ns=age,
+                )
+            )
+
+        if args.echo:
+            _pace(args.rate, args.duration, tick)
+        else:
+            time.sleep(args.duration)
+        time.sleep(1.0)
+        snap = link.snapshot()
+        lat = list(link.latencies_ns)
+    return {"latency_ns": lat, "snapshot": snap}
+
+
+def role_link_tx(args: argparse.Namespace) -> dict[str, Any]:
+    """Local site: publishes states at the rate with the injected delay."""
+    inj = InjectionConfig(delay_s=args.latency_s)
+    with (
+        open_session(SessionConfig(connect=(args.endpoint,))) as session,
+        Link(session, SESSION, "local", "remote", inj) as link,
+    ):
+        link.wait_for_peer(30)
+        time.sleep(0.5)
+        print("READY", flush=True)
+
+        def tick(k: int) -> None:
+            stamp, age = link.echo()
+            link.publish_state(msg_for(k, stamp, age))
+
+        def msg_for(k: int, stamp: int, age: int) -> EEState:
+            return EEState(
+                site="local",
+                seq=k,
+                stamp_ns=time.monotonic_ns(),
+                position_m=(0.45, -0.12, 0.31),
+                linear_velocity_m_s=(0.01, 0.02, -0.03),
+                orientation_wxyz=(0.0, 1.0, 0.0, 0.0),
+                angular_velocity_rad_s=(0.1, 0.0, -0.2),
+                echo_stamp_ns=stamp,
+                echo_age_ns=age,
+                chart=(2, 0, 1, 3),
+                engaged=True,
+            )
+
+        n = _pace(args.rate, args.duration, tick)
+        time.sleep(args.latency_s + 1.0)
+        snap = link.snapshot()
+    return {"sent": n, "snapshot": snap}
+
+
+ROLES = {
+    "bare-rx": role_bare_rx,
+    "bare-tx": role_bare_tx,
+    "link-rx": role_link_rx,
+    "link-tx": role_link_tx,
+}
+
+
+# ---------------------------------------------------------------- orchestration
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _pair(rx: str, tx: str, duration_s: float, extra: list[str]) -> tuple[dict[str, Any], ...]:
+    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    common = ["--endpoint", endpoint, "--duration", str(duration_s), *extra]
+    cmd = [sys.executable, "-m", "benchmarks.bench_protocol", "--role"]
+    procs = [subprocess.Popen([*cmd, rx, *common], stdout=subprocess.PIPE, text=True, cwd=ROOT)]
+    try:
+        assert procs[0].stdout is not None
+        if procs[0].stdout.readline().strip() != "READY":
+            raise RuntimeError(f"{rx} did not start")
+        procs.append(
+            subprocess.Popen([*cmd, tx, *common], stdout=subprocess.PIPE, text=True, cwd=ROOT)
+        )
+        outs = [p.communicate(timeout=duration_s + 60)[0] for p in procs]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.communicate()
+    return tuple(json.loads(o.strip().splitlines()[-1]) for o in outs)
+
+
+def _pct_ms(values_ns: list[int]) -> dict[str, float]:
+    a = np.asarray(values_ns, dtype=np.float64) * 1e-6
+    if a.size == 0:
+        return {"count": 0}
+    # skip the first 5 % (connection warm-up)
+    a = a[a.size // 20 :]
+    return {
+        "count": int(a.size),
+        "p50": float(np.percentile(a, 50)),
+        "p90": float(np.percentile(a, 90)),
+        "p99": float(np.percentile(a, 99)),
+        "max": float(a.max()),
+    }
+
+
+def bench_latency(duration_s: float) -> dict[str, Any]:
+    bare_rx, _ = _pair("bare-rx", "bare-tx", duration_s, [])
+    link_rx, _ = _pair("link-rx", "link-tx", duration_s, ["--latency", "0"])
+    bare = _pct_ms(bare_rx["latency_ns"])
+    tele = _pct_ms(link_rx["latency_ns"])
+    res = {
+        "bare_zenoh_ms": bare,
+        "telemap_ms": tele,
+        "ratio_p50": tele["p50"] / bare["p50"],
+        "ratio_p99": tele["p99"] / bare["p99"],
+    }
+    print_table(
+        f"one-way latency over loopback at 1 kHz, {duration_s:g} s, two processes [ms]",
+        ["path", "count", "p50", "p90", "p99", "max"],
+        [
+            [
+                "bare zenoh pub/sub",
+                bare["count"],
+                bare["p50"],
+                bare["p90"],
+                bare["p99"],
+                bare["max"],
+            ],
+            [
+                "telemap Link (decode incl.)",
+                tele["count"],
+                tele["p50"],
+                tele["p90"],
+                tele["p99"],
+                tele["max"],
+            ],
+            [
+                "ratio telemap / bare (target <= 1.2)",
+                "",
+                res["ratio_p50"],
+                "",
+                res["ratio_p99"],
+                "",
+            ],
+        ],
+    )
+    return res
+
+
+def bench_injection(duration_s: float, delay_s: float = 0.05) -> dict[str, Any]:
+    extra = ["--latency", repr(delay_s), "--echo"]
+    rx, tx = _pair("link-rx", "link-tx", duration_s, extra)
+    late = tx["snapshot"]["local_to_remote"]["injection_lateness_ms"]
+    measured = _pct_ms(rx["latency_ns"])
+    snap_rx = rx["snapshot"]
+    lat_list = np.asarray(rx["latency_ns"], dtype=np.float64) * 1e-6
+    res = {
+        "delay_ms": delay_s * 1e3,
+        "lateness_ms": late,
+        "within_0_5ms_p99_ok": late["p99"] is not None and late["p99"] <= 0.5,
+        "measured_at_receiver_ms": measured,
+        "measured_minus_delay_p99_ms": measured["p99"] - delay_s * 1e3,
+        "fraction_within_0_5ms_at_receiver": float(np.mean(np.abs(lat_list - delay_s * 1e3) <= 0.5))
+        if lat_list.size
+        else 0.0,
+        "rtt_ms": snap_rx["local_to_remote"]["rtt_ms"],
+    }
+    print_table(
+        f"injection accuracy: 1 kHz, {delay_s * 1e3:g} ms delay, {duration_s:g} s, "
+        "sender also receiving 1 kHz [ms]",
+        ["quantity", "p50", "p99", "max", "target"],
+        [
+            [
+                "delivery lateness vs schedule (sender)",
+                late["p50"],
+                late["p99"],
+                late["max"],
+                "p99 <= 0.5",
+            ],
+            [
+                "one-way at receiver (decode incl.)",
+                measured["p50"],
+                measured["p99"],
+                measured["max"],
+                f"{delay_s * 1e3:g} + transport",
+            ],
+            [
+                "round trip from echo (both ways delayed)",
+                res["rtt_ms"]["p50"],
+                res["rtt_ms"]["p99"],
+                res["rtt_ms"]["max"],
+                f"{2 * delay_s * 1e3:g} + transport",
+            ],
+        ],
+    )
+    print(
+        f"fraction of messages within 0.5 ms of the {delay_s * 1e3:g} ms delay at the "
+        f"receiver: {res['fraction_within_0_5ms_at_receiver']:.4f}"
+    )
+    return res
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.bench_protocol")
+    parser.add_argument("--quick", action="store_true", help="shorter runs (~20 s)")
+    parser.add_argument("--role", choices=sorted(ROLES), help=argparse.SUPPRESS)
+    parser.add_argument("--endpoint", help=argparse.SUPPRESS)
+    parser.add_argument("--duration", type=float, default=5.0, help=argparse.SUPPRESS)
+    parser.add_argument("--rate", type=float, default=1000.0, help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--latency", dest="latency_s", type=float, default=0.0, help=argparse.SUPPRESS
+    )
+    parser.add_argument("--echo", action="store_true", help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.role:
+        print(json.dumps(ROLES[args.role](args)), flush=True)
+        return 0
+    duration = 3.0 if args.quick else 10.0
+    results = {
+        "codec": bench_codec(),
+        "zero_delay_cost": bench_zero_delay_cost(),
+        "latency_1khz": bench_latency(duration),
+        "injection_50ms": bench_injection(duration),
+    }
+    write_results("bench_protocol", results)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
