@@ -2,7 +2,9 @@
 
 :func:`paper_objects` is a five-object setup in the spirit of the paper's simulation
 (Fig. 3, Table 1): five cups on shelves of different heights in front of a Panda robot
-(world frame at the robot base, z up), placed differently in the two workspaces.
+(world frame at the robot base, z up), each 6–8 cm elsewhere in the remote workspace. The
+remote set was chosen so that every sector map of the locally linear mapping stretches
+space by at most 1.31 (largest singular value of β α⁻¹).
 :func:`random_objects` draws the random configurations of the ``neighbors`` experiment.
 """
 
@@ -27,11 +29,11 @@ def paper_objects() -> tuple[FloatArray, FloatArray]:
     )
     Y = np.array(
         [
-            [0.50, -0.21, 0.11],
-            [0.66, 0.01, 0.19],
-            [0.39, 0.06, 0.26],
-            [0.50, 0.23, 0.17],
-            [0.64, 0.12, 0.36],
+            [0.49, -0.18, 0.08],
+            [0.58, 0.02, 0.16],
+            [0.38, 0.04, 0.27],
+            [0.58, 0.27, 0.17],
+            [0.65, 0.20, 0.27],
         ]
     )
     return X, Y

@@ -25,3 +25,15 @@ def test_random_objects_are_seeded_and_noise_sized() -> None:
     assert np.all(np.abs(a[0] - [0.5, 0.0, 0.2]) <= 0.3)
     with pytest.raises(MappingError, match="noise_m"):
         random_objects(5, np.random.default_rng(0), -1.0)
+
+
+def test_paper_objects_give_a_mild_locally_linear_mapping() -> None:
+    X, Y = paper_objects()
+    m = LocallyLinearMapping(X, Y)
+    rng = np.random.default_rng(5)
+    gains = [
+        np.linalg.norm(m.jacobian(x, c), 2)
+        for x in rng.uniform(0.0, 1.0, (200, 3))
+        for c in range(5)
+    ]
+    assert max(gains) <= 1.32
