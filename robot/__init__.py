@@ -40,6 +40,16 @@ if TYPE_CHECKING:
     from robot.model import TORQUE_LIMITS_NM as TORQUE_LIMITS_NM
     from robot.model import KinematicTerms as KinematicTerms
     from robot.model import PandaModel as PandaModel
+    from robot.monitor import TaskMonitor as TaskMonitor
+    from robot.monitor import TaskStatus as TaskStatus
+    from robot.scene import SCENARIOS as SCENARIOS
+    from robot.scene import MotionSpec as MotionSpec
+    from robot.scene import Scenario as Scenario
+    from robot.scene import SceneObject as SceneObject
+    from robot.scene import Table as Table
+    from robot.scene import TaskSpec as TaskSpec
+    from robot.scene import Workspace as Workspace
+    from robot.scene import load_scenario as load_scenario
     from robot.sim import MujocoBackend as MujocoBackend
     from robot.sim import SimulatedArm as SimulatedArm
     from robot.types import CartesianState as CartesianState
@@ -47,6 +57,8 @@ if TYPE_CHECKING:
     from robot.types import ControlMode as ControlMode
     from robot.types import JointState as JointState
     from robot.types import Pose as Pose
+    from robot.world import GRASP_RADIUS_M as GRASP_RADIUS_M
+    from robot.world import SimulatedWorkspace as SimulatedWorkspace
 
 _WHERE = {
     "RobotError": "robot.errors",
@@ -69,6 +81,18 @@ _WHERE = {
     "RobotBackend": "robot.backend",
     "MujocoBackend": "robot.sim",
     "SimulatedArm": "robot.sim",
+    "SCENARIOS": "robot.scene",
+    "Scenario": "robot.scene",
+    "Workspace": "robot.scene",
+    "SceneObject": "robot.scene",
+    "TaskSpec": "robot.scene",
+    "Table": "robot.scene",
+    "MotionSpec": "robot.scene",
+    "load_scenario": "robot.scene",
+    "SimulatedWorkspace": "robot.world",
+    "GRASP_RADIUS_M": "robot.world",
+    "TaskMonitor": "robot.monitor",
+    "TaskStatus": "robot.monitor",
 }
 
 __all__ = sorted(_WHERE)

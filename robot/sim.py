@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from robot.errors import RobotError
 from robot.mjcf import ARM_ACTUATORS, FINGER_ACTUATORS, TCP_SITE, panda_spec
-from robot.model import FINGER_JOINT_NAMES, PANDA_JOINT_NAMES, Q_HOME, TORQUE_LIMITS_NM
+from robot.model import FINGER_JOINT_NAMES, PANDA_JOINT_NAMES, Q_HOME
 from robot.types import N_JOINTS, JointState, Pose
 
 __all__ = ["MujocoBackend", "SimulatedArm"]
@@ -73,7 +73,6 @@ class MujocoBackend:
         self._jac = np.zeros((6, model.nv))
         self._wrench = np.zeros(6)
         self._wrench_on = False
-        self._tau = np.zeros(N_JOINTS)
         self._closed = False
         self._closed_flag = False
         self.set_state(Q_HOME if q0 is None else q0)
@@ -86,20 +85,22 @@ class MujocoBackend:
         """Joint state now (simulated time in ``time_s``)."""
         d = self.data
         fq = self._fadr
-        return JointState(
-            q=d.qpos[self._qsl],
-            dq=d.qvel[self._dsl],
-            time_s=float(d.time),
-            gripper_width_m=float(d.qpos[fq[0]] + d.qpos[fq[1]]),
+        return JointState.from_backend(
+            d.qpos[self._qsl],
+            d.qvel[self._dsl],
+            float(d.time),
+            float(d.qpos[fq[0]] + d.qpos[fq[1]]),
         )
 
     def write(self, tau_nm: FloatArray) -> None:
-        """Set motor torques [N m] (7,); non-finite values are refused."""
+        """Set motor torques [N m] (7,); non-finite values are refused.
+
+        MuJoCo clamps them to the motors' ``ctrlrange`` (the Panda's torque limits).
+        """
         tau = np.asarray(tau_nm, dtype=float)
         if tau.shape != (N_JOINTS,) or not math.isfinite(float(tau @ tau)):
             raise RobotError(f"write: torques must be 7 finite numbers, got {tau!r}")
-        self._tau[:] = tau
-        self.data.ctrl[self._asl] = np.clip(tau, -TORQUE_LIMITS_NM, TORQUE_LIMITS_NM)
+        self.data.ctrl[self._asl] = tau
 
     def step(self) -> None:
         """Advance one control period (``substeps`` physics steps)."""

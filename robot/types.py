@@ -146,6 +146,19 @@ class JointState:
         if not math.isfinite(self.time_s):
             raise RobotError(f"JointState.time_s must be finite, got {self.time_s!r}")
 
+    @classmethod
+    def from_backend(
+        cls, q: FloatArray, dq: FloatArray, time_s: float, gripper_width_m: float = 0.0
+    ) -> JointState:
+        """Build from a backend's own float64 (7,) buffers (copied, not re-validated: cheap)."""
+        self = object.__new__(cls)
+        set_ = object.__setattr__
+        set_(self, "q", _frozen_copy(q))
+        set_(self, "dq", _frozen_copy(dq))
+        set_(self, "time_s", time_s)
+        set_(self, "gripper_width_m", gripper_width_m)
+        return self
+
 
 @dataclass(frozen=True)
 class CartesianState:

@@ -1,0 +1,377 @@
+"""A simulated workspace: the Panda, its table and the scenario's objects in MuJoCo.
+
+:class:`SimulatedWorkspace` implements :class:`robot.backend.RobotBackend` and adds what a
+real site gets from its cameras and the world: a perception source for the landmark
+positions and, on the remote side, objects that move.
+
+**Grasping uses weld constraints.** The arm's geoms do not collide, so the fingers cannot
+hold anything by friction. Instead, each graspable object (balls, valve handles) has an
+inactive weld equality between ``panda_hand`` and the object. When the gripper is
+commanded closed and, within :data:`GRASP_WINDOW_S` of that command, the TCP comes within
+:data:`GRASP_RADIUS_M` of the object's grasp point, the weld is activated at the current
+relative pose (no jump). Opening the gripper deactivates it; a released ball then falls
+under gravity. A welded valve handle can only rotate about its hinge, so turning the hand
+turns the valve.
+
+**Perception** (:meth:`SimulatedWorkspace.perceive`): at ``perception_rate_hz`` (a camera,
+30 Hz by default) the landmark positions are reported with optional Gaussian noise. An
+object that is held or has been released by the gripper keeps the last position at which
+it was seen free, so the mapping's landmarks do not ride along with the gripper.
+
+**Moving objects** (``Workspace.motion``): each listed ball follows the seeded smooth random
+path of :class:`robot.scene.MotionSpec` (kinematically, as if a person moved its board)
+until it is grasped.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from robot.errors import RobotError
+from robot.mjcf import panda_spec
+from robot.rotations import quat_from_matrix
+from robot.scene import SceneObject, Workspace
+from robot.sim import MujocoBackend
+
+__all__ = ["GRASP_RADIUS_M", "GRASP_WINDOW_S", "SimulatedWorkspace"]
+
+FloatArray = NDArray[np.float64]
+
+#: The TCP must be this close to an object's grasp point for a grasp [m].
+GRASP_RADIUS_M = 0.03
+#: A grasp can only start this long after the close command (the fingers are closing) [s].
+GRASP_WINDOW_S = 0.5
+_SCENE_CONTYPE = 2
+_HAND_BODY = "panda_hand"
+_CUP_RIM_M = 0.015
+_CONTAINER_HEIGHT_M = 0.07
+_BALL_MASS_KG = 0.05
+_QUAT_ID = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def _ring(
+    body: mujoco.MjsBody, radius: float, z0: float, height: float, rgba: list[float], n: int
+) -> None:
+    """n thin boxes forming a vertical wall of a cylinder (inner radius ``radius``)."""
+    half_w = radius * math.tan(math.pi / n) + 0.004
+    for k in range(n):
+        a = 2 * math.pi * k / n
+        g = body.add_geom()
+        g.type = mujoco.mjtGeom.mjGEOM_BOX
+        g.size = [0.004, half_w, 0.5 * height]
+        g.pos = [(radius + 0.004) * math.cos(a), (radius + 0.004) * math.sin(a), z0 + 0.5 * height]
+        g.quat = [math.cos(a / 2), 0.0, 0.0, math.sin(a / 2)]
+        g.rgba = rgba
+        g.contype = _SCENE_CONTYPE
+        g.conaffinity = _SCENE_CONTYPE
+
+
+def _column(
+    body: mujoco.MjsBody, radius: float, z_bottom: float, z_top: float, rgba: list[float]
+) -> None:
+    if z_top - z_bottom < 1e-4:
+        return
+    g = body.add_geom()
+    g.type = mujoco.mjtGeom.mjGEOM_CYLINDER
+    g.size = [radius, 0.5 * (z_top - z_bottom), 0.0]
+    g.pos = [0.0, 0.0, 0.5 * (z_top + z_bottom)]
+    g.rgba = rgba
+    g.contype = _SCENE_CONTYPE
+    g.conaffinity = _SCENE_CONTYPE
+
+
+def build_scene_spec(ws: Workspace, *, timestep_s: float = 0.001) -> mujoco.MjSpec:
+    """MjSpec of one workspace: the Panda at ``ws.base``, the table and the objects."""
+    spec = panda_spec(ws.base, timestep_s=timestep_s)
+    world = spec.worldbody
+    table = world.add_geom()
+    table.name = "table"
+    table.type = mujoco.mjtGeom.mjGEOM_BOX
+    table.size = (0.5 * ws.table.size_m).tolist()
+    table.pos = ws.table.center_m.tolist()
+    table.rgba = [0.75, 0.6, 0.45, 1.0]
+    table.contype = _SCENE_CONTYPE
+    table.conaffinity = _SCENE_CONTYPE
+    top = ws.table.top_m
+    for obj in ws.objects:
+        rgba = list(obj.rgba)
+        p = obj.position_m
+        if obj.kind == "cup":
+            b = world.add_body(name=f"obj_{obj.id}", pos=[p[0], p[1], top])
+            _column(b, obj.radius_m + 0.005, 0.0, p[2] - top, rgba)
+            _ring(b, obj.radius_m + 0.005, p[2] - top, _CUP_RIM_M, rgba, 10)
+        elif obj.kind == "container":
+            b = world.add_body(name=f"obj_{obj.id}", pos=[p[0], p[1], top])
+            bottom = p[2] - top - _CONTAINER_HEIGHT_M
+            _column(b, obj.radius_m + 0.008, 0.0, bottom, [0.6, 0.6, 0.6, 1.0])
+            _ring(b, obj.radius_m, bottom, _CONTAINER_HEIGHT_M, rgba, 16)
+        elif obj.kind == "ball":
+            # a board/stand under the ball (mocap: it follows the ball's scripted motion)
+            stand = world.add_body(name=f"stand_{obj.id}", pos=[p[0], p[1], top], mocap=True)
+            if obj.landmark:
+                _column(stand, 0.03, 0.0, p[2] - obj.radius_m - top, [0.5, 0.5, 0.5, 1.0])
+            b = world.add_body(name=f"obj_{obj.id}", pos=p.tolist())
+            b.add_freejoint(name=f"free_{obj.id}")
+            g = b.add_geom()
+            g.type = mujoco.mjtGeom.mjGEOM_SPHERE
+            g.size = [obj.radius_m, 0.0, 0.0]
+            g.mass = _BALL_MASS_KG
+            g.rgba = rgba
+            g.contype = _SCENE_CONTYPE
+            g.conaffinity = _SCENE_CONTYPE
+            g.condim = 6
+            g.friction = [1.0, 0.01, 0.002]
+            _add_weld(spec, obj)
+        elif obj.kind == "valve":
+            stand = world.add_body(name=f"stand_{obj.id}", pos=[p[0], p[1], top])
+            _column(stand, 0.02, 0.0, p[2] - top - 0.03, [0.5, 0.5, 0.5, 1.0])
+            b = world.add_body(name=f"obj_{obj.id}", pos=p.tolist())
+            j = b.add_joint(
+                name=f"hinge_{obj.id}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1]
+            )
+            j.damping = [0.3, 0.0, 0.0]
+            j.frictionloss = 0.05
+            j.armature = 0.001
+            wheel = b.add_geom()
+            wheel.type = mujoco.mjtGeom.mjGEOM_CYLINDER
+            wheel.size = [0.045, 0.006, 0.0]
+            wheel.pos = [0.0, 0.0, -0.02]
+            wheel.rgba = rgba
+            wheel.mass = 0.2
+            bar = b.add_geom()
+            bar.type = mujoco.mjtGeom.mjGEOM_BOX
+            bar.size = [obj.radius_m, 0.008, 0.012]
+            bar.rgba = [0.2, 0.2, 0.2, 1.0]
+            bar.mass = 0.05
+            _add_weld(spec, obj)
+    return spec
+
+
+def _add_weld(spec: mujoco.MjSpec, obj: SceneObject) -> None:
+    eq = spec.add_equality(name=f"grasp_{obj.id}")
+    eq.type = mujoco.mjtEq.mjEQ_WELD
+    eq.objtype = mujoco.mjtObj.mjOBJ_BODY
+    eq.name1 = _HAND_BODY
+    eq.name2 = f"obj_{obj.id}"
+    eq.active = False
+    eq.solref = [0.01, 1.0]
+
+
+class SimulatedWorkspace(MujocoBackend):
+    """One workspace of a scenario simulated in MuJoCo (a :class:`RobotBackend`).
+
+    Args:
+        ws: The workspace (from :func:`robot.scene.load_scenario`).
+        dt_s: Control period [s].
+        seed: Seed of the perception noise and of the objects' scripted motion.
+        perception_rate_hz: Frame rate of :meth:`perceive` [Hz].
+        perception_noise_m: Standard deviation of the position noise per axis [m].
+        timestep_s: Physics step [s].
+    """
+
+    def __init__(
+        self,
+        ws: Workspace,
+        *,
+        dt_s: float = 0.001,
+        seed: int = 0,
+        perception_rate_hz: float = 30.0,
+        perception_noise_m: float = 0.0,
+        timestep_s: float = 0.001,
+    ) -> None:
+        if not (math.isfinite(perception_rate_hz) and perception_rate_hz > 0):
+            raise RobotError(f"perception_rate_hz must be > 0, got {perception_rate_hz!r}")
+        if not (math.isfinite(perception_noise_m) and perception_noise_m >= 0):
+            raise RobotError(f"perception_noise_m must be >= 0, got {perception_noise_m!r}")
+        self.ws = ws
+        self.seed = int(seed)
+        model = build_scene_spec(ws, timestep_s=timestep_s).compile()
+        self._objects = {o.id: o for o in ws.objects}
+        self._body = {o.id: model.body(f"obj_{o.id}").id for o in ws.objects}
+        self._weld = {
+            o.id: model.equality(f"grasp_{o.id}").id
+            for o in ws.objects
+            if o.kind in ("ball", "valve")
+        }
+        self._hand = model.body(_HAND_BODY).id
+        self._free_qadr = {
+            o.id: int(model.jnt_qposadr[model.joint(f"free_{o.id}").id])
+            for o in ws.objects
+            if o.kind == "ball"
+        }
+        self._free_dadr = {
+            o.id: int(model.jnt_dofadr[model.joint(f"free_{o.id}").id])
+            for o in ws.objects
+            if o.kind == "ball"
+        }
+        self._hinge_qadr = {
+            o.id: int(model.jnt_qposadr[model.joint(f"hinge_{o.id}").id])
+            for o in ws.objects
+            if o.kind == "valve"
+        }
+        self._mocap = {
+            o.id: int(model.body_mocapid[model.body(f"stand_{o.id}").id])
+            for o in ws.objects
+            if o.kind == "ball"
+        }
+        self._landmarks = ws.object_ids
+        self._holding: str | None = None
+        self._released: set[str] = set()
+        self._last_free = {o.id: o.position_m.copy() for o in ws.objects}
+        self._close_time_s = -math.inf
+        self._rng = np.random.default_rng(self.seed)
+        self._noise_rng = np.random.default_rng([self.seed, 1])
+        self.perception_period_s = 1.0 / float(perception_rate_hz)
+        self.perception_noise_m = float(perception_noise_m)
+        self._next_frame_s = 0.0
+        self._motion = self._plan_motion()
+        super().__init__(model, dt_s=dt_s, q0=ws.q0)
+        self._tcp_site = self._site
+
+    # -- scripted motion -----------------------------------------------------------------
+    def _plan_motion(self) -> list[str]:
+        """Draw the motion of each moving object: 2 sinusoids along random horizontal axes."""
+        m = self.ws.motion
+        ids = [] if m is None else list(m.objects)
+        k = len(ids)
+        self._mv_x0 = np.array([self._objects[i].position_m for i in ids]).reshape(k, 3)
+        ang = self._rng.uniform(0, 2 * math.pi, (k, 2))
+        amp = 0.0 if m is None else 0.5 * m.amplitude_m
+        # (k, 2, 3): per object, per sinusoid, the displacement vector of amplitude amp
+        self._mv_vec = amp * np.stack([np.cos(ang), np.sin(ang), np.zeros((k, 2))], axis=2)
+        lo, hi = (1.0, 1.0) if m is None else (m.period_min_s, m.period_max_s)
+        self._mv_omega = 2 * math.pi / self._rng.uniform(lo, hi, (k, 2))
+        self._mv_phase = self._rng.uniform(0, 2 * math.pi, (k, 2))
+        self._mv_index = {oid: n for n, oid in enumerate(ids)}
+        return ids
+
+    def scripted_position_m(self, object_id: str, time_s: float) -> FloatArray:
+        """Where the scripted motion puts ``object_id`` at ``time_s`` [m] (static: its start)."""
+        n = self._mv_index.get(object_id)
+        if n is None:
+            return self._objects[object_id].position_m.copy()
+        s = np.sin(self._mv_omega[n] * time_s + self._mv_phase[n])
+        return np.asarray(self._mv_x0[n] + s @ self._mv_vec[n])
+
+    def _apply_motion(self) -> None:
+        t = float(self.data.time)
+        w = self._mv_omega * t + self._mv_phase  # (k, 2)
+        p = self._mv_x0 + (np.sin(w)[:, None, :] @ self._mv_vec)[:, 0]
+        v = ((self._mv_omega * np.cos(w))[:, None, :] @ self._mv_vec)[:, 0]
+        qpos, qvel, mocap = self.data.qpos, self.data.qvel, self.data.mocap_pos
+        for n, oid in enumerate(self._motion):
+            if oid == self._holding or oid in self._released:
+                continue
+            qa, da = self._free_qadr[oid], self._free_dadr[oid]
+            qpos[qa : qa + 3] = p[n]
+            qpos[qa + 3 : qa + 7] = _QUAT_ID
+            qvel[da : da + 3] = v[n]
+            qvel[da + 3 : da + 6] = 0.0
+            mocap[self._mocap[oid], :2] = p[n, :2]
+
+    # -- grasping ------------------------------------------------------------------------
+    def set_gripper(self, closed: bool) -> None:
+        """Close or open the gripper; closing may grasp (weld), opening releases."""
+        if closed and not self.gripper_closed:
+            self._close_time_s = float(self.data.time)
+        super().set_gripper(closed)
+        if not closed and getattr(self, "_holding", None) is not None:
+            self._release()
+
+    @property
+    def holding(self) -> str | None:
+        """Id of the object welded to the hand, or None."""
+        return self._holding
+
+    def grasp_point_m(self, object_id: str) -> FloatArray:
+        """Current grasp point of an object (ball centre, valve handle centre) [m]."""
+        return self.data.xpos[self._body[object_id]].copy()
+
+    def object_position_m(self, object_id: str) -> FloatArray:
+        """Ground-truth landmark position of an object now [m] (cups: top centre)."""
+        obj = self._objects.get(object_id)
+        if obj is None:
+            raise RobotError(f"no object {object_id!r} (ids: {', '.join(self._objects)})")
+        if obj.kind in ("ball", "valve"):
+            return self.grasp_point_m(object_id)
+        return obj.position_m.copy()
+
+    def valve_angle_rad(self, object_id: str) -> float:
+        """Rotation of a valve from its start [rad] (counter-clockwise seen from above > 0)."""
+        adr = self._hinge_qadr.get(object_id)
+        if adr is None:
+            raise RobotError(
+                f"{object_id!r} is not a valve (valves: {', '.join(self._hinge_qadr)})"
+            )
+        return float(self.data.qpos[adr])
+
+    def _try_grasp(self) -> None:
+        tcp = self.data.site_xpos[self._tcp_site]
+        best, best_d = None, GRASP_RADIUS_M
+        for oid in self._weld:
+            d = float(np.linalg.norm(self.data.xpos[self._body[oid]] - tcp))
+            if d < best_d:
+                best, best_d = oid, d
+        if best is None:
+            return
+        eq = self._weld[best]
+        p1, R1 = self.data.xpos[self._hand], self.data.xmat[self._hand].reshape(3, 3)
+        b2 = self._body[best]
+        p2, R2 = self.data.xpos[b2], self.data.xmat[b2].reshape(3, 3)
+        # eq_data of a weld: anchor (3, in body2), relpose = pose of body2 in body1 (3 + 4),
+        # torque scale (1).
+        data = self.model.eq_data[eq]
+        data[0:3] = 0.0
+        data[3:6] = R1.T @ (p2 - p1)
+        data[6:10] = quat_from_matrix(R1.T @ R2)
+        data[10] = 1.0
+        self.data.eq_active[eq] = 1
+        self._holding = best
+        self._last_free[best] = p2.copy()
+
+    def _release(self) -> None:
+        oid = self._holding
+        if oid is None:
+            return
+        self.data.eq_active[self._weld[oid]] = 0
+        self._holding = None
+        self._released.add(oid)
+
+    # -- hooks ---------------------------------------------------------------------------
+    def _before_physics_step(self) -> None:
+        super()._before_physics_step()
+        if self._motion:
+            self._apply_motion()
+
+    def _after_control_step(self) -> None:
+        if (
+            self._holding is None
+            and self.gripper_closed
+            and float(self.data.time) - self._close_time_s <= GRASP_WINDOW_S
+        ):
+            self._try_grasp()
+
+    # -- perception ----------------------------------------------------------------------
+    def perceive(self) -> tuple[tuple[str, ...], FloatArray] | None:
+        """Landmark ids and positions (N,3) [m] if a new camera frame is due, else None."""
+        t = float(self.data.time)
+        if t + 1e-12 < self._next_frame_s:
+            return None
+        self._next_frame_s = max(self._next_frame_s + self.perception_period_s, t)
+        return self._landmarks, self.landmark_positions_m(noisy=True)
+
+    def landmark_positions_m(self, *, noisy: bool = False) -> FloatArray:
+        """Landmark positions now (N,3) [m]; held/released objects at their last free spot."""
+        out = np.empty((len(self._landmarks), 3))
+        for i, oid in enumerate(self._landmarks):
+            obj = self._objects[oid]
+            if obj.kind == "ball" and oid != self._holding and oid not in self._released:
+                self._last_free[oid] = self.grasp_point_m(oid)
+            out[i] = self._last_free[oid] if obj.kind == "ball" else self.object_position_m(oid)
+        if noisy and self.perception_noise_m > 0:
+            out += self._noise_rng.normal(0.0, self.perception_noise_m, out.shape)
+        return out
