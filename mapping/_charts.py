@@ -102,22 +102,49 @@ class CentreChart:
 class Side:
     """One workspace's objects and a cache of their projections per chart (n1, n2).
 
-    A snapshot whose objects did not change on this side (e.g. only the remote objects
-    moved) reuses the cache: the projections depend on this side's objects only.
+    Projections depend on this side's objects only. A side whose objects did not change is
+    reused as is by the next snapshot; a side where a few objects moved derives its
+    projections from the previous ones, recomputing only what involves a moved object.
     """
 
-    __slots__ = ("cache", "objects")
+    __slots__ = ("cache", "changed", "objects", "previous")
 
-    def __init__(self, objects: list[P3]) -> None:
+    def __init__(self, objects: list[P3], previous: Side | None = None) -> None:
         self.objects = objects
-        self.cache: dict[tuple[int, int], _Projection] = {}
+        # key (n1, n2, number of other objects): this determines the projected objects
+        # while the neighbourhoods are unchanged (a snapshot with new local objects and
+        # ``neighbors`` starts both sides afresh)
+        self.cache: dict[tuple[int, int, int], _Projection] = {}
+        self.previous = previous
+        self.changed: set[int] = set()
+        if previous is not None:
+            self.changed = {
+                i for i, (a, b) in enumerate(zip(objects, previous.objects, strict=True)) if a != b
+            }
+
+    def successor(self, objects: list[P3]) -> Side:
+        """This side if ``objects`` are unchanged, else a new side derived from this one."""
+        if objects == self.objects:
+            return self
+        return Side(objects, self)
 
     def project(self, n1: int, n2: int, rest: list[int]) -> _Projection:
         """Frame, angles and angular order of ``rest`` around axis n1→n2 (memoized)."""
-        key = (n1, n2)
+        key = (n1, n2, len(rest))
         res = self.cache.get(key)
         if res is None:
-            res = _project(self.objects, n1, n2, rest)
+            prev = self.previous
+            old = None if prev is None else prev.cache.get(key)
+            changed = self.changed
+            if (
+                old is not None
+                and not isinstance(old, int)
+                and n1 not in changed
+                and n2 not in changed
+            ):
+                res = _reproject(self.objects, n1, old, rest, changed)
+            else:
+                res = _project(self.objects, n1, n2, rest)
             self.cache[key] = res
         return res
 
@@ -125,7 +152,18 @@ class Side:
 class ChartSet:
     """Objects of both sides and the lazily built chart of every centre (one snapshot)."""
 
-    __slots__ = ("X", "Y", "charts", "members", "n", "objects_x", "objects_y", "side_x", "side_y")
+    __slots__ = (
+        "X",
+        "Y",
+        "charts",
+        "members",
+        "n",
+        "objects_x",
+        "objects_y",
+        "side_x",
+        "side_y",
+        "valid_axis",
+    )
 
     side_x: Side
     side_y: Side
@@ -157,32 +195,57 @@ class ChartSet:
         self.Y = Y
         n = X.shape[0]
         self.n = n
-        if previous is not None and np.array_equal(previous.X, X):
-            self.side_x = previous.side_x
-            self.members = previous.members
+        objects_x: list[P3] = [(a, b, c) for a, b, c in X.tolist()]
+        objects_y: list[P3] = [(a, b, c) for a, b, c in Y.tolist()]
+        if previous is None:
+            self.side_x = Side(objects_x)
+            self.side_y = Side(objects_y)
         else:
-            self.side_x = Side([(a, b, c) for a, b, c in X.tolist()])
-            self.members = _members(self.side_x.objects, neighbors)
-        if previous is not None and np.array_equal(previous.Y, Y):
-            self.side_y = previous.side_y
-        else:
-            self.side_y = Side([(a, b, c) for a, b, c in Y.tolist()])
+            self.side_x = previous.side_x.successor(objects_x)
+            if self.side_x is previous.side_x or neighbors is None:
+                self.side_y = previous.side_y.successor(objects_y)
+            else:  # the neighbourhoods may differ: no projection can be reused
+                self.side_x = Side(objects_x)
+                self.side_y = Side(objects_y)
+        previous_side_y = self.side_y.previous
         self.objects_x = self.side_x.objects
         self.objects_y = self.side_y.objects
         self.charts: list[CentreChart | None] = [None] * n
+        self.valid_axis: list[int] = [-1] * n
+        self.members: list[list[int]] = []
+        hoods = _neighbourhoods(objects_x, neighbors)
         for n1 in range(n):
-            if n1 == eager:
-                self.charts[n1] = self.build(n1)
+            prefer = None if previous is None else previous.valid_axis[n1]
+            error: MappingError | None = None
+            for members in hoods[n1]:
+                try:
+                    best = _best_axis(
+                        self.side_x,
+                        self.side_y,
+                        n1,
+                        members,
+                        first=n1 != eager,
+                        prefer=prefer,
+                    )
+                except MappingError as exc:
+                    error = error or exc
+                    continue
+                self.members.append(members)
+                self.valid_axis[n1] = best[1]
+                if n1 == eager:
+                    self.charts[n1] = self.build(n1, best)
+                break
             else:
-                old = previous.charts[n1] if previous is not None else None
-                _best_axis(
-                    self.side_x,
-                    self.side_y,
-                    n1,
-                    self.members[n1],
-                    first=True,
-                    prefer=None if old is None else old.n2,
-                )
+                if len(hoods[n1]) > 1:
+                    raise MappingError(
+                        f"{error} (with its {len(hoods[n1][0])} nearest objects; no smaller "
+                        f"neighbourhood down to 3 objects has a valid chart either)"
+                    )
+                raise MappingError(str(error)) from None
+        # the previous sides' caches are needed only while this snapshot is built
+        self.side_x.previous = None
+        if previous_side_y is not None:
+            self.side_y.previous = None
 
     def get(self, n1: int) -> CentreChart:
         """The chart of centre ``n1`` (built on first use)."""
@@ -192,12 +255,12 @@ class ChartSet:
             self.charts[n1] = ch
         return ch
 
-    def build(self, n1: int) -> CentreChart:
-        """Build the best chart (smallest ρ) of centre ``n1``."""
+    def build(self, n1: int, best: _Best | None = None) -> CentreChart:
+        """Build the best chart (smallest ρ) of centre ``n1`` (or the given best axis)."""
         X, Y = self.objects_x, self.objects_y
-        rho, n2, fx, fy, srt, th, vth = _best_axis(
-            self.side_x, self.side_y, n1, self.members[n1], first=False
-        )
+        if best is None:
+            best = _best_axis(self.side_x, self.side_y, n1, self.members[n1], first=False)
+        rho, n2, fx, fy, srt, th, vth = best
         m2 = len(srt)
         c = srt
         d = srt[1:] + srt[:1]
@@ -238,18 +301,24 @@ class ChartSet:
         )
 
 
-def _members(objects: list[P3], neighbors: int | None) -> list[list[int]]:
-    """For each centre, the other objects its charts use (all, or its K nearest locally)."""
+def _neighbourhoods(objects: list[P3], neighbors: int | None) -> list[list[list[int]]]:
+    """For each centre, the candidate sets of other objects its charts may use, in order.
+
+    Without ``neighbors``: one candidate, all other objects. With ``neighbors=K``: its K
+    nearest objects (local distances), then K−1, …, down to 3, so that a centre whose K
+    nearest objects give no valid chart falls back to a smaller neighbourhood.
+    """
     n = len(objects)
     if neighbors is None or neighbors >= n - 1:
-        return [[j for j in range(n) if j != i] for i in range(n)]
+        return [[[j for j in range(n) if j != i]] for i in range(n)]
     out = []
     for a, b, c in objects:
         d2 = [
             ((p[0] - a) ** 2 + (p[1] - b) ** 2 + (p[2] - c) ** 2, j) for j, p in enumerate(objects)
         ]
         d2.sort()
-        out.append(sorted(j for _, j in d2[1 : neighbors + 1]))
+        near = [j for _, j in d2[1:]]  # d2[0] is the centre itself
+        out.append([sorted(near[:k]) for k in range(neighbors, 2, -1)])
     return out
 
 
@@ -347,6 +416,32 @@ _LO = ANGLE_TOL_RAD
 _MID_LO = _PI - ANGLE_TOL_RAD
 _MID_HI = _PI + ANGLE_TOL_RAD
 _HI = _TWO_PI - ANGLE_TOL_RAD
+
+
+def _reproject(
+    P: list[P3],
+    n1: int,
+    old: tuple[tuple[float, ...], list[float], list[int]],
+    rest: list[int],
+    changed: set[int],
+) -> _Projection:
+    """``_project`` when only the objects in ``changed`` moved (neither n1 nor n2): the
+    frame is kept and only the moved objects' angles are recomputed."""
+    frame, old_angles, _ = old
+    ux, uy, uz, vx, vy, vz = frame
+    ox, oy, oz = P[n1]
+    angles = list(old_angles)
+    tol2 = AXIS_TOL * AXIS_TOL
+    for idx, k in enumerate(rest):
+        if k in changed:
+            p = P[k]
+            px, py, pz = p[0] - ox, p[1] - oy, p[2] - oz
+            u = ux * px + uy * py + uz * pz
+            v = vx * px + vy * py + vz * pz
+            if u * u + v * v < tol2 * (px * px + py * py + pz * pz):
+                return k
+            angles[idx] = math.atan2(v, u)
+    return frame, angles, sorted(range(len(angles)), key=angles.__getitem__)
 
 
 def _evaluate(sx: Side, sy: Side, n1: int, n2: int, rest: list[int]) -> _Best | str:

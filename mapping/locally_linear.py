@@ -165,6 +165,15 @@ class LocallyLinearMapping(Mapping):
         """Axis object n2 of the chart of ``center``."""
         return self._state.get(self._check_center(center, self._state.n)).n2
 
+    def chart_objects(self, center: int) -> list[int]:
+        """The other objects the chart of ``center`` is built from (all, or a neighbourhood).
+
+        With ``neighbors=K`` these are the centre's K nearest objects, or fewer (down to 3)
+        when those give no valid chart. Φ(x_j) = y_j holds exactly for them and the centre.
+        """
+        s = self._state
+        return list(s.members[self._check_center(center, s.n)])
+
     def distortion(self, center: int) -> float:
         """Distortion ρ of the chart of ``center`` (N−2 for an undistorted chart)."""
         return self._state.get(self._check_center(center, self._state.n)).rho

@@ -349,6 +349,7 @@ def test_neighbors_maps_configurations_refused_globally() -> None:
     charts built from each centre's nearest objects."""
     rng = np.random.default_rng(18)
     found = 0
+    fallbacks = 0
     for _ in range(200):
         X = rng.uniform(-0.4, 0.4, (14, 3))
         Y = X + rng.normal(0.0, 0.04, X.shape)
@@ -364,12 +365,49 @@ def test_neighbors_maps_configurations_refused_globally() -> None:
         found += 1
         d = np.linalg.norm(X[:, None] - X[None], axis=2)
         for c in range(len(X)):
-            near = np.argsort(d[c])[: 5 + 1]
-            for j in near:
+            used = m.chart_objects(c)
+            assert 3 <= len(used) <= 5
+            # a neighbourhood of the k nearest objects, k as large as gives a valid chart
+            assert set(used) == set(np.argsort(d[c])[1 : len(used) + 1].tolist())
+            fallbacks += len(used) < 5
+            for j in [c, *used]:
                 np.testing.assert_allclose(m.forward(X[j], center=c)[0], Y[j], atol=1e-9)
         P = rng.uniform(-0.5, 0.5, (100, 3))
         for c in range(len(X)):
             np.testing.assert_allclose(m.backward_batch(m.forward_batch(P, c), c), P, atol=1e-9)
-        if found >= 3:
+        if found >= 3 and fallbacks:
             break
     assert found >= 3
+    assert fallbacks > 0  # some centre fell back to a smaller neighbourhood
+
+
+@pytest.mark.parametrize("neighbors", [None, 4])
+def test_updated_mapping_equals_a_freshly_built_one(neighbors: int | None) -> None:
+    """The caches reused across updates never change the result."""
+    X, Y = random_pair(19, n=8, noise_m=0.01)
+    m = LocallyLinearMapping(X, Y, neighbors=neighbors)
+    rng = np.random.default_rng(20)
+    P = rng.uniform(-0.4, 0.4, (200, 3))
+    checked = 0
+    for step in range(40):
+        X2, Y2 = X.copy(), Y.copy()
+        k = int(rng.integers(len(X)))
+        if step % 5 == 4:
+            X2[k] += rng.normal(0.0, 0.005, 3)  # now and then a local object moves
+        else:
+            Y2[k] += rng.normal(0.0, 0.005, 3)
+        try:
+            fresh = LocallyLinearMapping(X2, Y2, neighbors=neighbors)
+        except MappingError:
+            with pytest.raises(MappingError):
+                m.update(X2, Y2)
+            continue
+        m.forward(P[step], center=step % len(X))  # use some centre before updating
+        m.update(X2, Y2)
+        X, Y = X2, Y2
+        for c in range(len(X)):
+            assert m.axis_of(c) == fresh.axis_of(c)
+            assert m.chart_objects(c) == fresh.chart_objects(c)
+            np.testing.assert_array_equal(m.forward_batch(P, c), fresh.forward_batch(P, c))
+        checked += 1
+    assert checked > 30
