@@ -304,13 +304,15 @@ class ChartSet:
 def _neighbourhoods(objects: list[P3], neighbors: int | None) -> list[list[list[int]]]:
     """For each centre, the candidate sets of other objects its charts may use, in order.
 
-    Without ``neighbors``: one candidate, all other objects. With ``neighbors=K``: its K
-    nearest objects (local distances), then K−1, …, down to 3, so that a centre whose K
-    nearest objects give no valid chart falls back to a smaller neighbourhood.
+    Without ``neighbors``: one candidate, all other objects. With ``neighbors=K``: its
+    min(K, N−1) nearest objects (local distances), then one fewer, …, down to 3, so that a
+    centre whose K nearest objects give no valid chart falls back to a smaller
+    neighbourhood.
     """
     n = len(objects)
-    if neighbors is None or neighbors >= n - 1:
+    if neighbors is None:
         return [[[j for j in range(n) if j != i]] for i in range(n)]
+    top = min(neighbors, n - 1)
     out = []
     for a, b, c in objects:
         d2 = [
@@ -318,7 +320,7 @@ def _neighbourhoods(objects: list[P3], neighbors: int | None) -> list[list[list[
         ]
         d2.sort()
         near = [j for _, j in d2[1:]]  # d2[0] is the centre itself
-        out.append([sorted(near[:k]) for k in range(neighbors, 2, -1)])
+        out.append([sorted(near[:k]) for k in range(top, 2, -1)])
     return out
 
 

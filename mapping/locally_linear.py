@@ -49,9 +49,10 @@ The paper leaves some choices open. This implementation fixes them as follows.
 
 Beyond the paper: with ``neighbors=K`` the charts of centre n1 are built from n1 and its K
 nearest objects in the local workspace only (K >= 3), so that a single object far away in a
-different order no longer invalidates every chart. Φ(x_i) = y_i then holds exactly for the
-objects of the centre's neighbourhood (and always for x_i with centre i, which is where the
-hysteresis switches to).
+different order no longer invalidates every chart; when those K give no valid chart, the
+K−1, …, 3 nearest are tried in turn (the first that works is used; ``chart_objects``
+reports it). Φ(x_i) = y_i then holds exactly for the objects of the centre's neighbourhood
+(and always for x_i with centre i, which is where the hysteresis switches to).
 """
 
 from __future__ import annotations
@@ -90,7 +91,8 @@ class LocallyLinearMapping(Mapping):
         threshold: Hysteresis radius [m]: the centre switches to the nearest object only
             when the point is closer than this to it.
         neighbors: If given (K >= 3), each centre's charts use only its K nearest objects
-            (local distances); K >= N−1 is the same as None (all objects).
+            (local distances), or fewer (down to 3) when those give no valid chart; None
+            uses all objects (the paper).
 
     Raises:
         MappingError: Invalid objects or options (message names objects and reason).
