@@ -27,7 +27,15 @@ from typing import Any
 import msgspec
 
 from protocol.errors import ProtocolError
-from protocol.messages import MESSAGE_TYPES, SCHEMA_VERSION, Command, EEState, Message, ObjectSet
+from protocol.messages import (
+    _DECODING,
+    MESSAGE_TYPES,
+    SCHEMA_VERSION,
+    Command,
+    EEState,
+    Message,
+    ObjectSet,
+)
 
 MAX_MESSAGE_BYTES = 64 * 1024
 """Largest accepted payload [bytes]: a full :class:`ObjectSet` is ~25 KiB, a state ~400 B."""
@@ -91,6 +99,8 @@ def decode(data: bytes | bytearray | memoryview) -> Message:
         raise ProtocolError(
             "too_large", f"decode: payload of {size} bytes exceeds {MAX_MESSAGE_BYTES} bytes"
         )
+    flag = _DECODING
+    flag.active = True
     try:
         return _DECODER.decode(data)
     except msgspec.ValidationError as exc:
@@ -107,6 +117,8 @@ def decode(data: bytes | bytearray | memoryview) -> Message:
         raise ProtocolError("schema", f"decode: {exc}") from None
     except Exception as exc:  # DecodeError, RecursionError, OverflowError, MemoryError, ...
         raise ProtocolError("malformed", f"decode: {type(exc).__name__}: {exc}") from None
+    finally:
+        flag.active = False
 
 
 def _version_of(data: bytes | bytearray | memoryview) -> Any:

@@ -71,6 +71,7 @@ if TYPE_CHECKING:
 PeerCallback = Callable[[bool], object]
 
 _IDENTITY = InjectionConfig()
+_monotonic_ns = time.monotonic_ns
 
 
 class Link:
@@ -120,7 +121,8 @@ class Link:
         self._state_slot: tuple[EEState, int] | None = None
         self._objects_slot: tuple[ObjectSet, int] | None = None
         self._commands: deque[Command] = deque(maxlen=1024)
-        self._last_seq: dict[str, int] = {}
+        self._last_seq: dict[str, int] = {}  # objects and commands, per sender
+        self._last_state_seq = -1
         self._peer_present = threading.Event()
         self.peer_alive = False
 
@@ -136,6 +138,10 @@ class Link:
                 name=f"telemap-delay-{own_site}",
             )
 
+        # Written by the one thread that puts (loop or delay thread), without the lock:
+        # a Counter update and the snapshot's dict() copy are each atomic under the GIL.
+        self._sent = self.stats.outgoing.sent
+        self._direct = self._sender is None and self._line is None
         self._declared: list[Any] = []
         try:
             self._state_pub = self._keep(
@@ -190,6 +196,10 @@ class Link:
                 "wrong_site",
                 f"publish_state: expected an EEState of site {self.own_site!r}, got {msg!r}",
             )
+        if self._direct:  # identity injection: encode and put, nothing else
+            self._state_pub.put(encode(msg))
+            self._sent["state"] += 1
+            return
         self._send(self._put_state, encode(msg), "state", reliable=False)
 
     def publish_objects(self, msg: ObjectSet) -> None:
@@ -263,18 +273,15 @@ class Link:
 
     def _put_state(self, payload: bytes) -> None:
         self._state_pub.put(payload)
-        with self.stats.lock:
-            self.stats.outgoing.sent["state"] += 1
+        self._sent["state"] += 1
 
     def _put_objects(self, payload: bytes) -> None:
         self._objects_pub.put(payload)
-        with self.stats.lock:
-            self.stats.outgoing.sent["objects"] += 1
+        self._sent["objects"] += 1
 
     def _put_command(self, payload: bytes) -> None:
         self._cmd_pub.put(payload)
-        with self.stats.lock:
-            self.stats.outgoing.sent["cmd"] += 1
+        self._sent["cmd"] += 1
 
     # ---------------------------------------------------------------- receiving
 
@@ -302,6 +309,7 @@ class Link:
         """Forget the peer's sequence numbers (accept a restarted peer from seq 0)."""
         with self.stats.lock:
             self._last_seq.clear()
+            self._last_state_seq = -1
 
     def _accept(self, stream: str, sender: str, seq: int) -> bool:
         """Sequence check under ``stats.lock``: count and refuse duplicates/out-of-order."""
@@ -323,28 +331,41 @@ class Link:
             return None
 
     def _on_state(self, sample: zenoh.Sample) -> None:
-        now = time.monotonic_ns()
-        msg = self._decode(sample)
-        if msg is None:
+        # The hot callback (1 kHz): decode, check, swap the mailbox, then the statistics.
+        now = _monotonic_ns()
+        try:
+            msg = decode(sample.payload.to_bytes())
+        except ProtocolError as exc:
+            self._count_incoming_drop(exc.reason)
             return
+        if type(msg) is not EEState:
+            self._count_incoming_drop("wrong_type")
+            return
+        if msg.site != self.peer_site:
+            self._count_incoming_drop("wrong_site")
+            return
+        seq = msg.seq
         stats = self.stats
         with stats.lock:
             inc = stats.incoming
-            if type(msg) is not EEState:
-                inc.dropped["wrong_type"] += 1
+            last = self._last_state_seq
+            if seq <= last:
+                inc.dropped["duplicate" if seq == last else "out_of_order"] += 1
                 return
-            if msg.site != self.peer_site:
-                inc.dropped["wrong_site"] += 1
-                return
-            if not self._accept("state", msg.site, msg.seq):
-                return
+            self._last_state_seq = seq
             self._state_slot = (msg, now)
+            inc.received["state"] += 1
             inc.age.add(now - msg.stamp_ns)
             inc.arrival(now)
-            if msg.echo_stamp_ns:
-                rtt = now - msg.echo_stamp_ns - msg.echo_age_ns
+            echo = msg.echo_stamp_ns
+            if echo:
+                rtt = now - echo - msg.echo_age_ns
                 if rtt >= 0:
                     inc.rtt.add(rtt)
+
+    def _count_incoming_drop(self, reason: str) -> None:
+        with self.stats.lock:
+            self.stats.incoming.dropped[reason] += 1
 
     def _on_objects(self, sample: zenoh.Sample) -> None:
         now = time.monotonic_ns()
@@ -388,6 +409,7 @@ class Link:
             else:
                 self.stats.peer_disappeared += 1
                 self._last_seq.clear()
+                self._last_state_seq = -1
         if alive:
             self._peer_present.set()
         else:
@@ -427,6 +449,7 @@ class Link:
         if self._closed:
             return
         self._closed = True
+        self._direct = False  # publish_* now goes through _send, which refuses
         if self._sender is not None:
             self._sender.close()
             with self.stats.lock:

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import enum
 import math
+import threading
 from collections.abc import Sequence
 from typing import Any, Literal, NamedTuple
 
@@ -41,6 +42,15 @@ from msgspec.structs import force_setattr
 from protocol.errors import ProtocolError
 
 _isfinite = math.isfinite
+
+
+class _DecodingFlag(threading.local):
+    """Per-thread flag: True while :func:`protocol.decode` runs the typed decoder."""
+
+    active = False
+
+
+_DECODING = _DecodingFlag()
 
 SCHEMA_VERSION = 1
 """Version of the message schema written in every message's ``v`` field."""
@@ -239,10 +249,58 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
     passivity_energy_j: float = 0.0
     v: int = SCHEMA_VERSION
 
+    def replace(self, **changes: Any) -> EEState:
+        """A copy with ``changes`` applied, validated like any construction."""
+        return msgspec.structs.replace(self, **changes)
+
     def __post_init__(self) -> None:
-        # Fast path, inlined (this runs twice per control tick): exact types, finite,
-        # in range, unit quaternion. Anything else goes to the slow path, which converts
-        # array-likes and raises with the precise reason.
+        if _DECODING.active:
+            # Called by the typed decoder (protocol.decode) on this thread: msgspec has
+            # already checked every type, tuple length, literal and tag in C, so only
+            # values remain: finite, in range, unit quaternion, schema version.
+            p = self.position_m
+            lv = self.linear_velocity_m_s
+            q = self.orientation_wxyz
+            av = self.angular_velocity_rad_s
+            ch = self.chart
+            gw = self.gripper_width_m
+            sim = self.sim_time_s
+            if (
+                _isfinite(
+                    p[0]
+                    + p[1]
+                    + p[2]
+                    + lv[0]
+                    + lv[1]
+                    + lv[2]
+                    + av[0]
+                    + av[1]
+                    + av[2]
+                    + gw
+                    + sim
+                    + self.passivity_energy_j
+                )
+                and abs(math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]) - 1.0)
+                <= QUATERNION_TOLERANCE
+                and gw >= 0.0
+                and sim >= 0.0
+                and self.seq <= MAX_INT
+                and 0 <= self.stamp_ns <= MAX_INT
+                and 0 <= self.echo_stamp_ns <= MAX_INT
+                and 0 <= self.echo_age_ns <= MAX_INT
+                and self.seq >= 0
+                and ch[0] >= -1
+                and ch[1] >= -1
+                and ch[2] >= -1
+                and ch[3] >= -1
+                and self.v == SCHEMA_VERSION
+            ):
+                return
+            self._normalise()
+            return
+        # Fast path for constructors, inlined (the loop builds one state per tick): exact
+        # types, finite, in range, unit quaternion. Anything else goes to the slow path,
+        # which converts array-likes and raises with the precise reason.
         p = self.position_m
         lv = self.linear_velocity_m_s
         q = self.orientation_wxyz
@@ -404,6 +462,10 @@ class ObjectSet(msgspec.Struct, tag="object_set", **_STRUCT_OPTIONS):
     orientations_wxyz: tuple[Quat, ...] | None = None
     v: int = SCHEMA_VERSION
 
+    def replace(self, **changes: Any) -> ObjectSet:
+        """A copy with ``changes`` applied, validated like any construction."""
+        return msgspec.structs.replace(self, **changes)
+
     def __post_init__(self) -> None:
         o = "ObjectSet"
         _version(o, self.v)
@@ -493,6 +555,10 @@ class Command(msgspec.Struct, tag="command", **_STRUCT_OPTIONS):
     stamp_ns: int
     reason: str = ""
     v: int = SCHEMA_VERSION
+
+    def replace(self, **changes: Any) -> Command:
+        """A copy with ``changes`` applied, validated like any construction."""
+        return msgspec.structs.replace(self, **changes)
 
     def __post_init__(self) -> None:
         o = "Command"

@@ -91,8 +91,18 @@ def test_replace_validates_again() -> None:
     t = msgspec.structs.replace(s, seq=4, position_m=np.array([0.0, 0.0, 1.0]))
     assert t.seq == 4
     assert t.position_m == (0.0, 0.0, 1.0)
+    assert s.replace(seq=4, position_m=[0.0, 0.0, 1.0]) == t
+    assert s.seq == 3  # the original is untouched
     with pytest.raises(ProtocolError, match="position_m"):
         msgspec.structs.replace(s, position_m=(0.0, float("nan"), 0.0))
+    with pytest.raises(ProtocolError, match="quaternion"):
+        s.replace(orientation_wxyz=(2.0, 0.0, 0.0, 0.0))
+    o = ObjectSet(site="local", seq=0, stamp_ns=0, ids=("a",), positions_m=((0, 0, 0),))
+    assert o.replace(seq=1).seq == 1
+    with pytest.raises(ProtocolError, match="rows"):
+        o.replace(ids=("a", "b"))
+    c = Command(kind=CommandKind.STOP, site="local", seq=0, stamp_ns=0)
+    assert c.replace(kind="engage").kind is CommandKind.ENGAGE
 
 
 @pytest.mark.parametrize(
