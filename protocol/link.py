@@ -71,6 +71,8 @@ if TYPE_CHECKING:
 PeerCallback = Callable[[bool], object]
 
 _IDENTITY = InjectionConfig()
+MAX_PENDING_COMMANDS = 1024
+"""Commands kept until :meth:`Link.drain_commands`; beyond, the oldest is dropped and counted."""
 _monotonic_ns = time.monotonic_ns
 
 
@@ -120,7 +122,7 @@ class Link:
 
         self._state_slot: tuple[EEState, int] | None = None
         self._objects_slot: tuple[ObjectSet, int] | None = None
-        self._commands: deque[Command] = deque(maxlen=1024)
+        self._commands: deque[Command] = deque(maxlen=MAX_PENDING_COMMANDS)
         self._last_seq: dict[str, int] = {}  # objects and commands, per sender
         self._last_state_seq = -1
         self._peer_present = threading.Event()
@@ -394,6 +396,8 @@ class Link:
                 return
             if not self._accept("cmd", msg.site, msg.seq):
                 return
+            if len(self._commands) == self._commands.maxlen:  # nobody drains: oldest goes
+                self.stats.incoming.dropped["cmd_overflow"] += 1
         self._commands.append(msg)
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:

@@ -126,7 +126,8 @@ class DirectionStats:
     Attributes:
         received: Valid messages accepted, by stream (``"state"``, ``"objects"``, ``"cmd"``).
         dropped: Messages refused, by reason (decode reasons, ``"duplicate"``,
-            ``"out_of_order"``, ``"wrong_site"``, ``"wrong_type"``; on the sending side
+            ``"out_of_order"``, ``"wrong_site"``, ``"wrong_type"``, ``"cmd_overflow"``; on
+            the sending side
             ``"loss"``, ``"outage"``, ``"shutdown"``).
         sent: Messages handed to Zenoh, by stream (sending side).
         age: Histogram of state message age [ns] (receiving side).

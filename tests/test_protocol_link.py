@@ -38,6 +38,7 @@ from protocol import (
     publish_command,
     state_key,
 )
+from protocol.link import MAX_PENDING_COMMANDS
 
 PEER = Path(__file__).with_name("protocol_peer.py")
 ROOT = Path(__file__).resolve().parents[1]
@@ -130,6 +131,21 @@ def test_commands_are_drained_in_order_and_tools_can_send_them(
         assert [c.kind for c in got if c.site == "operator"] == [CommandKind.STOP]
         assert remote.drain_commands() == []
         assert local.drain_commands() == []  # commands go to the addressed site only
+
+
+def test_undrained_commands_keep_the_newest_and_count_the_overflow(
+    sessions: tuple[zenoh.Session, zenoh.Session],
+) -> None:
+    a, b = sessions
+    with Link(a, "t8", "local", "remote") as local, Link(b, "t8", "remote", "local") as remote:
+        assert remote.wait_for_peer(5.0)
+        n = MAX_PENDING_COMMANDS + 6
+        for seq in range(n):
+            local.send_command(Command(kind=CommandKind.ENGAGE, site="local", seq=seq, stamp_ns=0))
+        assert _until(lambda: remote.stats.incoming.received["cmd"] == n)
+        got = remote.drain_commands()
+        assert [c.seq for c in got] == list(range(6, n))
+        assert remote.snapshot()["local_to_remote"]["dropped"] == {"cmd_overflow": 6}
 
 
 def test_bad_input_is_dropped_counted_and_the_last_valid_state_kept(
