@@ -1,1 +1,1 @@
-"""local_site package."""
+"""The local site: the operator's robot (see :mod:`local_site.site`)."""

@@ -1,1 +1,1 @@
-"""remote_site package."""
+"""The remote site: the robot in the remote workspace (see :mod:`remote_site.site`)."""

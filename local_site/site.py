@@ -1,0 +1,168 @@
+"""The local site: the operator's robot.
+
+The operator moves the local arm (by hand on a real robot; here the virtual operator's
+hand force, or a person in MuJoCo's viewer). The local arm tracks the remote end effector
+mapped back into the local workspace (paper eq. 3b)::
+
+    x_d^l, ẋ_d^l = Φ⁻¹(x^r, ẋ^r),    R_d^l = R^r,    ω_d^l = ω^r
+
+so the operator feels the remote robot through the coupling force f = kp (x_d − x) + ….
+
+The local site **owns the chart centre** of the locally linear mapping: it chooses n1
+from its own end-effector position (with the mapping's hysteresis) and sends the chart in
+every state message; the remote maps that state with the same chart, so Φ and Φ⁻¹ used by
+the two sites are exact inverses of one chart.
+
+Uncoupled (waiting for the peer, or the peer went stale, or clutched), the local arm is
+gravity-compensated and damped, and the coupling force fades out, so the operator never
+feels a stale remote.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from mapping import DirectMapping, LocallyLinearMapping
+from protocol import NO_CHART, Chart, Command, CommandKind, EEState
+from robot import CartesianState, CartesianTarget, ControlMode
+from telemap.core import SiteCore
+from telemap.safety import Phase
+
+
+class LocalSite(SiteCore):
+    """The local site's tick hooks (see the module docstring).
+
+    Args:
+        operator_factory: Builds the virtual operator given the time [s] it starts at
+            (the first engagement), or None when a person or nobody moves the arm.
+        object_positions_m: The local objects (N,3) [m], static, in the local world frame.
+        kwargs: Passed to :class:`telemap.core.SiteCore`.
+    """
+
+    def __init__(
+        self, *, operator_factory: Any, object_positions_m: np.ndarray, **kwargs: Any
+    ) -> None:
+        super().__init__(**kwargs)
+        self.operator_factory = operator_factory
+        self.operator: Any = None
+        self._remote_seen: Any = None
+        self.objects_m = np.array(object_positions_m, dtype=float)
+        self.objects_m.flags.writeable = False
+        self.holder.set_objects(local=self.objects_m)
+        self.clutched = False
+        self.chart = NO_CHART
+        self.action: Any = None
+        self._fade_target = np.zeros(3)
+        self._zero3 = np.zeros(3)
+        self.remote_objects_m: np.ndarray | None = None
+
+    def inputs(self, ee: CartesianState, now_ns: int) -> None:
+        """Apply the operator's hand wrench and gripper; handle clutching.
+
+        The virtual operator starts at the first engagement (a person would wait for the
+        coupling too); with the direct mapping it is told where the remote objects are.
+        """
+        if self.operator is None:
+            if self.operator_factory is None or self.engagement.phase is not Phase.ENGAGED:
+                return
+            self.operator = self.operator_factory(self.time_s + 0.2)
+            self.event("operator starts")
+        m = self.holder.mapping
+        remote = self.holder.remote_objects
+        if isinstance(m, DirectMapping) and remote is not None and remote is not self._remote_seen:
+            self._remote_seen = remote
+            self.operator.observe_remote(self.object_ids, remote, m.offset)
+        self.action = action = self.operator.step(self.time_s, ee)
+        self.robot.apply_external_wrench(action.wrench)
+        if action.gripper_closed != self.gripper_closed:
+            self.gripper_closed = action.gripper_closed
+            self.robot.set_gripper(closed=self.gripper_closed)
+        if action.clutch_request != self.clutched:
+            self.set_clutch(action.clutch_request, ee)
+
+    def set_clutch(self, clutched: bool, ee: CartesianState) -> None:
+        """Clutch (disengage to relocate the hand) or re-engage (direct mapping re-anchors)."""
+        self.clutched = clutched
+        self.engagement.enabled = not clutched
+        m = self.holder.mapping
+        if isinstance(m, DirectMapping) and clutched and self.peer_state is not None:
+            m.clutch(np.asarray(self.peer_state.position_m))
+        self.event("clutched" if clutched else "unclutched: re-engaging")
+
+    def on_engage(self, ee: CartesianState, peer: EEState) -> None:
+        """Direct mapping: re-anchor the offset at the current pair, so nothing jumps."""
+        m = self.holder.mapping
+        if isinstance(m, DirectMapping):
+            m.engage(ee.position_m, np.asarray(peer.position_m))
+            if self.operator is not None and self.holder.remote_objects is not None:
+                self.operator.observe_remote(self.object_ids, self.holder.remote_objects, m.offset)
+
+    def on_command(self, cmd: Command) -> None:
+        if cmd.kind is CommandKind.CLUTCH and self.ee is not None:
+            self.set_clutch(True, self.ee)
+        elif cmd.kind is CommandKind.UNCLUTCH and self.ee is not None:
+            self.set_clutch(False, self.ee)
+
+    def peer_objects_positions(self) -> np.ndarray | None:
+        """The remote objects as last received (for an operator that aims at them)."""
+        return self.holder.remote_objects
+
+    def target(self, ee: CartesianState, peer: EEState) -> CartesianTarget:
+        """x_d = Φ⁻¹(x^r) with the local-owned centre, blended by the engagement ramp."""
+        m = self.holder.mapping
+        if m is None:  # cannot happen while coupled: engagement requires a ready mapping
+            return CartesianTarget(position_m=ee.position_m)
+        centre: int | None = None
+        if isinstance(m, LocallyLinearMapping):
+            centre = m.select_center(ee.position_m)
+        x_d, v_d = m.backward(peer.position_m, peer.linear_velocity_m_s, center=centre)
+        if isinstance(m, LocallyLinearMapping) and m.chart is not None:
+            c = m.chart
+            self.chart = Chart(c.n1, c.n2, c.c, c.d)
+        self.mapped_position[:] = x_d
+        blended = self.engagement.target(x_d, self.target_position)
+        s = self.engagement.blend
+        self._fade_target[:] = blended
+        return CartesianTarget(
+            position_m=blended,
+            linear_velocity=(v_d if v_d is not None else self._zero3) * s,
+            quat_wxyz=np.asarray(peer.orientation_wxyz),
+            angular_velocity=np.asarray(peer.angular_velocity_rad_s) * s,
+        )
+
+    def uncoupled(self, ee: CartesianState) -> tuple[CartesianTarget | None, ControlMode]:
+        """Free and damped; while holding, the last coupling force fades out."""
+        if self.engagement.phase is Phase.HOLDING and self.engagement.gain_scale > 0.0:
+            s = self.engagement.gain_scale
+            pos = ee.position_m + s * (self._fade_target - ee.position_m)
+        else:
+            pos = ee.position_m
+        return CartesianTarget(position_m=pos), ControlMode.TRACK
+
+    def state_extras(self) -> dict[str, Any]:
+        m = self.holder.mapping
+        chart = self.chart
+        if (
+            isinstance(m, LocallyLinearMapping)
+            and not self.engagement.coupled
+            and self.ee is not None
+        ):
+            # Uncoupled, keep the centre current so the remote's first target is right.
+            n1 = m.select_center(self.ee.position_m)
+            chart = Chart(n1, -1, -1, -1)
+        return {"chart": chart, "clutched": self.clutched}
+
+    def own_objects(self) -> np.ndarray:
+        return self.objects_m
+
+    def summary(self) -> dict[str, Any]:
+        out = super().summary()
+        if self.action is not None:
+            out["operator"] = {
+                "phase": str(getattr(self.action, "phase", "")),
+                "done": bool(getattr(self.action, "done", False)),
+            }
+        out["clutched_at_end"] = self.clutched
+        return out

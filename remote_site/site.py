@@ -1,0 +1,111 @@
+"""The remote site: the robot in the remote workspace, where the objects are (and move).
+
+The remote arm tracks the local end effector mapped into the remote workspace
+(paper eq. 3a)::
+
+    x_d^r, ẋ_d^r = Φ(x^l, ẋ^l),    R_d^r = R^l,    ω_d^r = ω^l
+
+with the chart that came with the local state (the local site owns the centre), so the
+remote applies exactly the inverse of what the local applies. Its gripper follows the
+local gripper. It perceives its objects (a camera-like source, ~30 Hz, possibly noisy and
+moving), rebuilds the mapping from every newer valid set, publishes the set to the local
+site, and monitors the task. Uncoupled (waiting, peer stale or clutched), it holds its
+current pose with damping.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from mapping import DirectMapping
+from protocol import EEState
+from robot import CartesianState, CartesianTarget, ControlMode
+from telemap.core import SiteCore
+
+
+class RemoteSite(SiteCore):
+    """The remote site's tick hooks (see the module docstring).
+
+    Args:
+        perception: Object source with ``perceive() -> (ids, positions) | None``.
+        monitor: Task monitor with ``update()`` and ``summary()``, or None.
+        initial_objects_m: Object positions (N,3) [m] known at start (first perception).
+        kwargs: Passed to :class:`telemap.core.SiteCore`.
+    """
+
+    def __init__(
+        self, *, perception: Any, monitor: Any, initial_objects_m: np.ndarray, **kwargs: Any
+    ) -> None:
+        super().__init__(**kwargs)
+        self.perception = perception
+        self.monitor = monitor
+        self.objects_m = np.array(initial_objects_m, dtype=float)
+        self.holder.set_objects(remote=self.objects_m)
+        self._zero3 = np.zeros(3)
+        self._peer_clutched = False
+
+    def inputs(self, ee: CartesianState, now_ns: int) -> None:
+        """Perceive the objects (rebuild the mapping on a new frame), follow the gripper."""
+        frame = self.perception.perceive()
+        if frame is not None:
+            _ids, positions = frame
+            if self.holder.set_objects(remote=positions):
+                self.objects_m = np.array(positions, dtype=float)
+        peer = self.peer_state
+        if peer is not None:
+            if peer.clutched != self._peer_clutched:
+                self._peer_clutched = peer.clutched
+                self.engagement.enabled = not peer.clutched
+                m = self.holder.mapping
+                if isinstance(m, DirectMapping) and peer.clutched:
+                    m.clutch(ee.position_m)
+                self.event("local clutched: holding" if peer.clutched else "local unclutched")
+            if self.engagement.coupled and peer.gripper_closed != self.gripper_closed:
+                self.gripper_closed = peer.gripper_closed
+                self.robot.set_gripper(closed=self.gripper_closed)
+        if self.monitor is not None:
+            self.monitor.update()
+
+    def target(self, ee: CartesianState, peer: EEState) -> CartesianTarget:
+        """x_d = Φ(x^l) with the chart the local sent, blended by the engagement ramp."""
+        m = self.holder.mapping
+        if m is None:
+            return CartesianTarget(position_m=ee.position_m)
+        centre = peer.chart.n1 if peer.chart.n1 >= 0 else None
+        y_d, v_d = m.forward(peer.position_m, peer.linear_velocity_m_s, center=centre)
+        self.mapped_position[:] = y_d
+        blended = self.engagement.target(y_d, self.target_position)
+        s = self.engagement.blend
+        return CartesianTarget(
+            position_m=blended,
+            linear_velocity=(v_d if v_d is not None else self._zero3) * s,
+            quat_wxyz=np.asarray(peer.orientation_wxyz),
+            angular_velocity=np.asarray(peer.angular_velocity_rad_s) * s,
+        )
+
+    def on_engage(self, ee: CartesianState, peer: EEState) -> None:
+        """Direct mapping: re-anchor the offset at the current pair, so nothing jumps."""
+        m = self.holder.mapping
+        if isinstance(m, DirectMapping):
+            m.engage(np.asarray(peer.position_m), ee.position_m)
+
+    def uncoupled(self, ee: CartesianState) -> tuple[CartesianTarget | None, ControlMode]:
+        """Hold the current pose with damping."""
+        return None, ControlMode.HOLD
+
+    def own_objects(self) -> np.ndarray:
+        return self.objects_m
+
+    def summary(self) -> dict[str, Any]:
+        out = super().summary()
+        if self.monitor is not None:
+            st = self.monitor.status
+            out["task"] = {
+                "completed": st.completed,
+                "progress": st.progress,
+                "duration_s": st.completed_at_s,
+                "visited": list(st.visited),
+            }
+        return out

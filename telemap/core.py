@@ -1,0 +1,326 @@
+"""The tick skeleton both sites share, and the paced loop that runs a site.
+
+:class:`SiteCore.tick` is the whole control step; subclasses fill in three hooks:
+
+- :meth:`SiteCore.inputs`: site-specific inputs of this tick (the operator's hand on the
+  local arm; perception of the moving objects and the task monitor on the remote side);
+- :meth:`SiteCore.target`: the mapped peer state this site tracks (paper eq. 3);
+- :meth:`SiteCore.state_extras`: the fields of the own state message that differ.
+
+Nothing in the tick builds models, looks up names or opens files: all of that happens in
+``__init__``. Recording is a few array stores (:class:`telemap.recording.Recorder`).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from typing import Any
+
+import numpy as np
+
+from protocol import Command, EEState, Link, ObjectSet, Site
+from robot import CartesianState, CartesianTarget, ControlMode, ImpedanceController
+from telemap.mappings import MappingHolder
+from telemap.rate import RateLimiter
+from telemap.recording import Recorder
+from telemap.safety import Engagement, PeerWatchdog, Phase
+from telemap.site import SCALARS, Percentiles, SiteOptions, StopFlag, log, monotonic_ns
+
+FloatArray = np.ndarray
+
+
+def _vec3(a: FloatArray) -> tuple[float, float, float]:
+    x, y, z = a.tolist()
+    return (x, y, z)
+
+
+def _quat(a: FloatArray) -> tuple[float, float, float, float]:
+    w, x, y, z = a.tolist()
+    return (w, x, y, z)
+
+
+class SiteCore:
+    """One site: robot, controller, link, safety, mapping, recording. See module docstring.
+
+    Args:
+        opts: Validated options.
+        robot: The robot backend (simulated workspace or a real robot).
+        controller: Impedance controller for this robot.
+        link: The Zenoh link to the peer site.
+        recorder: Rerun recorder, or None.
+        object_ids: Ids of this workspace's objects, in the order the mapping uses.
+    """
+
+    peer: str
+
+    def __init__(
+        self,
+        opts: SiteOptions,
+        robot: Any,
+        controller: ImpedanceController,
+        link: Link,
+        recorder: Recorder | None,
+        object_ids: tuple[str, ...],
+    ) -> None:
+        self.opts = opts
+        self.site = opts.site
+        self.peer = "remote" if opts.site == "local" else "local"
+        self._site_literal: Site = "local" if opts.site == "local" else "remote"
+        self.robot = robot
+        self.ctl = controller
+        self.link = link
+        self.rec = recorder
+        self.object_ids = object_ids
+        self.watchdog = PeerWatchdog(round(opts.watchdog_s * 1e9))
+        self.engagement = Engagement()
+        self.holder = MappingHolder(
+            opts.mapping,
+            threshold_m=opts.threshold_m,
+            neighbors=opts.neighbors,
+            on_event=self.event,
+        )
+        self.seq = 0
+        self.objects_seq = 0
+        self.ticks = 0
+        self.time_s = 0.0
+        self.ee: CartesianState | None = None
+        self.peer_state: EEState | None = None
+        self.peer_receive_ns = 0
+        self.peer_alive_before = False
+        self.target_position = np.zeros(3)
+        self.mapped_position = np.full(3, math.nan)
+        self.gripper_closed = False
+        self.tracking_error = Percentiles()
+        self._err_sq_sum = 0.0
+        self._err_n = 0
+        self._err_max = 0.0
+        self.periods = Percentiles()
+        self._next_objects_ns = 0
+        self._peer_objects_seq = -1
+        self._incoming = link.stats.incoming
+        self._scalars = np.zeros(len(SCALARS))
+        self._vectors = np.zeros((2, 3))
+        self.events: list[str] = []
+        self._events_lock = threading.Lock()
+
+    # -- hooks ---------------------------------------------------------------------------
+    def inputs(self, ee: CartesianState, now_ns: int) -> None:
+        """Site-specific inputs of this tick."""
+
+    def target(self, ee: CartesianState, peer: EEState) -> CartesianTarget:
+        """The mapped peer state this site tracks while coupled."""
+        raise TypeError(f"{type(self).__name__} must define target()")
+
+    def uncoupled(self, ee: CartesianState) -> tuple[CartesianTarget | None, ControlMode]:
+        """What the robot does while not coupled (waiting or holding)."""
+        return None, ControlMode.HOLD
+
+    def on_engage(self, ee: CartesianState, peer: EEState) -> None:
+        """Coupling (re-)starts this tick (e.g. the direct mapping re-anchors its offset)."""
+
+    def state_extras(self) -> dict[str, Any]:
+        """Fields of the own state message that the subclass sets (chart, clutch, ...)."""
+        return {}
+
+    def own_objects(self) -> FloatArray | None:
+        """Positions of this workspace's objects to publish now, or None."""
+        return None
+
+    def on_command(self, cmd: Command) -> None:
+        """A command from the peer or an operator tool."""
+
+    # -- the tick ------------------------------------------------------------------------
+    def tick(self, now_ns: int) -> None:
+        """One control step (read → map → control → publish → record)."""
+        js = self.robot.read()
+        ee = self.ctl.observe(js)
+        self.ee = ee
+        self.time_s = js.time_s
+        self._receive(now_ns)
+        self.inputs(ee, now_ns)
+        alive = self.link.peer_alive
+        if alive != self.peer_alive_before:
+            self.event(f"peer {self.peer} {'appeared' if alive else 'is gone (liveliness)'}")
+            self.peer_alive_before = alive
+        fresh = alive and self.watchdog.fresh(now_ns) and self.holder.ready
+        before = self.engagement.phase
+        phase = self.engagement.update(
+            self.time_s, fresh and self.peer_state is not None, ee.position_m
+        )
+        if phase is Phase.ENGAGING and before is not Phase.ENGAGING and self.peer_state:
+            self.on_engage(ee, self.peer_state)
+        if phase is not before:
+            gap = self.watchdog.gap_ns(now_ns)
+            why = "" if gap is None else f" (last new peer sample {max(gap, 0) * 1e-6:.1f} ms ago)"
+            self.event(f"{before.value} -> {phase.value}{why}")
+        self.mapped_position[:] = math.nan
+        if self.engagement.coupled and self.peer_state is not None:
+            target = self.target(ee, self.peer_state)
+            tau = self.ctl.compute(target, ControlMode.TRACK)
+        else:
+            target_u, mode = self.uncoupled(ee)
+            tau = self.ctl.compute(target_u, mode)
+        self.robot.write(tau)
+        self.robot.step()
+        self._publish(ee, now_ns)
+        self._statistics(ee)
+        self.ticks += 1
+
+    def _receive(self, now_ns: int) -> None:
+        latest = self.link.latest_state()
+        if latest is not None:
+            msg, receive_ns = latest
+            if self.watchdog.observe(msg.seq, receive_ns):
+                self.peer_state = msg
+                self.peer_receive_ns = receive_ns
+        objs = self.link.latest_objects()
+        if objs is not None and objs[0].seq != self._peer_objects_seq:
+            self._peer_objects_seq = objs[0].seq
+            self.peer_objects(objs[0])
+        for cmd in self.link.drain_commands():
+            self.on_command(cmd)
+
+    def peer_objects(self, msg: ObjectSet) -> None:
+        """The peer's object set: reorder to our ids, then offer it to the mapping."""
+        if tuple(msg.ids) != self.object_ids:
+            try:
+                order = [msg.ids.index(i) for i in self.object_ids]
+            except ValueError:
+                self.holder._refuse(
+                    f"the {self.peer} objects {list(msg.ids)} do not match ours "
+                    f"{list(self.object_ids)}"
+                )
+                return
+            positions = np.asarray(msg.positions_m)[order]
+        else:
+            positions = np.asarray(msg.positions_m)
+        if self.site == "local":
+            self.holder.set_objects(remote=positions)
+        else:
+            self.holder.set_objects(local=positions)
+
+    def _publish(self, ee: CartesianState, now_ns: int) -> None:
+        self.seq += 1
+        extras = self.state_extras()
+        echo_stamp_ns, echo_age_ns = self.link.echo(now_ns)
+        state = EEState(
+            site=self._site_literal,
+            seq=self.seq,
+            stamp_ns=now_ns,
+            position_m=_vec3(ee.position_m),
+            orientation_wxyz=_quat(ee.quat_wxyz),
+            linear_velocity_m_s=_vec3(ee.linear_velocity),
+            angular_velocity_rad_s=_vec3(ee.angular_velocity),
+            echo_stamp_ns=echo_stamp_ns,
+            echo_age_ns=echo_age_ns,
+            gripper_closed=self.gripper_closed,
+            engaged=self.engagement.coupled,
+            holding=self.engagement.phase is Phase.HOLDING,
+            sim_time_s=self.time_s,
+            **extras,
+        )
+        self.link.publish_state(state)
+        if now_ns >= self._next_objects_ns:
+            self._next_objects_ns = now_ns + round(self.opts.objects_period_s * 1e9)
+            positions = self.own_objects()
+            if positions is not None:
+                self.objects_seq += 1
+                self.link.publish_objects(
+                    ObjectSet(
+                        site=self._site_literal,
+                        seq=self.objects_seq,
+                        stamp_ns=now_ns,
+                        ids=self.object_ids,
+                        positions_m=tuple(_vec3(p) for p in positions),
+                    )
+                )
+
+    def _statistics(self, ee: CartesianState) -> None:
+        if self.engagement.phase is Phase.ENGAGED and not math.isnan(self.mapped_position[0]):
+            err = float(np.linalg.norm(ee.position_m - self.mapped_position))
+            self._err_sq_sum += err * err
+            self._err_n += 1
+            self._err_max = max(self._err_max, err)
+        else:
+            err = math.nan
+        if self.rec is not None and self.ticks % self.opts.sample_every == 0:
+            s = self._scalars
+            s[0] = err
+            s[1] = float(np.linalg.norm(self.ctl.last_wrench[:3]))
+            peer = self.peer_state
+            now = monotonic_ns()
+            s[2] = (self.peer_receive_ns - peer.stamp_ns) * 1e-6 if peer is not None else math.nan
+            rtt = self._incoming.rtt.last_ns
+            s[3] = rtt * 1e-6 if rtt is not None else math.nan
+            s[4] = (now - peer.stamp_ns) * 1e-6 if peer is not None else math.nan
+            s[5] = sum(self._incoming.dropped.values())
+            s[6] = self.slack_ms
+            s[7] = float(self.gripper_closed)
+            self._vectors[0] = ee.position_m
+            self._vectors[1] = self.ctl.last_target_position_m
+            self.rec.sample(self.time_s, s, self._vectors, ee.quat_wxyz)
+
+    slack_ms = 0.0
+
+    # -- events and summary ----------------------------------------------------------------
+    def event(self, text: str, level: str = "INFO") -> None:
+        """A link or safety event: a log line, and a text entry in the recording."""
+        line = f"[t={self.time_s:7.3f}s] {text}"
+        with self._events_lock:
+            self.events.append(line)
+        log(self.site, line)
+        if self.rec is not None:
+            self.rec.event(self.time_s, text, level)
+
+    def summary(self) -> dict[str, Any]:
+        """The site's figures for ``<site>.json``."""
+        n = self._err_n
+        stats = self.link.stats.snapshot()
+        incoming = stats[f"{self.peer}_to_{self.site}"]
+        outgoing = stats[f"{self.site}_to_{self.peer}"]
+        dropped = dict(incoming["dropped"])
+        for reason, k in outgoing["dropped"].items():
+            dropped[reason] = dropped.get(reason, 0) + k
+        return {
+            "site": self.site,
+            "scenario": self.opts.scenario,
+            "mapping": self.opts.mapping,
+            "duration_s": self.time_s,
+            "ticks": self.ticks,
+            "tracking_error_rms_m": math.sqrt(self._err_sq_sum / n) if n else math.nan,
+            "tracking_error_max_m": self._err_max if n else math.nan,
+            "latency_from_peer_ms": incoming["age_ms"],
+            "round_trip_ms": incoming["rtt_ms"],
+            "dropped": dropped,
+            "holds": self.engagement.holds,
+            "objects_refused": self.holder.refused,
+            "mapping_rebuilds": self.holder.rebuilds,
+            "max_torque_nm": self.ctl.max_abs_tau_nm,
+            "max_torque_rate_nm_per_s": self.ctl.max_tau_rate_nm_per_s,
+            "max_ee_speed_m_per_s": self.ctl.max_ee_speed_mps,
+            "events": self.events[-200:],
+        }
+
+
+def run_loop(core: SiteCore, stop: StopFlag) -> dict[str, Any]:
+    """Pace ``core.tick`` at the configured rate until stopped or the duration is over."""
+    opts = core.opts
+    rate = RateLimiter(opts.rate_hz)
+    max_ticks = None if opts.duration_s is None else round(opts.duration_s * opts.rate_hz)
+    work = Percentiles()
+    while not stop.stop and (max_ticks is None or core.ticks < max_ticks):
+        t0 = monotonic_ns()
+        core.tick(t0)
+        work.add((monotonic_ns() - t0) * 1e-6)
+        timing = rate.sleep()
+        core.slack_ms = timing.slack_ns * 1e-6
+        core.periods.add(timing.period_ns * 1e-6)
+    timing_summary = {
+        "rate_hz": opts.rate_hz,
+        "period_ms": core.periods.summary(),
+        "work_ms": work.summary(),
+        "overruns": rate.overruns,
+        "stopped_by": "signal" if stop.stop else "duration",
+    }
+    return timing_summary

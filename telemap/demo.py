@@ -1,0 +1,280 @@
+"""``telemap demo``: the main job — a router and both sites as separate processes on loopback.
+
+It picks a free port, starts ``telemap router`` there, then ``telemap local`` (with the
+virtual operator) and ``telemap remote`` connected to it, with the injected latency, jitter
+and loss of each direction passed to the sending site. Both sites run for ``--duration``
+seconds of their own loop, write their recordings and summaries into ``runs/<name>/``, and
+exit; the demo then merges the summaries into ``runs/<name>/summary.json``, prints a
+summary and stops the router. Ctrl-C stops everything cleanly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+from typing import Any
+
+from telemap.errors import ConfigError
+from telemap.units import parse_duration_s, parse_fraction
+
+MAPPINGS = ("locally-linear", "diffeomorphic", "direct")
+DIRECTIONS = {"local": "l2r", "remote": "r2l"}  # each site injects on what it sends
+STARTUP_TIMEOUT_S = 60.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``telemap demo``."""
+    from robot import SCENARIOS
+
+    parser.add_argument(
+        "--scenario", default="pick-and-place", choices=sorted(SCENARIOS), help="the task"
+    )
+    parser.add_argument("--mapping", default="locally-linear", choices=MAPPINGS)
+    parser.add_argument("--duration", default="30s", help="run time of each site (e.g. 30s)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of operator, noise and link")
+    for name, what in (
+        ("latency", "constant one-way delay, e.g. 20ms"),
+        ("jitter", "delay jitter, e.g. 2ms"),
+        ("loss", "random loss, e.g. 5%%"),
+    ):
+        parser.add_argument(f"--{name}", default=None, help=f"{what}, both directions")
+        parser.add_argument(f"--{name}-l2r", default=None, help=f"{what}, local to remote only")
+        parser.add_argument(f"--{name}-r2l", default=None, help=f"{what}, remote to local only")
+    parser.add_argument("--jitter-dist", default="uniform", choices=("uniform", "normal"))
+    parser.add_argument("--outage", default=None, help="blackouts both ways, e.g. 200ms/5s")
+    parser.add_argument("--name", default=None, help="run name: results go to <runs-dir>/<name>")
+    parser.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where runs go")
+    parser.add_argument(
+        "--record", type=Path, default=None, help="directory for the .rrd files (default: run)"
+    )
+    parser.add_argument("--no-record", action="store_true", help="write no Rerun recording")
+    parser.add_argument("--spawn-viewer", action="store_true", help="open a live Rerun viewer")
+    parser.add_argument("--connect", default=None, metavar="URL", help="stream to a viewer")
+    parser.add_argument("--session", default=None, help="key-expression namespace")
+    parser.add_argument("--watchdog", default="50ms", help="peer silence before holding")
+    parser.add_argument("--quiet", action="store_true", help="print only the summary")
+
+
+def _direction_value(args: argparse.Namespace, name: str, direction: str) -> str | None:
+    value: str | None = getattr(args, f"{name}_{direction}")
+    return value if value is not None else getattr(args, name)
+
+
+def _check(args: argparse.Namespace) -> None:
+    """Validate every value before any process starts (one clear line per bad value)."""
+    duration = parse_duration_s(args.duration, name="--duration")
+    if duration <= 0:
+        raise ConfigError(f"--duration must be positive, got {args.duration!r}")
+    parse_duration_s(args.watchdog, default_unit="ms", name="--watchdog")
+    for direction in DIRECTIONS.values():
+        for name in ("latency", "jitter"):
+            v = _direction_value(args, name, direction)
+            if v is not None:
+                parse_duration_s(v, default_unit="ms", name=f"--{name}")
+        loss = _direction_value(args, "loss", direction)
+        if loss is not None:
+            parse_fraction(loss, name="--loss")
+    if args.name is not None and (not args.name or "/" in args.name or args.name.startswith(".")):
+        raise ConfigError(f"--name {args.name!r}: use a plain directory name")
+    if args.session is not None and not args.session.replace("-", "").replace("_", "").isalnum():
+        raise ConfigError(f"--session {args.session!r}: use letters, digits, - and _")
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that is free now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def site_argv(
+    args: argparse.Namespace, site: str, endpoint: str, run_dir: Path, run_id: str, session: str
+) -> list[str]:
+    """The command line of one site process."""
+    direction = DIRECTIONS[site]
+    argv = [
+        sys.executable, "-m", "telemap", site,
+        "--scenario", args.scenario,
+        "--mapping", args.mapping,
+        "--duration", str(args.duration),
+        "--seed", str(args.seed),
+        "--session", session,
+        "--mode", "peer",
+        "--connect", endpoint,
+        "--run-dir", str(run_dir),
+        "--run-id", run_id,
+        "--watchdog", str(args.watchdog),
+        "--jitter-dist", args.jitter_dist,
+        "--injection-seed", str(2 * args.seed + (0 if site == "local" else 1)),
+    ]  # fmt: skip
+    for name in ("latency", "jitter", "loss"):
+        value = _direction_value(args, name, direction)
+        if value is not None:
+            argv += [f"--{name}", value]
+    if args.outage:
+        argv += ["--outage", args.outage]
+    if args.no_record:
+        argv += ["--no-record"]
+    elif args.record is not None:
+        argv += ["--record", str(args.record / f"{site}.rrd")]
+    if args.connect:
+        argv += ["--connect-viewer", args.connect]
+    if site == "local":
+        argv += ["--operator", "virtual"]
+        if args.spawn_viewer:
+            argv += ["--spawn-viewer"]
+    elif args.spawn_viewer:
+        argv += ["--connect-viewer", args.connect or "rerun+http://127.0.0.1:9876/proxy"]
+    return argv
+
+
+def _stop(proc: subprocess.Popen[bytes], timeout_s: float = 5.0) -> int:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return int(proc.returncode)
+
+
+def _wait_ready(proc: subprocess.Popen[bytes], port: int, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise ConfigError(f"the router exited with code {proc.returncode} before listening")
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise ConfigError(f"the router did not listen on port {port} within {timeout_s:.0f} s")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the demo; returns 0 when both sites ran and exited cleanly."""
+    _check(args)
+    duration_s = parse_duration_s(args.duration, name="--duration")
+    name = args.name or time.strftime(f"{args.scenario}-{args.mapping}-%Y%m%d-%H%M%S")
+    run_dir = args.runs_dir / name
+    run_dir.mkdir(parents=True, exist_ok=True)
+    run_id = f"{name}-{uuid.uuid4().hex[:8]}"
+    session = args.session or f"demo{uuid.uuid4().hex[:6]}"
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    out = subprocess.DEVNULL if args.quiet else None
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    codes: dict[str, int] = {}
+    interrupted = False
+    try:
+        procs["router"] = subprocess.Popen(
+            [sys.executable, "-m", "telemap", "router", "--listen", endpoint], env=env, stdout=out
+        )
+        _wait_ready(procs["router"], port, STARTUP_TIMEOUT_S)
+        for site in ("remote", "local"):
+            argv = site_argv(args, site, endpoint, run_dir, run_id, session)
+            procs[site] = subprocess.Popen(argv, env=env, stdout=out)
+        deadline = time.monotonic() + duration_s + STARTUP_TIMEOUT_S
+        for site in ("local", "remote"):
+            try:
+                codes[site] = procs[site].wait(timeout=max(1.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                print(f"telemap demo: {site} site overran; stopping it", file=sys.stderr)
+                codes[site] = _stop(procs[site])
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        for site in ("local", "remote", "router"):
+            if site in procs:
+                code = _stop(procs[site])
+                codes.setdefault(site, code)
+    summary = merge_summaries(run_dir, args, codes)
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print_summary(summary, run_dir)
+    if interrupted:
+        return 130
+    return 0 if codes.get("local") == 0 and codes.get("remote") == 0 else 1
+
+
+def _injected_ms(args: argparse.Namespace, direction: str) -> float:
+    value = _direction_value(args, "latency", direction)
+    return 0.0 if value is None else parse_duration_s(value, default_unit="ms") * 1e3
+
+
+def merge_summaries(run_dir: Path, args: argparse.Namespace, codes: dict[str, int]) -> Any:
+    """Merge ``local.json`` and ``remote.json`` (written by the sites) into one summary."""
+    sites: dict[str, Any] = {}
+    for site in ("local", "remote"):
+        path = run_dir / f"{site}.json"
+        sites[site] = json.loads(path.read_text()) if path.exists() else {}
+    local, remote = sites["local"], sites["remote"]
+    dropped: dict[str, int] = {}
+    for s in (local, remote):
+        for reason, n in s.get("dropped", {}).items():
+            dropped[reason] = dropped.get(reason, 0) + int(n)
+    return {
+        "duration_s": max(local.get("duration_s", 0.0), remote.get("duration_s", 0.0)),
+        "scenario": args.scenario,
+        "mapping": args.mapping,
+        "seed": args.seed,
+        "tracking_error_rms_m": remote.get("tracking_error_rms_m", math.nan),
+        "tracking_error_max_m": remote.get("tracking_error_max_m", math.nan),
+        "latency_ms": {
+            "local_to_remote": remote.get("latency_from_peer_ms", {}),
+            "remote_to_local": local.get("latency_from_peer_ms", {}),
+        },
+        "round_trip_ms": local.get("round_trip_ms", {}),
+        "injected_latency_ms": {
+            "local_to_remote": _injected_ms(args, "l2r"),
+            "remote_to_local": _injected_ms(args, "r2l"),
+        },
+        "dropped": dropped,
+        "holds": {"local": local.get("holds", 0), "remote": remote.get("holds", 0)},
+        "task": remote.get("task", {"completed": False, "progress": 0.0, "duration_s": None}),
+        "exit_codes": codes,
+        "sites": sites,
+    }
+
+
+def _fmt(value: Any, scale: float = 1.0, unit: str = "") -> str:
+    if isinstance(value, (int, float)) and math.isfinite(value):
+        return f"{value * scale:.2f}{unit}"
+    return "n/a"
+
+
+def print_summary(summary: Any, run_dir: Path) -> None:
+    """Print the run's summary in a few lines."""
+    task = summary["task"]
+    lat = summary["latency_ms"]
+    inj = summary["injected_latency_ms"]
+    print(f"\ntelemap demo: {summary['scenario']} with the {summary['mapping']} mapping")
+    print(
+        f"  task        completed={task.get('completed')} progress={_fmt(task.get('progress'))}"
+        f" time={_fmt(task.get('duration_s'), unit=' s')}"
+    )
+    print(
+        f"  tracking    rms={_fmt(summary['tracking_error_rms_m'], 1e3, ' mm')}"
+        f" max={_fmt(summary['tracking_error_max_m'], 1e3, ' mm')}"
+    )
+    for key, label in (("local_to_remote", "local→remote"), ("remote_to_local", "remote→local")):
+        d = lat.get(key, {})
+        print(
+            f"  latency     {label}: p50={_fmt(d.get('p50'), unit=' ms')}"
+            f" p99={_fmt(d.get('p99'), unit=' ms')} (injected {_fmt(inj[key], unit=' ms')})"
+        )
+    rtt = summary.get("round_trip_ms", {})
+    p50, p99 = _fmt(rtt.get("p50"), unit=" ms"), _fmt(rtt.get("p99"), unit=" ms")
+    print(f"  round trip  p50={p50} p99={p99}")
+    print(f"  dropped     {summary['dropped'] or 'none'}   holds {summary['holds']}")
+    print(f"  exit codes  {summary['exit_codes']}")
+    print(f"  results     {run_dir}/ (summary.json, *.rrd: telemap view {run_dir})")

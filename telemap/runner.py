@@ -1,0 +1,165 @@
+"""Build a site from its options and run it: the body of ``telemap local`` / ``telemap remote``.
+
+Order of construction, and of teardown in reverse (every step in a ``with`` or
+``finally``, so that a failing step never leaves a Zenoh session open — a zenoh-python
+process with an open session and a callback subscriber does not exit):
+
+1. signal handlers (SIGINT/SIGTERM set a flag the loop polls),
+2. scenario, simulated robot, model and controller (everything the tick needs),
+3. the Zenoh session, then the link (publishers, subscribers, liveliness token),
+4. the recorder (its writer thread), then the site object, then the loop.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from telemap.site import (
+    SiteOptions,
+    log,
+    options_from_args,
+    stop_on_signals,
+    write_summary,
+)
+
+
+def build_robot(opts: SiteOptions) -> tuple[Any, Any, Any, Any]:
+    """Scenario, workspace, simulated robot and controller of the site.
+
+    A real robot replaces :class:`robot.world.SimulatedWorkspace` here: anything that
+    implements :class:`robot.RobotBackend` (and, on the remote side, a perception source
+    with ``perceive()``) works with the sites unchanged.
+    """
+    from robot import ImpedanceController, PandaModel, SafetyLimits
+    from robot.scene import load_scenario
+    from robot.world import SimulatedWorkspace
+
+    scenario = load_scenario(opts.scenario)
+    ws = scenario.workspace(opts.site)
+    sim = SimulatedWorkspace(ws, dt_s=opts.dt_s, seed=opts.seed)
+    limits = SafetyLimits(workspace_min_m=ws.workspace_min_m, workspace_max_m=ws.workspace_max_m)
+    ctl = ImpedanceController(PandaModel(base=ws.base), limits=limits, dt_s=opts.dt_s)
+    return scenario, ws, sim, ctl
+
+
+def operator_factory(opts: SiteOptions, scenario: Any) -> Any:
+    """Builds the operator of the local arm at its start time: the virtual one, or None."""
+    if opts.operator != "virtual":
+        return None
+    from robot.operator import VirtualOperator
+
+    def make(start_s: float) -> Any:
+        return VirtualOperator(scenario, seed=opts.seed, mapping_kind=opts.mapping, start_s=start_s)
+
+    return make
+
+
+def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
+    """Run one site until ``--duration`` is over or a signal arrives; returns 0 on a clean stop."""
+    from local_site.site import LocalSite
+    from protocol import Link, open_session
+    from remote_site.site import RemoteSite
+    from robot.monitor import TaskMonitor
+    from telemap.core import run_loop
+    from telemap.recording import Recorder, RecordingConfig, log_static_setup
+    from telemap.site import SCALARS, VECTORS
+
+    # A 1 kHz loop shares the GIL with Zenoh's callbacks and the recorder thread: hand the
+    # GIL over often, so no other Python thread can hold the loop up for the default 5 ms.
+    sys.setswitchinterval(2e-4)
+    summary: dict[str, Any] = {}
+    core: Any = None
+    with stop_on_signals() as stop:
+        scenario, ws, sim, ctl = build_robot(opts)
+        rec_cfg = RecordingConfig(
+            run_id=opts.run_id,
+            path=opts.record_path,
+            connect_url=opts.connect_viewer,
+            spawn_viewer=opts.spawn_viewer,
+        )
+        try:
+            with (
+                open_session(session_cfg) as session,
+                Link(
+                    session,
+                    opts.session,
+                    opts.site,
+                    "remote" if opts.site == "local" else "local",
+                    injection,
+                ) as link,
+            ):
+                recorder = (
+                    Recorder(rec_cfg, opts.site, SCALARS, VECTORS) if rec_cfg.enabled else None
+                )
+                try:
+                    common: dict[str, Any] = {
+                        "opts": opts,
+                        "robot": sim,
+                        "controller": ctl,
+                        "link": link,
+                        "recorder": recorder,
+                        "object_ids": ws.object_ids,
+                    }
+                    if opts.site == "local":
+                        core = LocalSite(
+                            operator_factory=operator_factory(opts, scenario),
+                            object_positions_m=ws.positions_m,
+                            **common,
+                        )
+                    else:
+                        core = RemoteSite(
+                            perception=sim,
+                            monitor=TaskMonitor(scenario, sim),
+                            initial_objects_m=ws.positions_m,
+                            **common,
+                        )
+                    if recorder is not None:
+                        log_static_setup(recorder)
+                        recorder.objects(0.0, ws.positions_m, list(ws.object_ids))
+                    log(
+                        opts.site,
+                        f"running {opts.scenario} with the {opts.mapping} mapping "
+                        f"at {opts.rate_hz:.0f} Hz (session {opts.session!r})",
+                    )
+                    timing = run_loop(core, stop)
+                    summary = core.summary()
+                    summary["timing"] = timing
+                    summary["link"] = link.snapshot()
+                finally:
+                    if recorder is not None:
+                        recorder.close()
+        finally:
+            sim.close()
+    if opts.run_dir is not None:
+        write_summary(Path(opts.run_dir) / f"{opts.site}.json", summary)
+    log(
+        opts.site,
+        f"stopped after {summary.get('duration_s', 0.0):.2f} s "
+        f"({'signal' if stop.stop else 'duration'})",
+    )
+    return 0
+
+
+def add_arguments_for(site: str) -> Any:
+    """``add_arguments`` of ``telemap <site>``."""
+    from telemap.site import add_site_arguments
+
+    def add_arguments(parser: argparse.ArgumentParser) -> None:
+        add_site_arguments(parser, site)
+
+    return add_arguments
+
+
+def run_for(site: str) -> Any:
+    """``run`` of ``telemap <site>``: build options from the command line and run."""
+
+    def run(args: argparse.Namespace) -> int:
+        from protocol import injection_config_from_args, session_config_from_args
+
+        opts = options_from_args(args, site)
+        return run_site(opts, session_config_from_args(args), injection_config_from_args(args))
+
+    return run

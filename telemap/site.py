@@ -1,0 +1,301 @@
+"""What both site processes share: options, the paced loop, the tick skeleton, the summary.
+
+A site process is, every tick (paper eq. 3, one side of it)::
+
+    read robot state → freshest valid peer state → map it → impedance law → torques
+    → publish own state → buffer a recording sample
+
+:class:`SiteCore` holds that skeleton and everything both sides need (robot, controller,
+link, watchdog, engagement, mapping, recorder, statistics); :class:`local_site.LocalSite`
+and :class:`remote_site.RemoteSite` add what differs: which way the mapping is applied,
+who owns the chart centre, the operator on one side and the perceived, moving objects and
+the task on the other. :func:`run_site` builds one from the command line, paces it at
+1 kHz on the monotonic clock, stops it on SIGINT/SIGTERM or after ``--duration``, closes
+the Zenoh session, flushes the recording and writes ``<run-dir>/<site>.json``.
+
+Frames: every position of a site lives in the world frame of its own workspace; the
+mapping is the only thing that moves a quantity from one workspace to the other.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import signal
+import sys
+import time
+import uuid
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from telemap.errors import ConfigError
+from telemap.mappings import MAPPINGS
+from telemap.units import parse_duration_s
+
+FloatArray = npt.NDArray[np.float64]
+
+SCALARS = (
+    "tracking_error_m",
+    "coupling_force_n",
+    "latency_ms",
+    "rtt_ms",
+    "age_ms",
+    "drops",
+    "slack_ms",
+    "gripper_closed",
+)
+VECTORS = ("ee", "target")
+
+
+@dataclass(frozen=True)
+class SiteOptions:
+    """Everything a site process is configured with, validated once, before the loop.
+
+    Attributes:
+        site: ``"local"`` or ``"remote"``.
+        scenario: Scenario name or path of a scene file.
+        mapping: One of :data:`telemap.mappings.MAPPINGS`.
+        duration_s: Loop run time [s], or None to run until stopped.
+        seed: Seed of everything random (operator, perception noise, injected link faults).
+        rate_hz: Control rate [Hz].
+        watchdog_s: Peer silence after which the site holds [s].
+        session: Key-expression namespace shared by the two sites of one run.
+        run_dir: Where the summary (and by default the recording) goes, or None.
+        run_id: Rerun recording id shared by the two sites.
+        record_path: ``.rrd`` file, or None for no file.
+        connect_viewer: gRPC URL of a live Rerun viewer, or None.
+        spawn_viewer: Start a native Rerun viewer.
+        threshold_m: Centre-switch threshold of the locally linear mapping [m].
+        neighbors: Charts from the K nearest objects only (locally linear), or None.
+        sample_every: Record every N-th tick.
+        objects_period_s: Period of the object-set publication [s].
+        operator: Local site only: ``virtual`` (headless operator), ``viewer`` (drag the
+            arm in MuJoCo's viewer) or ``none``.
+    """
+
+    site: str
+    scenario: str = "pick-and-place"
+    mapping: str = "locally-linear"
+    duration_s: float | None = None
+    seed: int = 0
+    rate_hz: float = 1000.0
+    watchdog_s: float = 0.05
+    session: str = "telemap"
+    run_dir: Path | None = None
+    run_id: str = field(default_factory=lambda: uuid.uuid4().hex)
+    record_path: Path | None = None
+    connect_viewer: str | None = None
+    spawn_viewer: bool = False
+    threshold_m: float = 0.05
+    neighbors: int | None = None
+    sample_every: int = 5
+    objects_period_s: float = 1.0 / 30.0
+    operator: str = "virtual"
+
+    def __post_init__(self) -> None:
+        if self.site not in ("local", "remote"):
+            raise ConfigError(f"site must be 'local' or 'remote', got {self.site!r}")
+        if self.mapping not in MAPPINGS:
+            raise ConfigError(f"--mapping {self.mapping!r}: choose one of {', '.join(MAPPINGS)}")
+        if self.duration_s is not None and not (0.0 < self.duration_s < 1e7):
+            raise ConfigError(f"--duration must be positive, got {self.duration_s} s")
+        if not (10.0 <= self.rate_hz <= 10_000.0):
+            raise ConfigError(f"--rate must be in [10, 10000] Hz, got {self.rate_hz}")
+        if not (2.0 / self.rate_hz <= self.watchdog_s <= 10.0):
+            raise ConfigError(
+                f"--watchdog must be in [2 ticks, 10 s], got {self.watchdog_s * 1e3:.1f} ms"
+            )
+        if not (0.0 < self.threshold_m < 1.0):
+            raise ConfigError(f"--threshold must be in (0, 1) m, got {self.threshold_m}")
+        if self.neighbors is not None and self.neighbors < 4:
+            raise ConfigError(f"--neighbors must be at least 4, got {self.neighbors}")
+        if self.sample_every < 1:
+            raise ConfigError(f"--sample-every must be at least 1, got {self.sample_every}")
+        if self.operator not in ("virtual", "viewer", "none"):
+            raise ConfigError(f"--operator {self.operator!r}: choose virtual, viewer or none")
+
+    @property
+    def dt_s(self) -> float:
+        """Control period [s]."""
+        return 1.0 / self.rate_hz
+
+
+def add_site_arguments(parser: argparse.ArgumentParser, site: str) -> None:
+    """The command-line options of ``telemap local`` / ``telemap remote``."""
+    from protocol import add_injection_arguments, add_session_arguments
+    from robot import SCENARIOS
+
+    g = parser.add_argument_group("task")
+    g.add_argument(
+        "--scenario",
+        default="pick-and-place",
+        help=f"scenario name ({', '.join(sorted(SCENARIOS))}) or a scene file path",
+    )
+    g.add_argument("--mapping", default="locally-linear", choices=MAPPINGS)
+    g.add_argument("--threshold", default="5cm", help="centre-switch threshold, e.g. 5cm, 0.05")
+    g.add_argument("--neighbors", type=int, default=None, help="charts from K nearest objects")
+    g.add_argument("--seed", type=int, default=0)
+    if site == "local":
+        g.add_argument(
+            "--operator",
+            default="virtual",
+            choices=("virtual", "viewer", "none"),
+            help="who moves the local arm: a virtual operator, you in MuJoCo's "
+            "viewer (needs a display), or nobody",
+        )
+    g = parser.add_argument_group("loop")
+    g.add_argument("--duration", default=None, help="run time, e.g. 30s (default: until Ctrl-C)")
+    g.add_argument("--rate", type=float, default=1000.0, help="control rate [Hz]")
+    g.add_argument("--watchdog", default="50ms", help="peer silence before holding, e.g. 50ms")
+    g = parser.add_argument_group("recording")
+    g.add_argument("--run-dir", type=Path, default=None, help="where <site>.json (and .rrd) go")
+    g.add_argument("--run-id", default=None, help="recording id shared by both sites")
+    g.add_argument("--record", type=Path, default=None, help=".rrd path (default: run dir)")
+    g.add_argument("--no-record", action="store_true", help="write no recording")
+    g.add_argument(
+        "--connect-viewer",
+        default=None,
+        metavar="URL",
+        help="stream to a running Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy",
+    )
+    g.add_argument("--spawn-viewer", action="store_true", help="start a Rerun viewer (display)")
+    g.add_argument("--sample-every", type=int, default=5, help="record every N-th tick")
+    add_session_arguments(parser)
+    add_injection_arguments(parser)
+
+
+_LENGTH_UNITS = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
+
+
+def parse_length_m(text: str, *, name: str) -> float:
+    """Parse ``5cm``, ``50mm``, ``0.05`` (metres) into [m]."""
+    raw = text.strip()
+    for unit in ("mm", "cm", "m"):
+        if raw.endswith(unit):
+            number, scale = raw[: -len(unit)], _LENGTH_UNITS[unit]
+            break
+    else:
+        number, scale = raw, 1.0
+    try:
+        value = float(number) * scale
+    except ValueError:
+        raise ConfigError(f"{name}: cannot read {text!r} as a length (e.g. 5cm, 0.05)") from None
+    if not math.isfinite(value):
+        raise ConfigError(f"{name}: {text!r} is not finite")
+    return value
+
+
+def options_from_args(args: argparse.Namespace, site: str) -> SiteOptions:
+    """Build validated :class:`SiteOptions` from parsed command-line arguments."""
+    duration = None if args.duration is None else parse_duration_s(args.duration, name="--duration")
+    record: Path | None = None
+    if not args.no_record:
+        if args.record is not None:
+            record = args.record
+        elif args.run_dir is not None:
+            record = args.run_dir / f"{site}.rrd"
+    return SiteOptions(
+        site=site,
+        scenario=args.scenario,
+        mapping=args.mapping,
+        duration_s=duration,
+        seed=args.seed,
+        rate_hz=args.rate,
+        watchdog_s=parse_duration_s(args.watchdog, default_unit="ms", name="--watchdog"),
+        session=args.session,
+        run_dir=args.run_dir,
+        run_id=args.run_id or uuid.uuid4().hex,
+        record_path=record,
+        connect_viewer=args.connect_viewer,
+        spawn_viewer=args.spawn_viewer,
+        threshold_m=parse_length_m(args.threshold, name="--threshold"),
+        neighbors=args.neighbors,
+        sample_every=args.sample_every,
+        operator=getattr(args, "operator", "none"),
+    )
+
+
+class Percentiles:
+    """A bounded sample of values for p50/p99 (keeps every value up to ``capacity``)."""
+
+    def __init__(self, capacity: int = 1 << 20) -> None:
+        self._values = np.empty(capacity)
+        self._n = 0
+
+    def add(self, value: float) -> None:
+        if self._n < len(self._values):
+            self._values[self._n] = value
+            self._n += 1
+
+    def summary(self, scale: float = 1.0) -> dict[str, float]:
+        if self._n == 0:
+            return {}
+        v = self._values[: self._n] * scale
+        return {
+            "p50": float(np.percentile(v, 50)),
+            "p99": float(np.percentile(v, 99)),
+            "max": float(v.max()),
+            "n": int(self._n),
+        }
+
+
+class StopFlag:
+    """Set by SIGINT/SIGTERM; the loop polls it each tick (no exception in the loop)."""
+
+    def __init__(self) -> None:
+        self.stop = False
+        self.signal: int | None = None
+
+    def __call__(self, signum: int, _frame: FrameType | None) -> None:
+        self.stop = True
+        self.signal = signum
+
+
+@contextlib.contextmanager
+def stop_on_signals() -> Iterator[StopFlag]:
+    """Route SIGINT and SIGTERM to a :class:`StopFlag` for the duration of the block."""
+    flag = StopFlag()
+    previous = {s: signal.signal(s, flag) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield flag
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+def write_summary(path: Path | None, summary: dict[str, Any]) -> None:
+    """Write a site's summary as JSON (NaN written as null)."""
+    if path is None:
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+
+    def clean(v: Any) -> Any:
+        if isinstance(v, float) and not math.isfinite(v):
+            return None
+        if isinstance(v, dict):
+            return {k: clean(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [clean(x) for x in v]
+        if isinstance(v, np.generic):
+            return clean(v.item())
+        return v
+
+    path.write_text(json.dumps(clean(summary), indent=2) + "\n")
+
+
+def log(site: str, text: str) -> None:
+    """One clear line on stderr, prefixed with the site."""
+    print(f"telemap {site}: {text}", file=sys.stderr, flush=True)
+
+
+def monotonic_ns() -> int:
+    """The clock of every duration and message stamp in telemap."""
+    return time.monotonic_ns()

@@ -1,0 +1,56 @@
+"""MappingHolder: builds when both sets are known, refuses invalid sets and keeps the old map."""
+
+import numpy as np
+import pytest
+
+from telemap import ConfigError
+from telemap.mappings import MappingHolder
+
+X = np.array(
+    [[0.40, 0.00, 0.00], [0.50, 0.20, 0.00], [0.60, -0.10, 0.05], [0.45, -0.20, 0.10],
+     [0.55, 0.05, 0.20]]
+)  # fmt: skip
+Y = X + np.array([0.05, -0.03, 0.0])
+
+
+def test_builds_once_both_sets_are_known_and_follows_moving_objects() -> None:
+    events: list[str] = []
+    h = MappingHolder("locally-linear", on_event=events.append)
+    assert not h.set_objects(local=X)
+    assert not h.ready
+    assert h.set_objects(remote=Y)
+    assert h.ready
+    assert h.mapping is not None
+    y, _ = h.mapping.forward(X[2], center=2)
+    np.testing.assert_allclose(y, Y[2], atol=1e-12)
+    moved = Y.copy()
+    moved[3] += [0.0, 0.01, 0.0]
+    assert h.set_objects(remote=moved)
+    y, _ = h.mapping.forward(X[3], center=3)
+    np.testing.assert_allclose(y, moved[3], atol=1e-12)
+    assert any("built" in e for e in events)
+
+
+def test_an_invalid_set_is_refused_with_its_reason_and_the_old_mapping_kept() -> None:
+    events: list[str] = []
+    h = MappingHolder("locally-linear", on_event=events.append)
+    h.set_objects(local=X, remote=Y)
+    before = h.mapping
+    bad = Y.copy()
+    bad[1] = bad[0]  # two objects at one place
+    assert not h.set_objects(remote=bad)
+    assert h.refused == 1
+    assert h.mapping is before
+    np.testing.assert_array_equal(h.remote_objects, Y)
+    assert "refused" in events[-1]
+    nan = Y.copy()
+    nan[0, 0] = np.nan
+    assert not h.set_objects(remote=nan)
+    assert h.refused == 2
+    y, _ = h.mapping.forward(X[0], center=0)
+    np.testing.assert_allclose(y, Y[0], atol=1e-12)
+
+
+def test_unknown_mapping_kind_is_refused() -> None:
+    with pytest.raises(ConfigError, match="unknown mapping"):
+        MappingHolder("teleportation")
