@@ -7,7 +7,8 @@ prints tables and writes ``benchmarks/results/bench_protocol.json``.
 2. Zero-delay cost: ``Link.publish_state`` with an identity injection vs a bare
    ``Publisher.put(encode(msg))`` on the same session (target: no measurable difference).
 3. One-way latency over loopback at 1 kHz between two processes, p50/p99: telemap
-   (stamp → valid message in the receiver's mailbox, decode included) next to a bare
+   (sender's stamp → valid message in the receiver's mailbox: build, encode, put,
+   decode and checks included) next to a bare
    zenoh-python publisher/subscriber with a payload of the same size and the same QoS
    (target: telemap within 20 % of bare Zenoh). Both use the host's shared monotonic clock.
 4. Injection accuracy: 1 kHz, 50 ms injected delay, delivery time vs schedule on the
@@ -135,17 +136,26 @@ def bench_zero_delay_cost() -> dict[str, float]:
 
 
 class _TimedLink(Link):
-    """A Link that also records stamp → mailbox latency exactly (decode included) [ns]."""
+    """A Link that records stamp → mailbox latency exactly (decode and checks included) [ns].
+
+    The time is taken when the callback swaps the mailbox (the moment the control loop
+    can read the state), through a property over the mailbox attribute.
+    """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
         self.latencies_ns: list[int] = []
+        self._slot: tuple[EEState, int] | None = None
+        super().__init__(*args, **kwargs)
 
-    def _on_state(self, sample: Any) -> None:
-        super()._on_state(sample)
-        slot = self._state_slot
-        if slot is not None:
-            self.latencies_ns.append(time.monotonic_ns() - slot[0].stamp_ns)
+    @property  # type: ignore[override]
+    def _state_slot(self) -> tuple[EEState, int] | None:
+        return self._slot
+
+    @_state_slot.setter
+    def _state_slot(self, value: tuple[EEState, int] | None) -> None:
+        self._slot = value
+        if value is not None:
+            self.latencies_ns.append(time.monotonic_ns() - value[0].stamp_ns)
 
 
 def _pace(rate_hz: float, duration_s: float, tick: Any) -> int:
@@ -353,7 +363,7 @@ def bench_latency(duration_s: float) -> dict[str, Any]:
                 bare["max"],
             ],
             [
-                "telemap Link (decode incl.)",
+                "telemap Link (stamp->mailbox)",
                 tele["count"],
                 tele["p50"],
                 tele["p90"],
