@@ -58,14 +58,19 @@ def _timings(
     x = X.mean(axis=0) + rng.normal(0.0, 0.05, 3)
     xd = rng.normal(0.0, 0.1, 3)
     y, yd = m.forward(x, xd, center=0)
-    fwd = time_per_call_s(lambda: m.forward(x, xd, center=0), min_time_s=min_time_s)
-    bwd = time_per_call_s(lambda: m.backward(y, yd, center=0), min_time_s=min_time_s)
+    # Table 1 times Φ(x) and Φ⁻¹(y) on positions; the sites also map velocities
+    fwd = time_per_call_s(lambda: m.forward(x, None, 0), min_time_s=min_time_s)
+    bwd = time_per_call_s(lambda: m.backward(y, None, 0), min_time_s=min_time_s)
+    fwd_v = time_per_call_s(lambda: m.forward(x, xd, 0), min_time_s=min_time_s)
+    bwd_v = time_per_call_s(lambda: m.backward(y, yd, 0), min_time_s=min_time_s)
     return {
         "mapping": name,
         "n": len(X),
         "learning_ms": learn_s * 1e3,
         "forward_us": fwd * US,
         "backward_us": bwd * US,
+        "forward_with_velocity_us": fwd_v * US,
+        "backward_with_velocity_us": bwd_v * US,
         "mean_error_mm": _mean_error(m, X, Y) * 1e3,
     }
 
@@ -194,7 +199,16 @@ def main() -> int:
     print_table(
         "Table 1 (paper: locally linear 0 / 1 ms / 1 ms / 0 mm; "
         "diffeomorphic 558 ms / 3 ms / 25 ms / 2.7 mm)",
-        ["mapping", "N", "learning [ms]", "forward [µs]", "backward [µs]", "mean error [mm]"],
+        [
+            "mapping",
+            "N",
+            "learning [ms]",
+            "forward [µs]",
+            "backward [µs]",
+            "fwd+vel [µs]",
+            "bwd+vel [µs]",
+            "mean error [mm]",
+        ],
         [
             [
                 r["mapping"],
@@ -202,6 +216,8 @@ def main() -> int:
                 r["learning_ms"],
                 r["forward_us"],
                 r["backward_us"],
+                r["forward_with_velocity_us"],
+                r["backward_with_velocity_us"],
                 r["mean_error_mm"],
             ]
             for r in t1

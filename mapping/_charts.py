@@ -260,7 +260,10 @@ class ChartSet:
         X, Y = self.objects_x, self.objects_y
         if best is None:
             best = _best_axis(self.side_x, self.side_y, n1, self.members[n1], first=False)
-        rho, n2, fx, fy, srt, th, vth = best
+        rho, n2, (fx, thL, order), (fy, thR, _), rest = best
+        srt = [rest[k] for k in order]
+        th = [thL[k] for k in order]
+        vth = [thR[k] for k in order]  # remote angles in local sector order
         m2 = len(srt)
         c = srt
         d = srt[1:] + srt[:1]
@@ -412,7 +415,8 @@ def _project(P: list[P3], n1: int, n2: int, rest: Sequence[int]) -> _Projection:
     return (ux, uy, uz, vx, vy, vz), angles, sorted(range(len(angles)), key=angles.__getitem__)
 
 
-_Best = tuple[float, int, tuple[float, ...], tuple[float, ...], list[int], list[float], list[float]]
+_Valid = tuple[tuple[float, ...], list[float], list[int]]
+_Best = tuple[float, int, _Valid, _Valid, list[int]]  # ρ, n2, local and remote projection, rest
 
 _LO = ANGLE_TOL_RAD
 _MID_LO = _PI - ANGLE_TOL_RAD
@@ -454,8 +458,8 @@ def _evaluate(sx: Side, sy: Side, n1: int, n2: int, rest: list[int]) -> _Best | 
     rem = sy.project(n1, n2, rest)
     if isinstance(rem, int):
         return f"object {rem} lies on the axis {n1}→{n2} in the remote workspace"
-    fx, thL, order = loc
-    fy, thR, order_r = rem
+    _, thL, order = loc
+    _, thR, order_r = rem
     m2 = len(rest)
     # same cyclic order: the remote order is a rotation of the local one
     s = order_r.index(order[0])
@@ -469,26 +473,27 @@ def _evaluate(sx: Side, sy: Side, n1: int, n2: int, rest: list[int]) -> _Best | 
             f"objects {rest[order[i]]} and {rest[order[j]]} are in a different angular order "
             f"around axis {n1}→{n2} in the remote workspace"
         )
-    th = [thL[k] for k in order]
-    vth = [thR[k] for k in order]  # remote angles in local sector order
     rho = 0.0
-    prev_l = th[-1] - _TWO_PI
-    prev_r = vth[-1]
-    for i in range(m2):
-        tl = th[i]
-        tr = vth[i]
+    last = order[-1]
+    prev_l = thL[last] - _TWO_PI
+    prev_r = thR[last]
+    prev_k = last
+    for k in order:  # sector [θ_prev, θ_k) in local angular order
+        tl = thL[k]
+        tr = thR[k]
         wl = tl - prev_l
         wr = (tr - prev_r) % _TWO_PI
-        prev_l = tl
-        prev_r = tr
         if not (
             (_LO < wl < _MID_LO or _MID_HI < wl < _HI)
             and (_LO < wr < _MID_LO or _MID_HI < wr < _HI)
             and (wl > _PI) == (wr > _PI)
         ):
-            return _sector_reason(n1, n2, rest[order[i - 1]], rest[order[i]], wl, wr)
+            return _sector_reason(n1, n2, rest[prev_k], rest[k], wl, wr)
         rho += wl / wr if wl > wr else wr / wl  # exp(|ln(Δθ/Δϑ)|)
-    return rho, n2, fx, fy, [rest[k] for k in order], th, vth
+        prev_l = tl
+        prev_r = tr
+        prev_k = k
+    return rho, n2, loc, rem, rest
 
 
 def _sector_reason(n1: int, n2: int, c: int, d: int, wl: float, wr: float) -> str:

@@ -127,9 +127,12 @@ def points(value: ArrayLike, name: str) -> FloatArray:
         raise MappingError(f"{name} must be an (M,3) array of numbers") from None
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise MappingError(f"{name} must have shape (M,3), got shape {arr.shape}")
-    if not np.isfinite(arr).all():
-        row = int(np.flatnonzero(~np.isfinite(arr).all(axis=1))[0])
-        raise MappingError(f"{name}[{row}] is not finite: {arr[row].tolist()}")
+    if not math.isfinite(arr.sum()):  # one reduction; NaN and ±inf propagate
+        finite = np.isfinite(arr).all(axis=1)
+        if not finite.all():
+            row = int(np.flatnonzero(~finite)[0])
+            raise MappingError(f"{name}[{row}] is not finite: {arr[row].tolist()}")
+        raise MappingError(f"{name} is too large to be positions in [m] (sum overflows)")
     return arr
 
 
@@ -145,15 +148,15 @@ def object_set(value: ArrayLike, side: str) -> FloatArray:
     n = arr.shape[0]
     if n <= 16:  # pure Python is faster than numpy for a handful of objects
         rows = arr.tolist()
-        best, pair = math.inf, (0, 0)
+        best2, pair = math.inf, (0, 0)
         for i in range(n):
             a0, a1, a2 = rows[i]
             for j in range(i + 1, n):
                 b = rows[j]
                 d2 = (a0 - b[0]) ** 2 + (a1 - b[1]) ** 2 + (a2 - b[2]) ** 2
-                if d2 < best:
-                    best, pair = d2, (i, j)
-        best = math.sqrt(best)
+                if d2 < best2:
+                    best2, pair = d2, (i, j)
+        best = math.sqrt(best2)
     else:
         diff = arr[:, None, :] - arr[None, :, :]
         dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
