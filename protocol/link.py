@@ -105,6 +105,12 @@ class Link:
         on_peer_change: PeerCallback | None = None,
     ) -> None:
         validate_session_name(session_name)
+        if injection is not None and not isinstance(injection, InjectionConfig):
+            raise ProtocolError(
+                "type", f"injection must be an InjectionConfig or None, got {injection!r}"
+            )
+        if clock is not None and not isinstance(clock, TickClock):
+            raise ProtocolError("type", f"clock must be a TickClock or None, got {clock!r}")
         if own_site not in SITES or peer_site not in SITES or own_site == peer_site:
             raise ProtocolError(
                 "value",
@@ -177,8 +183,14 @@ class Link:
                 )
             )
             self._keep(liveliness.declare_token(liveliness_key(session_name, own_site)))
-        except BaseException:
+        except BaseException as exc:
             self.close()
+            import zenoh
+
+            if isinstance(exc, zenoh.ZError):
+                raise ProtocolError(
+                    "session", f"cannot declare the {own_site} link on this session: {exc}"
+                ) from None
             raise
 
     def _keep(self, entity: Any) -> Any:

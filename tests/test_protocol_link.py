@@ -250,6 +250,10 @@ def test_misuse_is_refused(sessions: tuple[zenoh.Session, zenoh.Session]) -> Non
         Link(a, "t6", "local", "local")
     with pytest.raises(ProtocolError, match="session name"):
         Link(a, "t/6", "local", "remote")
+    with pytest.raises(ProtocolError, match="InjectionConfig"):
+        Link(a, "t6", "local", "remote", "20ms")  # type: ignore[arg-type]
+    with pytest.raises(ProtocolError, match="TickClock"):
+        Link(a, "t6", "local", "remote", None, 0.001)  # type: ignore[arg-type]
     link = Link(a, "t6", "local", "remote")
     with pytest.raises(ProtocolError, match="site 'local'"):
         link.publish_state(_state("remote", 0))
@@ -259,6 +263,13 @@ def test_misuse_is_refused(sessions: tuple[zenoh.Session, zenoh.Session]) -> Non
     link.close()  # idempotent
     with pytest.raises(ProtocolError, match="closed"):
         link.publish_state(_state("local", 0))
+
+
+def test_a_link_on_a_closed_session_is_a_protocol_error() -> None:
+    session = open_session(SessionConfig())
+    session.close()
+    with pytest.raises(ProtocolError, match="cannot declare"):
+        Link(session, "t9", "local", "remote")
 
 
 def test_real_time_injection_uses_one_thread_and_stops_it(
