@@ -39,7 +39,7 @@ from protocol.keys import (
     objects_key,
     state_key,
 )
-from protocol.link import Link, publish_command
+from protocol.link import MAX_PENDING_COMMANDS, Link, publish_command
 from protocol.messages import (
     MAX_OBJECTS,
     NO_CHART,
@@ -54,6 +54,7 @@ from protocol.messages import (
     ObjectSet,
     Site,
 )
+from protocol.scheduler import DelayedSender
 from protocol.session import (
     SessionConfig,
     add_session_arguments,
@@ -67,6 +68,7 @@ __all__ = [
     "DECODE_REASONS",
     "MAX_MESSAGE_BYTES",
     "MAX_OBJECTS",
+    "MAX_PENDING_COMMANDS",
     "NO_CHART",
     "OBJECTS_QOS",
     "QUATERNION_TOLERANCE",
@@ -77,6 +79,7 @@ __all__ = [
     "Command",
     "CommandKind",
     "DelayLine",
+    "DelayedSender",
     "EEState",
     "InjectionConfig",
     "Injector",

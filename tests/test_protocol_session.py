@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -124,3 +126,9 @@ def test_a_taken_port_is_a_protocol_error() -> None:
         pytest.raises(ProtocolError, match=endpoint.split(":")[-1]),
     ):
         open_session(SessionConfig(listen=(endpoint,)))
+
+
+def test_importing_protocol_does_not_load_zenoh() -> None:
+    code = "import sys, protocol; print('zenoh' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
