@@ -283,7 +283,7 @@ def mutated_payloads(draw: st.DrawFn) -> bytes:
     return bytes(base)
 
 
-@FUZZ
+@settings(FUZZ, max_examples=1000)
 @given(mutated_payloads())
 def test_mutated_valid_payloads_only_ever_raise_protocol_error(data: bytes) -> None:
     _check_outcome(data)
