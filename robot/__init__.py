@@ -42,6 +42,11 @@ if TYPE_CHECKING:
     from robot.model import PandaModel as PandaModel
     from robot.monitor import TaskMonitor as TaskMonitor
     from robot.monitor import TaskStatus as TaskStatus
+    from robot.operator import MAPPING_KINDS as MAPPING_KINDS
+    from robot.operator import HandParameters as HandParameters
+    from robot.operator import OperatorAction as OperatorAction
+    from robot.operator import VirtualOperator as VirtualOperator
+    from robot.operator import min_jerk as min_jerk
     from robot.scene import SCENARIOS as SCENARIOS
     from robot.scene import MotionSpec as MotionSpec
     from robot.scene import Scenario as Scenario
@@ -57,6 +62,9 @@ if TYPE_CHECKING:
     from robot.types import ControlMode as ControlMode
     from robot.types import JointState as JointState
     from robot.types import Pose as Pose
+    from robot.viewer import ViewerWindow as ViewerWindow
+    from robot.viewer import display_available as display_available
+    from robot.viewer import run_interactive as run_interactive
     from robot.world import GRASP_RADIUS_M as GRASP_RADIUS_M
     from robot.world import SimulatedWorkspace as SimulatedWorkspace
 
@@ -93,6 +101,14 @@ _WHERE = {
     "GRASP_RADIUS_M": "robot.world",
     "TaskMonitor": "robot.monitor",
     "TaskStatus": "robot.monitor",
+    "VirtualOperator": "robot.operator",
+    "OperatorAction": "robot.operator",
+    "HandParameters": "robot.operator",
+    "MAPPING_KINDS": "robot.operator",
+    "min_jerk": "robot.operator",
+    "display_available": "robot.viewer",
+    "ViewerWindow": "robot.viewer",
+    "run_interactive": "robot.viewer",
 }
 
 __all__ = sorted(_WHERE)

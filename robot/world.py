@@ -84,8 +84,13 @@ def _column(
     g.conaffinity = _SCENE_CONTYPE
 
 
-def build_scene_spec(ws: Workspace, *, timestep_s: float = 0.001) -> mujoco.MjSpec:
-    """MjSpec of one workspace: the Panda at ``ws.base``, the table and the objects."""
+def build_scene_spec(
+    ws: Workspace, *, timestep_s: float = 0.001, valve_stop_deg: float = 90.0
+) -> mujoco.MjSpec:
+    """MjSpec of one workspace: the Panda at ``ws.base``, the table and the objects.
+
+    Valves are quarter-turn valves: their hinge stops at -5° and at ``valve_stop_deg``.
+    """
     spec = panda_spec(ws.base, timestep_s=timestep_s)
     world = spec.worldbody
     table = world.add_geom()
@@ -136,6 +141,9 @@ def build_scene_spec(ws: Workspace, *, timestep_s: float = 0.001) -> mujoco.MjSp
             j.damping = [0.3, 0.0, 0.0]
             j.frictionloss = 0.05
             j.armature = 0.001
+            # a quarter-turn valve: mechanical stops at -5 deg and at the task's angle
+            j.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+            j.range = [-math.radians(5.0), math.radians(valve_stop_deg)]
             wheel = b.add_geom()
             wheel.type = mujoco.mjtGeom.mjGEOM_CYLINDER
             wheel.size = [0.045, 0.006, 0.0]
@@ -171,6 +179,7 @@ class SimulatedWorkspace(MujocoBackend):
         perception_rate_hz: Frame rate of :meth:`perceive` [Hz].
         perception_noise_m: Standard deviation of the position noise per axis [m].
         timestep_s: Physics step [s].
+        valve_stop_deg: Where the valves' hinges stop [deg] (the task's turn angle).
     """
 
     def __init__(
@@ -182,6 +191,7 @@ class SimulatedWorkspace(MujocoBackend):
         perception_rate_hz: float = 30.0,
         perception_noise_m: float = 0.0,
         timestep_s: float = 0.001,
+        valve_stop_deg: float = 90.0,
     ) -> None:
         if not (math.isfinite(perception_rate_hz) and perception_rate_hz > 0):
             raise RobotError(f"perception_rate_hz must be > 0, got {perception_rate_hz!r}")
@@ -189,7 +199,7 @@ class SimulatedWorkspace(MujocoBackend):
             raise RobotError(f"perception_noise_m must be >= 0, got {perception_noise_m!r}")
         self.ws = ws
         self.seed = int(seed)
-        model = build_scene_spec(ws, timestep_s=timestep_s).compile()
+        model = build_scene_spec(ws, timestep_s=timestep_s, valve_stop_deg=valve_stop_deg).compile()
         self._objects = {o.id: o for o in ws.objects}
         self._body = {o.id: model.body(f"obj_{o.id}").id for o in ws.objects}
         self._weld = {
