@@ -30,6 +30,7 @@ def _mean_error(m: Mapping, X: np.ndarray, Y: np.ndarray) -> float:
 
 
 def _build_time_s(make: Any, repeat: int = 5) -> float:
+    """Best wall time [s] of ``repeat`` calls of ``make``."""
     best = np.inf
     for _ in range(repeat):
         t0 = time.perf_counter_ns()
@@ -135,15 +136,10 @@ def _ll_row(n: int, min_time_s: float) -> dict[str, Any]:
         m.backward(y, None, 1)
 
     P = np.random.default_rng(1).uniform(X.min(0) - 0.1, X.max(0) + 0.1, (100_000, 3))
-    t0 = time.perf_counter_ns()
     Q = m.forward_batch(P, 1)
-    batch_fwd_s = (time.perf_counter_ns() - t0) * 1e-9
-    t0 = time.perf_counter_ns()
-    m.backward_batch(Q, 1)
-    batch_bwd_s = (time.perf_counter_ns() - t0) * 1e-9
-    t0 = time.perf_counter_ns()
-    m.forward_batch(P)
-    batch_nearest_s = (time.perf_counter_ns() - t0) * 1e-9
+    batch_fwd_s = _build_time_s(lambda: m.forward_batch(P, 1), repeat=3)
+    batch_bwd_s = _build_time_s(lambda: m.backward_batch(Q, 1), repeat=3)
+    batch_nearest_s = _build_time_s(lambda: m.forward_batch(P), repeat=3)
     return {
         "n": n,
         "forward_center_us": time_per_call_s(forward_center, min_time_s=min_time_s) * US,

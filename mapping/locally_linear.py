@@ -395,8 +395,8 @@ class LocallyLinearMapping(Mapping):
         m = pts.shape[0]
         src = s.Y if remote else s.X
         if center is None:
-            diff = pts[:, None, :] - src[None, :, :]
-            centers = np.argmin(np.einsum("mnk,mnk->mn", diff, diff), axis=1)
+            # ‖p − x_i‖² − ‖p‖² = ‖x_i‖² − 2 p·x_i: one (M,3)×(3,N) product
+            centers = np.argmin(np.einsum("nk,nk->n", src, src) - 2.0 * (pts @ src.T), axis=1)
         elif isinstance(center, (int, np.integer)):
             centers = np.full(m, self._check_center(int(center), s.n))
         else:
