@@ -464,6 +464,15 @@ def _evaluate(sx: Side, sy: Side, n1: int, n2: int, rest: list[int]) -> _Best | 
     # same cyclic order: the remote order is a rotation of the local one
     s = order_r.index(order[0])
     if order_r[s:] + order_r[:s] != order:
+        for th, srt, side in ((thL, order, "local"), (thR, order_r, "remote")):
+            for i in range(m2):  # a degenerate side explains an ambiguous order best
+                w = (th[srt[i]] - th[srt[i - 1]]) % _TWO_PI
+                if not (_LO < w < _MID_LO or _MID_HI < w < _HI):
+                    return (
+                        f"the sector between objects {rest[srt[i - 1]]} and {rest[srt[i]]} "
+                        f"around axis {n1}→{n2} is degenerate in the {side} workspace (width "
+                        f"{w:.4g} rad; objects coplanar with the axis or aligned)"
+                    )
         rank_r = [0] * m2
         for i, k in enumerate(order_r):
             rank_r[k] = i

@@ -117,7 +117,7 @@ class LocallyLinearMapping(Mapping):
         self._threshold2 = float(threshold) ** 2
         self._neighbors = neighbors
         Xv, Yv = object_pair(X, Y, 4)
-        self._state = ChartSet(Xv, Yv, neighbors, eager=None)
+        self._state = _chart_set(Xv, Yv, neighbors, None, None)
         self._held: int | None = None
         self._last_center: int | None = None
         self._last_sector = 0
@@ -442,18 +442,40 @@ class LocallyLinearMapping(Mapping):
         Yv = old.Y if Y is None else object_set(Y, "remote")
         check_pair(Xv, Yv, 4)
         same_n = Xv.shape[0] == old.n
-        new = ChartSet(
-            Xv,
-            Yv,
-            self._neighbors,
-            eager=self._last_center if same_n else None,
-            previous=old if same_n else None,
+        new = _chart_set(
+            Xv, Yv, self._neighbors, self._last_center if same_n else None, old if same_n else None
         )
         if not same_n:
             self._held = None
             self._last_center = None
             self._last_sector = 0
         self._state = new
+
+
+PLANAR_TOL_M = 1e-4
+"""Objects all within this distance [m] of one plane are reported as coplanar."""
+
+
+def _chart_set(
+    X: FloatArray,
+    Y: FloatArray,
+    neighbors: int | None,
+    eager: int | None,
+    previous: ChartSet | None,
+) -> ChartSet:
+    """Build a chart set; a refusal caused by coplanar objects says so first."""
+    try:
+        return ChartSet(X, Y, neighbors, eager, previous)
+    except MappingError as exc:
+        for P, side in ((X, "local"), (Y, "remote")):
+            spread = np.linalg.svd(P - P.mean(axis=0), compute_uv=False)[-1] / math.sqrt(len(P))
+            if spread < PLANAR_TOL_M:
+                raise MappingError(
+                    f"the {side} objects are coplanar or collinear (rms distance to their best "
+                    f"plane {spread:.2g} m < {PLANAR_TOL_M:g} m): the locally linear mapping "
+                    f"needs objects at different heights, in general 3D position ({exc})"
+                ) from None
+        raise
 
 
 def _sector(ch: CentreChart, p0: float, p1: float, p2: float, *, remote: bool) -> int:

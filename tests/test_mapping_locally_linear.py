@@ -251,8 +251,9 @@ def test_chart_report_names_the_sector_of_the_point() -> None:
             r"X.*\[2\].*finite",
         ),
         (lambda X, Y: (X, np.vstack([Y[:4], Y[1:2]])), "objects 1 and 4 .* remote workspace"),
-        (lambda X, Y: (np.c_[X[:, :2], np.zeros(5)], Y), "no valid chart.*degenerate|lies on"),
-        (lambda X, Y: (np.outer(np.arange(5.0), [0.1, 0.2, 0.3]), Y), "lies on the axis"),
+        (lambda X, Y: (np.c_[X[:, :2], np.zeros(5)], Y), "local objects are coplanar"),
+        (lambda X, Y: (X, np.c_[Y[:, :2], np.ones(5)]), "remote objects are coplanar"),
+        (lambda X, Y: (np.outer(np.arange(5.0), [0.1, 0.2, 0.3]), Y), "collinear.*on the axis"),
         (lambda X, Y: (X, "not numbers"), "array of numbers"),
     ],
 )
