@@ -154,6 +154,9 @@ class LocalSite(SiteCore):
             chart = Chart(n1, -1, -1, -1)
         return {"chart": chart, "clutched": self.clutched}
 
+    def chart_n1(self) -> float:
+        return float(self.chart.n1) if self.engagement.coupled else -1.0
+
     def own_objects(self) -> np.ndarray:
         return self.objects_m
 

@@ -15,6 +15,8 @@ current pose with damping.
 
 from __future__ import annotations
 
+import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -23,6 +25,15 @@ from mapping import DirectMapping
 from protocol import EEState
 from robot import CartesianState, CartesianTarget, ControlMode
 from telemap.core import SiteCore
+
+HOLD_MASS_KG = 5.0
+"""Effective end-effector mass used to size the holding damping [kg]."""
+HOLD_INERTIA = 0.05
+"""Effective end-effector rotational inertia used to size the holding damping [kg m²]."""
+BRAKED_SPEED_MPS = 0.01
+"""End-effector speed below which a braking arm is held where it is [m/s]."""
+BRAKE_KV = 200.0
+"""Translational damping while braking to rest [N s/m] (τ = m / kv ≈ 25 ms at 5 kg)."""
 
 
 class RemoteSite(SiteCore):
@@ -45,6 +56,13 @@ class RemoteSite(SiteCore):
         self.holder.set_objects(remote=self.objects_m)
         self._zero3 = np.zeros(3)
         self._peer_clutched = False
+        self._braking = False
+        self.track_gains = self.ctl.gains
+        g = self.track_gains
+        self.hold_gains = replace(
+            g, kv=2.0 * math.sqrt(g.kp * HOLD_MASS_KG), kvr=2.0 * math.sqrt(g.kpr * HOLD_INERTIA)
+        )
+        self.brake_gains = replace(self.hold_gains, kv=BRAKE_KV, d_null=5.0)
 
     def inputs(self, ee: CartesianState, now_ns: int) -> None:
         """Perceive the objects (rebuild the mapping on a new frame), follow the gripper."""
@@ -68,7 +86,7 @@ class RemoteSite(SiteCore):
         if self.monitor is not None:
             self.monitor.update()
 
-    def target(self, ee: CartesianState, peer: EEState) -> CartesianTarget:
+    def _target(self, ee: CartesianState, peer: EEState) -> CartesianTarget:
         """x_d = Φ(x^l) with the chart the local sent, blended by the engagement ramp."""
         m = self.holder.mapping
         if m is None:
@@ -92,8 +110,30 @@ class RemoteSite(SiteCore):
             m.engage(np.asarray(peer.position_m), ee.position_m)
 
     def uncoupled(self, ee: CartesianState) -> tuple[CartesianTarget | None, ControlMode]:
-        """Hold the current pose with damping."""
+        """Brake to rest with damping, then hold the pose where the arm stopped.
+
+        Braking is pure damping (the target is the current pose, at zero velocity) with
+        :data:`BRAKE_KV`; below :data:`BRAKED_SPEED_MPS` the controller's HOLD mode takes
+        the pose, with kv = 2√(kp m). The paper's kv = 10 N s/m would leave the arm
+        under-damped (ζ ≈ 0.1 at the Panda's ~5 kg effective mass): a spring to the pose
+        where the link dropped would overshoot it by centimetres and swing back.
+        """
+        if self._braking and self.ctl.last_ee_speed_mps > BRAKED_SPEED_MPS:
+            self.ctl.gains = self.brake_gains
+            brake = CartesianTarget(position_m=ee.position_m, rotation=ee.rotation)
+            return brake, ControlMode.TRACK
+        self.ctl.gains = self.hold_gains
+        self._braking = False
         return None, ControlMode.HOLD
+
+    def target(self, ee: CartesianState, peer: EEState) -> CartesianTarget:
+        self.ctl.gains = self.track_gains
+        self._braking = True  # if the coupling stops, brake first
+        return self._target(ee, peer)
+
+    def chart_n1(self) -> float:
+        peer = self.peer_state
+        return float(peer.chart.n1) if self.engagement.coupled and peer is not None else -1.0
 
     def own_objects(self) -> np.ndarray:
         return self.objects_m

@@ -98,6 +98,7 @@ class SiteCore:
         self.periods = Percentiles()
         self._next_objects_ns = 0
         self._peer_objects_seq = -1
+        self._prev_gap_ns = 0
         self._incoming = link.stats.incoming
         self._scalars = np.zeros(len(SCALARS))
         self._vectors = np.zeros((2, 3))
@@ -127,6 +128,10 @@ class SiteCore:
         """Positions of this workspace's objects to publish now, or None."""
         return None
 
+    def chart_n1(self) -> float:
+        """The chart centre this site mapped with in this tick (-1: none), for the record."""
+        return -1.0
+
     def on_command(self, cmd: Command) -> None:
         """A command from the peer or an operator tool."""
 
@@ -150,10 +155,17 @@ class SiteCore:
         )
         if phase is Phase.ENGAGING and before is not Phase.ENGAGING and self.peer_state:
             self.on_engage(ee, self.peer_state)
+        gap = self.watchdog.gap_ns(now_ns)
         if phase is not before:
-            gap = self.watchdog.gap_ns(now_ns)
-            why = "" if gap is None else f" (last new peer sample {max(gap, 0) * 1e-6:.1f} ms ago)"
+            if gap is None:
+                why = ""
+            else:
+                why = (
+                    f" (last new peer sample {max(gap, 0) * 1e-6:.3f} ms ago, previous tick "
+                    f"{max(self._prev_gap_ns, 0) * 1e-6:.3f} ms)"
+                )
             self.event(f"{before.value} -> {phase.value}{why}")
+        self._prev_gap_ns = gap if gap is not None else 0
         self.mapped_position[:] = math.nan
         if self.engagement.coupled and self.peer_state is not None:
             target = self.target(ee, self.peer_state)
@@ -257,6 +269,7 @@ class SiteCore:
             s[5] = sum(self._incoming.dropped.values())
             s[6] = self.slack_ms
             s[7] = float(self.gripper_closed)
+            s[8] = self.chart_n1()
             self._vectors[0] = ee.position_m
             self._vectors[1] = self.ctl.last_target_position_m
             self.rec.sample(self.time_s, s, self._vectors, ee.quat_wxyz)

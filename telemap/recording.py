@@ -374,8 +374,21 @@ def read_entities(path: str | Path) -> dict[str, int]:
     return rows
 
 
-def read_scalars(path: str | Path, entity: str) -> tuple[np.ndarray, np.ndarray]:
-    """Read a scalar series back: (sim_time [s], values), sorted by time."""
+def read_series(
+    path: str | Path, entity: str, component: str, timeline: str = "sim_time"
+) -> tuple[np.ndarray, np.ndarray]:
+    """Read one component of an entity back: (time, values), sorted by time.
+
+    Args:
+        path: The ``.rrd`` file.
+        entity: Entity path, e.g. ``plots/latency_ms/local`` or ``remote/world/target``.
+        component: Column name or its end, e.g. ``Scalars:scalars``, ``Points3D:positions``,
+            ``Transform3D:translation``.
+        timeline: ``sim_time`` (returned in [s]) or ``wall_time`` (returned in [ns]).
+
+    Returns:
+        Times (M,) and values (M, ...) with one row per logged instance.
+    """
     from rerun.chunk import RrdReader
 
     times: list[np.ndarray] = []
@@ -385,17 +398,26 @@ def read_scalars(path: str | Path, entity: str) -> tuple[np.ndarray, np.ndarray]
             continue
         batch = chunk.to_record_batch()
         names = batch.schema.names
-        tcol = next(n for n in names if n.endswith("sim_time"))
-        vcol = next(n for n in names if "Scalars:scalars" in n)
-        t = np.asarray(batch.column(tcol).to_numpy(zero_copy_only=False))
-        v = np.concatenate([np.asarray(x, dtype=float) for x in batch.column(vcol).to_pylist()])
-        times.append(
-            t.astype("timedelta64[ns]").astype(np.int64) * 1e-9 if t.dtype.kind == "m" else t
-        )
-        values.append(v)
+        vcols = [n for n in names if n.endswith(component)]
+        if timeline not in names or not vcols:
+            continue
+        t = batch.column(timeline).cast("int64").to_numpy(zero_copy_only=False)
+        rows = batch.column(vcols[0]).to_pylist()
+        for ti, row in zip(t, rows, strict=True):
+            if row is None:
+                continue
+            for instance in row:
+                times.append(np.asarray(ti))
+                values.append(np.asarray(instance, dtype=float))
     if not times:
-        raise ConfigError(f"recording {path}: no entity {entity!r}")
-    t_all = np.concatenate(times)
-    v_all = np.concatenate(values)
+        raise ConfigError(f"recording {path}: no {component!r} of entity {entity!r}")
+    t_all = np.array(times, dtype=np.int64)
+    v_all = np.array(values)
     order = np.argsort(t_all, kind="stable")
-    return t_all[order], v_all[order]
+    t_sorted = t_all[order]
+    return (t_sorted * 1e-9 if timeline == "sim_time" else t_sorted), v_all[order]
+
+
+def read_scalars(path: str | Path, entity: str) -> tuple[np.ndarray, np.ndarray]:
+    """Read a scalar series back: (sim_time [s], values), sorted by time."""
+    return read_series(path, entity, "Scalars:scalars")

@@ -51,6 +51,7 @@ SCALARS = (
     "drops",
     "slack_ms",
     "gripper_closed",
+    "chart_n1",
 )
 VECTORS = ("ee", "target")
 
