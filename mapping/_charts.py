@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from mapping.base import FloatArray
+from mapping.base import Chart, FloatArray
 from mapping.errors import MappingError
 
 AXIS_TOL = 1e-3
@@ -35,6 +35,7 @@ class CentreChart:
         "A",
         "Ainv",
         "_np",
+        "reports",
         "c",
         "d",
         "frame_x",
@@ -81,6 +82,7 @@ class CentreChart:
         self.A = A  # per sector β α⁻¹, row-major 9 floats
         self.Ainv = Ainv  # per sector α β⁻¹
         self._np: tuple[FloatArray, ...] | None = None
+        self.reports: list[Chart | None] = [None] * len(c)  # per sector, made on demand
 
     def arrays(self) -> tuple[FloatArray, ...]:
         """numpy tables for the batch path: θ, ϑ, remote sector, frames (2,3), A, A⁻¹ (S,3,3)."""

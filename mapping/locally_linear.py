@@ -161,7 +161,11 @@ class LocallyLinearMapping(Mapping):
             return None
         ch = self._state.get(n1)
         k = self._last_sector
-        return Chart(n1, ch.n2, ch.c[k], ch.d[k])
+        report = ch.reports[k]
+        if report is None:
+            report = Chart(n1, ch.n2, ch.c[k], ch.d[k])
+            ch.reports[k] = report
+        return report
 
     def axis_of(self, center: int) -> int:
         """Axis object n2 of the chart of ``center``."""
