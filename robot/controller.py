@@ -14,6 +14,7 @@ Usage, every tick::
 from __future__ import annotations
 
 import math
+import operator
 
 import numpy as np
 from numpy.typing import NDArray
@@ -103,9 +104,11 @@ class ImpedanceController:
             self._q_null_set = True
         self._observed = True
         v = t.twist
-        vx, vy, vz = v[0], v[1], v[2]
-        self.last_ee_speed_mps = math.sqrt(float(vx * vx + vy * vy + vz * vz))
-        self.max_ee_speed_mps = max(self.max_ee_speed_mps, self.last_ee_speed_mps)
+        vx, vy, vz = v[:3].tolist()
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        self.last_ee_speed_mps = speed
+        if speed > self.max_ee_speed_mps:
+            self.max_ee_speed_mps = speed
         return CartesianState.from_model(t.position_m, t.rotation, v, state.time_s)
 
     @property
@@ -210,20 +213,20 @@ class ImpedanceController:
             )
             lo, hi = self.limits.workspace_min_m, self.limits.workspace_max_m
             if lo is not None and hi is not None:
-                np.clip(xd, lo, hi, out=self.last_target_position_m)
+                np.minimum(xd, hi, out=self.last_target_position_m)
+                np.maximum(self.last_target_position_m, lo, out=self.last_target_position_m)
             else:
                 self.last_target_position_m[:] = xd
-        tau = self.last_tau
-        delta = tau - self._tau_prev
-        rate = max(float(delta.max()), -float(delta.min())) / self.dt_s
+        now = self.last_tau.tolist()
+        rate = max(map(abs, map(operator.sub, now, self._tau_prev.tolist()))) / self.dt_s
         self.last_tau_rate_nm_per_s = rate
         if rate > self.max_tau_rate_nm_per_s:
             self.max_tau_rate_nm_per_s = rate
-        peak = max(float(tau.max()), -float(tau.min()))
+        peak = max(map(abs, now))
         if peak > self.max_abs_tau_nm:
             self.max_abs_tau_nm = peak
-        self._tau_prev[:] = tau
-        return tau.copy()
+        self._tau_prev[:] = self.last_tau
+        return self.last_tau.copy()
 
     def _slewed(self, requested_m: FloatArray) -> FloatArray:
         vmax = self.limits.target_speed_max_mps

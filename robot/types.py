@@ -208,15 +208,17 @@ class CartesianState:
             twist: [ẋ; ω] [m/s, rad/s] (6,).
             time_s: Measurement time [s].
         """
+        buf = np.concatenate((position_m, rotation.reshape(9), twist))  # one copy, 18 values
+        buf.flags.writeable = False
         self = object.__new__(cls)
         set_ = object.__setattr__
-        set_(self, "position_m", _frozen_copy(position_m))
-        set_(self, "rotation", _frozen_copy(rotation))
+        set_(self, "position_m", buf[0:3])
+        set_(self, "rotation", buf[3:12].reshape(3, 3))
         q = quat_from_matrix(rotation)
         q.flags.writeable = False
         set_(self, "quat_wxyz", q)
-        set_(self, "linear_velocity", _frozen_copy(twist[:3]))
-        set_(self, "angular_velocity", _frozen_copy(twist[3:]))
+        set_(self, "linear_velocity", buf[12:15])
+        set_(self, "angular_velocity", buf[15:18])
         set_(self, "time_s", float(time_s))
         return self
 
