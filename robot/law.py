@@ -162,8 +162,17 @@ def _scale(x: float, y: float, z: float, bound: float) -> float:
     return bound / n if n > bound else 1.0
 
 
-_EYE6 = np.eye(6)
-_EYE6.flags.writeable = False
+_LAMBDA2_EYE: dict[float, FloatArray] = {}
+
+
+def _lambda2_eye(lam: float) -> FloatArray:
+    """λ² I (6x6), cached per λ (read-only)."""
+    m = _LAMBDA2_EYE.get(lam)
+    if m is None:
+        m = (lam * lam) * np.eye(6)
+        m.flags.writeable = False
+        _LAMBDA2_EYE[lam] = m
+    return m
 
 
 def _solve(A: FloatArray, b: FloatArray) -> FloatArray:
@@ -309,7 +318,7 @@ def impedance_law(
         tau_posture *= gains.k_null
         tau_posture -= gains.d_null * dq
         A = J @ J.T
-        A += (gains.damping_lambda * gains.damping_lambda) * _EYE6
+        A += _lambda2_eye(gains.damping_lambda)
         raw = J.T @ (f - _solve(A, J @ tau_posture))
         raw += tau_posture
     else:

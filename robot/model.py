@@ -147,7 +147,7 @@ class PandaModel:
         t.position_m = oMf.translation
         t.rotation = oMf.rotation
         t.J = pin.getFrameJacobian(m, d, self.frame_id, pin.LOCAL_WORLD_ALIGNED)
-        t.g = pin.computeGeneralizedGravity(m, d, q).copy()
+        t.g = pin.computeGeneralizedGravity(m, d, q)  # a new array (Pinocchio copies out)
         t.c = pin.nonLinearEffects(m, d, q, dq) - t.g
         t.twist = t.J @ dq
         if mass_matrix:

@@ -239,6 +239,8 @@ class SimulatedWorkspace(MujocoBackend):
         self.perception_noise_m = float(perception_noise_m)
         self._next_frame_s = 0.0
         self._motion = self._plan_motion()
+        self._mv_key: tuple[str | None, int] = ("", -1)  # forces _motion_indices()
+        self._mv_py: list[tuple[list[float], list[list[float]], list[float], list[float]]] = []
         super().__init__(model, dt_s=dt_s, q0=ws.q0)
         self._tcp_site = self._site
 
@@ -267,21 +269,53 @@ class SimulatedWorkspace(MujocoBackend):
         s = np.sin(self._mv_omega[n] * time_s + self._mv_phase[n])
         return np.asarray(self._mv_x0[n] + s @ self._mv_vec[n])
 
+    def _motion_indices(self) -> None:
+        """Index arrays of the objects still moving (rebuilt when one is grasped)."""
+        active = [
+            n
+            for n, oid in enumerate(self._motion)
+            if oid != self._holding and oid not in self._released
+        ]
+        ids = [self._motion[n] for n in active]
+        self._mv_active = np.array(active, dtype=int)
+        self._mv_qpos = np.array([self._free_qadr[i] + k for i in ids for k in range(3)], dtype=int)
+        self._mv_qquat = np.array(
+            [self._free_qadr[i] + 3 + k for i in ids for k in range(4)], dtype=int
+        )
+        self._mv_qvel = np.array([self._free_dadr[i] + k for i in ids for k in range(6)], dtype=int)
+        self._mv_mocap = np.array([self._mocap[i] for i in ids], dtype=int)
+        self._mv_quat = np.tile(_QUAT_ID, len(ids))
+        self._mv_key = (self._holding, len(self._released))
+
     def _apply_motion(self) -> None:
+        """Put the still-moving objects where their script says (scalar math: cheap)."""
+        if self._mv_key != (self._holding, len(self._released)):
+            self._motion_indices()
+            a = self._mv_active
+            self._mv_py = [
+                (self._mv_x0[n].tolist(), self._mv_vec[n].tolist(),
+                 self._mv_omega[n].tolist(), self._mv_phase[n].tolist())
+                for n in a
+            ]  # fmt: skip
+        if not self._mv_py:
+            return
         t = float(self.data.time)
-        w = self._mv_omega * t + self._mv_phase  # (k, 2)
-        p = self._mv_x0 + (np.sin(w)[:, None, :] @ self._mv_vec)[:, 0]
-        v = ((self._mv_omega * np.cos(w))[:, None, :] @ self._mv_vec)[:, 0]
-        qpos, qvel, mocap = self.data.qpos, self.data.qvel, self.data.mocap_pos
-        for n, oid in enumerate(self._motion):
-            if oid == self._holding or oid in self._released:
-                continue
-            qa, da = self._free_qadr[oid], self._free_dadr[oid]
-            qpos[qa : qa + 3] = p[n]
-            qpos[qa + 3 : qa + 7] = _QUAT_ID
-            qvel[da : da + 3] = v[n]
-            qvel[da + 3 : da + 6] = 0.0
-            mocap[self._mocap[oid], :2] = p[n, :2]
+        pos: list[float] = []
+        vel: list[float] = []
+        xy: list[list[float]] = []
+        sin, cos = math.sin, math.cos
+        for x0, ((ax, ay, az), (bx, by, bz)), (w1, w2), (f1, f2) in self._mv_py:
+            s1, s2 = sin(w1 * t + f1), sin(w2 * t + f2)
+            c1, c2 = w1 * cos(w1 * t + f1), w2 * cos(w2 * t + f2)
+            px, py = x0[0] + s1 * ax + s2 * bx, x0[1] + s1 * ay + s2 * by
+            pos += (px, py, x0[2] + s1 * az + s2 * bz)
+            vel += (c1 * ax + c2 * bx, c1 * ay + c2 * by, c1 * az + c2 * bz, 0.0, 0.0, 0.0)
+            xy.append([px, py])
+        d = self.data
+        d.qpos[self._mv_qpos] = pos
+        d.qpos[self._mv_qquat] = self._mv_quat
+        d.qvel[self._mv_qvel] = vel
+        d.mocap_pos[self._mv_mocap, :2] = xy
 
     # -- grasping ------------------------------------------------------------------------
     def set_gripper(self, closed: bool) -> None:
