@@ -158,6 +158,7 @@ class ChartSet:
         "X",
         "Y",
         "charts",
+        "hoods",
         "members",
         "n",
         "objects_x",
@@ -170,6 +171,7 @@ class ChartSet:
     side_x: Side
     side_y: Side
     members: list[list[int]]
+    hoods: list[list[list[int]]]
 
     def __init__(
         self,
@@ -215,7 +217,11 @@ class ChartSet:
         self.charts: list[CentreChart | None] = [None] * n
         self.valid_axis: list[int] = [-1] * n
         self.members: list[list[int]] = []
-        hoods = _neighbourhoods(objects_x, neighbors)
+        if previous is not None and self.side_x is previous.side_x:
+            hoods = previous.hoods  # the neighbourhoods depend on the local objects only
+        else:
+            hoods = _neighbourhoods(objects_x, neighbors)
+        self.hoods = hoods
         for n1 in range(n):
             prefer = None if previous is None else previous.valid_axis[n1]
             error: MappingError | None = None
