@@ -1,20 +1,40 @@
 """Simulated (MuJoCo) and modelled (Pinocchio) Franka Panda arms, the impedance controller
-of paper eq. 1-2, the three scenarios' scenes, a virtual operator and a task monitor.
+of paper eq. 1-2, the scenes of the paper's three scenarios, a virtual operator and a task
+monitor. Both sites import this package; frames and units are described in
+:mod:`robot.types` (every Cartesian quantity is in the world frame of its workspace).
 
-Both sites import this package. Frames and units are described in :mod:`robot.types`.
-Public API (names are loaded lazily, so ``import robot`` stays cheap)::
+Names are loaded lazily (``import robot`` stays cheap; MuJoCo and Pinocchio load on first
+use). The public API::
 
-    from robot import (RobotError, SceneError, Pose, JointState, CartesianState,
-                       CartesianTarget, ControlMode, PandaModel, ImpedanceGains,
-                       SafetyLimits, impedance_law, limit_torque, ImpedanceController,
-                       RobotBackend, MujocoBackend, SimulatedArm)
+    from robot import (
+        RobotError, SceneError,                               # errors (TelemapError tree)
+        Pose, JointState, CartesianState, CartesianTarget, ControlMode,   # values
+        PandaModel, KinematicTerms, Q_HOME, TORQUE_LIMITS_NM, EE_FRAME,   # Pinocchio model
+        ImpedanceGains, SafetyLimits, impedance_law, limit_torque,        # the pure law
+        ImpedanceController,                                  # stateful 1 kHz wrapper
+        RobotBackend, MujocoBackend, SimulatedArm,            # backends
+        SCENARIOS, Scenario, Workspace, SceneObject, TaskSpec, Table, MotionSpec,
+        load_scenario,                                        # scenes (TOML)
+        SimulatedWorkspace, GRASP_RADIUS_M,                   # a workspace in MuJoCo
+        TaskMonitor, TaskStatus,                              # task progress
+        VirtualOperator, OperatorAction, HandParameters, MAPPING_KINDS, min_jerk,
+        display_available, ViewerWindow, run_interactive,     # interactive mode
+    )
 
-    model = PandaModel(base=Pose.from_xyz_yaw([0, 0, 0.75], 0.0))
-    ctl = ImpedanceController(model, ImpedanceGains(), SafetyLimits(), dt_s=0.001)
-    sim = SimulatedArm(model.base)               # a RobotBackend
-    ee = ctl.observe(sim.read())                 # CartesianState (workspace frame)
-    tau = ctl.compute(CartesianTarget(ee.position_m, rotation=ee.rotation), ControlMode.TRACK)
-    sim.write(tau); sim.step()
+    scenario = load_scenario("pick-and-place")       # or a path to a .toml
+    ws = scenario.remote                              # .object_ids, .positions_m (N,3)
+    sim = SimulatedWorkspace(ws, dt_s=0.001, seed=0)  # a RobotBackend
+    limits = SafetyLimits(workspace_min_m=ws.workspace_min_m, workspace_max_m=ws.workspace_max_m)
+    ctl = ImpedanceController(PandaModel(base=ws.base), ImpedanceGains(), limits, dt_s=0.001)
+    ee = ctl.observe(sim.read())                      # CartesianState
+    tau = ctl.compute(CartesianTarget(x_d, xd_d, R_d, w_d), ControlMode.TRACK)
+    sim.write(tau); sim.step()                        # + sim.set_gripper(closed)
+    frame = sim.perceive()                            # (ids, (N,3)) at 30 Hz, else None
+    monitor = TaskMonitor(scenario, sim); status = monitor.update()
+    op = VirtualOperator(scenario, seed=0, mapping_kind="locally-linear")
+    action = op.step(time_s, ee_local)                # OperatorAction(wrench, gripper_closed,
+                                                      #   clutch_request, phase, done, ...)
+    local_sim.apply_external_wrench(action.wrench)    # the hand pushes the local arm
 """
 
 from __future__ import annotations
