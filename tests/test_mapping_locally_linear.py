@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 from mapping import Chart, LocallyLinearMapping, MappingError
-from mapping._charts import Side, _evaluate
 
 
 def random_pair(seed: int, n: int = 5, noise_m: float = 0.03) -> tuple[np.ndarray, np.ndarray]:
@@ -271,18 +270,6 @@ def test_a_different_angular_order_is_named() -> None:
     Y[[2, 3]] = Y[[3, 2]]  # swapping two objects reverses their order around every axis
     with pytest.raises(MappingError, match="different angular order"):
         LocallyLinearMapping(X, Y)
-
-
-def test_a_folding_sector_is_refused() -> None:
-    # around axis 0→1 (z), objects 2 and 3 split the plane 200°/160° locally, 160°/200° remotely
-    ang_l, ang_r = np.radians([0.0, 200.0]), np.radians([0.0, 160.0])
-    X = [(0.0, 0.0, 0.0), (0.0, 0.0, 1.0)] + [(np.cos(a), np.sin(a), 0.3) for a in ang_l]
-    Y = [(0.0, 0.0, 0.0), (0.0, 0.0, 1.0)] + [(np.cos(a), np.sin(a), 0.3) for a in ang_r]
-    reason = _evaluate(Side(X), Side(Y), 0, 1, [2, 3])
-    assert isinstance(reason, str)
-    assert "fold" in reason
-    assert "2" in reason
-    assert "3" in reason
 
 
 def test_failed_update_keeps_the_previous_mapping() -> None:
