@@ -9,7 +9,7 @@ import pytest
 
 from robot.controller import ImpedanceController
 from robot.errors import RobotError
-from robot.law import SafetyLimits
+from robot.law import ImpedanceGains, SafetyLimits
 from robot.model import TORQUE_LIMITS_NM, PandaModel
 from robot.sim import SimulatedArm
 from robot.types import CartesianTarget, ControlMode, Pose
@@ -51,6 +51,20 @@ def test_reaches_a_5cm_offset_and_the_error_envelope_decreases(offset: list[floa
     assert err[-500:].max() < 2e-3
     rot_err = np.abs(states[-1].rotation - ee0.rotation).max()
     assert rot_err < 1e-2
+
+
+@pytest.mark.parametrize("offset", [[0.05, 0, 0], [0, 0.05, 0], [0, 0, -0.05], [0.03, -0.03, 0.03]])
+def test_with_critical_damping_the_error_decreases_monotonically(offset: list[float]) -> None:
+    """k_v = 100 N s/m (ζ ≈ 1 for the arm's ~2.5 kg apparent mass): after the first 50 ms
+    (torque-rate limited start) the error strictly decreases at every tick."""
+    sim = SimulatedArm(BASE)
+    ctl = ImpedanceController(PandaModel(BASE), ImpedanceGains(kv=100.0, kvr=4.0, d_null=3.0))
+    ee0 = ctl.observe(sim.read())
+    target = CartesianTarget(ee0.position_m + np.array(offset), rotation=ee0.rotation)
+    states = _run(sim, ctl, target, ControlMode.TRACK, 2000)
+    err = np.array([np.linalg.norm(target.position_m - s.position_m) for s in states])
+    assert (np.diff(err[50:]) < 0).all()
+    assert err[-1] < 5e-4
 
 
 @pytest.mark.parametrize("q0", [None, np.array([0.5, 0.3, -0.4, -1.8, 0.3, 2.0, 0.0])])
