@@ -12,6 +12,7 @@ the bare arm and of each scenario's workspace, the virtual operator and the task
 from __future__ import annotations
 
 import argparse
+import os
 from typing import Any
 
 import mujoco
@@ -148,6 +149,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     res.update(sres)
     res["target_us"] = TARGET_US
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    res["load_average_1min"] = load
+    print(f"\n1-minute load average during the run: {load:.2f} on {os.cpu_count()} CPUs")
     res["meets_target"] = float(res["controller_plus_mj_step_us"] <= TARGET_US)
     write_results("bench_robot", res)
     return 0
