@@ -151,12 +151,10 @@ class JointState:
         cls, q: FloatArray, dq: FloatArray, time_s: float, gripper_width_m: float = 0.0
     ) -> JointState:
         """Build from a backend's own float64 (7,) buffers (copied, not re-validated: cheap)."""
+        buf = np.concatenate((q, dq))
+        buf.flags.writeable = False
         self = object.__new__(cls)
-        set_ = object.__setattr__
-        set_(self, "q", _frozen_copy(q))
-        set_(self, "dq", _frozen_copy(dq))
-        set_(self, "time_s", time_s)
-        set_(self, "gripper_width_m", gripper_width_m)
+        self.__dict__.update(q=buf[:7], dq=buf[7:], time_s=time_s, gripper_width_m=gripper_width_m)
         return self
 
 
@@ -210,16 +208,18 @@ class CartesianState:
         """
         buf = np.concatenate((position_m, rotation.reshape(9), twist))  # one copy, 18 values
         buf.flags.writeable = False
-        self = object.__new__(cls)
-        set_ = object.__setattr__
-        set_(self, "position_m", buf[0:3])
-        set_(self, "rotation", buf[3:12].reshape(3, 3))
         q = quat_from_matrix(rotation)
         q.flags.writeable = False
-        set_(self, "quat_wxyz", q)
-        set_(self, "linear_velocity", buf[12:15])
-        set_(self, "angular_velocity", buf[15:18])
-        set_(self, "time_s", float(time_s))
+        self = object.__new__(cls)
+        # frozen dataclass: fill the instance dict in one call (no per-field __setattr__)
+        self.__dict__.update(
+            position_m=buf[0:3],
+            rotation=buf[3:12].reshape(3, 3),
+            quat_wxyz=q,
+            linear_velocity=buf[12:15],
+            angular_velocity=buf[15:18],
+            time_s=float(time_s),
+        )
         return self
 
 
