@@ -86,6 +86,14 @@ def _quat(name: str, value: object, owner: str) -> FloatArray:
     return q
 
 
+_ZERO3 = np.zeros(3)
+_ZERO3.flags.writeable = False
+
+
+def _is_vec3(a: object) -> bool:
+    return isinstance(a, np.ndarray) and a.shape == (3,) and a.dtype == np.float64
+
+
 def _frozen_copy(a: FloatArray) -> FloatArray:
     out = a.copy()
     out.flags.writeable = False
@@ -247,25 +255,38 @@ class CartesianTarget:
 
     def __post_init__(self) -> None:
         o = "CartesianTarget"
-        object.__setattr__(self, "position_m", _vector("position_m", self.position_m, 3, o))
-        lin = np.zeros(3) if self.linear_velocity is None else self.linear_velocity
-        ang = np.zeros(3) if self.angular_velocity is None else self.angular_velocity
-        object.__setattr__(self, "linear_velocity", _vector("linear_velocity", lin, 3, o))
-        object.__setattr__(self, "angular_velocity", _vector("angular_velocity", ang, 3, o))
+        p, lin, ang = self.position_m, self.linear_velocity, self.angular_velocity
+        lin = _ZERO3 if lin is None else lin
+        ang = _ZERO3 if ang is None else ang
+        if _is_vec3(p) and _is_vec3(lin) and _is_vec3(ang):
+            # fast path (one copy, one finiteness check) for the 1 kHz loop
+            buf = np.concatenate((p, lin, ang))
+            if not math.isfinite(float(buf @ buf)):
+                raise RobotError(f"{o}: values must be finite, got {buf.tolist()}")
+            buf.flags.writeable = False
+            fields = {"position_m": buf[0:3], "linear_velocity": buf[3:6]}
+            fields["angular_velocity"] = buf[6:9]
+        else:
+            fields = {
+                "position_m": _vector("position_m", p, 3, o),
+                "linear_velocity": _vector("linear_velocity", lin, 3, o),
+                "angular_velocity": _vector("angular_velocity", ang, 3, o),
+            }
         if self.rotation is not None and self.quat_wxyz is not None:
             raise RobotError(f"{o}: give rotation or quat_wxyz, not both")
         if self.quat_wxyz is not None:
             q = _quat("quat_wxyz", self.quat_wxyz, o)
             R = matrix_from_quat(q)
             R.flags.writeable = False
-            object.__setattr__(self, "quat_wxyz", q)
-            object.__setattr__(self, "rotation", R)
+            fields["quat_wxyz"] = q
+            fields["rotation"] = R
         elif self.rotation is not None:
             R = _rotation("rotation", self.rotation, o)
             q = quat_from_matrix(R)
             q.flags.writeable = False
-            object.__setattr__(self, "rotation", R)
-            object.__setattr__(self, "quat_wxyz", q)
+            fields["rotation"] = R
+            fields["quat_wxyz"] = q
+        self.__dict__.update(fields)  # frozen: one dict update instead of setattr per field
 
 
 class ControlMode(enum.Enum):

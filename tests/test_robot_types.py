@@ -63,3 +63,15 @@ def test_cartesian_state_from_model_matches_validated_constructor() -> None:
 def test_pose_transform() -> None:
     p = Pose.from_xyz_yaw([1.0, 0.0, 0.0], math.pi / 2)
     np.testing.assert_allclose(p.transform_point([1.0, 0.0, 0.0]), [1.0, 1.0, 0.0], atol=1e-12)
+
+
+def test_target_fast_path_equals_validated_path_and_rejects_nan() -> None:
+    arrays = CartesianTarget(np.array([0.1, 0.2, 0.3]), np.array([1.0, 0, 0]), None, np.zeros(3))
+    lists = CartesianTarget([0.1, 0.2, 0.3], [1.0, 0, 0], None, [0, 0, 0])
+    for name in ("position_m", "linear_velocity", "angular_velocity"):
+        np.testing.assert_array_equal(getattr(arrays, name), getattr(lists, name))
+        assert not getattr(arrays, name).flags.writeable
+    with pytest.raises(RobotError, match="finite"):
+        CartesianTarget(np.array([0.1, np.nan, 0.3]))
+    with pytest.raises(RobotError, match="finite"):
+        CartesianTarget(np.zeros(3), np.array([np.inf, 0.0, 0.0]))
