@@ -70,6 +70,8 @@ class RemoteSite(SiteCore):
         if frame is not None:
             _ids, positions = frame
             if self.holder.set_objects(remote=positions):
+                if self.rec is not None and not np.array_equal(positions, self.objects_m):
+                    self.rec.objects(self.time_s, positions, list(self.object_ids))
                 self.objects_m = np.array(positions, dtype=float)
         peer = self.peer_state
         if peer is not None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -50,6 +51,8 @@ class SiteCore:
         link: The Zenoh link to the peer site.
         recorder: Rerun recorder, or None.
         object_ids: Ids of this workspace's objects, in the order the mapping uses.
+        grid_box_local_m: (lo, hi) corners [m] of the local workspace box, where the
+            mapping's grid is drawn for the recording.
     """
 
     peer: str
@@ -62,6 +65,7 @@ class SiteCore:
         link: Link,
         recorder: Recorder | None,
         object_ids: tuple[str, ...],
+        grid_box_local_m: tuple[FloatArray, FloatArray] | None = None,
     ) -> None:
         self.opts = opts
         self.site = opts.site
@@ -104,6 +108,8 @@ class SiteCore:
         self._vectors = np.zeros((2, 3))
         self.events: list[str] = []
         self._events_lock = threading.Lock()
+        self.grid_box_local_m = grid_box_local_m
+        self._grid_logged = False
 
     # -- hooks ---------------------------------------------------------------------------
     def inputs(self, ee: CartesianState, now_ns: int) -> None:
@@ -148,7 +154,10 @@ class SiteCore:
         if alive != self.peer_alive_before:
             self.event(f"peer {self.peer} {'appeared' if alive else 'is gone (liveliness)'}")
             self.peer_alive_before = alive
-        fresh = alive and self.watchdog.fresh(now_ns) and self.holder.ready
+        ready = self.holder.ready
+        if ready and not self._grid_logged:
+            self._log_grid()
+        fresh = alive and self.watchdog.fresh(now_ns) and ready
         before = self.engagement.phase
         phase = self.engagement.update(
             self.time_s, fresh and self.peer_state is not None, ee.position_m
@@ -276,6 +285,28 @@ class SiteCore:
 
     slack_ms = 0.0
 
+    def _log_grid(self) -> None:
+        """Log the mapping's grid once (static): straight in the local workspace, and its
+        image under Φ in the remote one — the paper's Figure 3, live."""
+        self._grid_logged = True
+        m = self.holder.mapping
+        if self.rec is None or self.grid_box_local_m is None or m is None:
+            return
+        from mapping import MappingError
+        from mapping.grid import grid_lines, map_lines
+
+        lo, hi = self.grid_box_local_m
+        X = self.holder.local_objects
+        z = float(np.mean(X[:, 2])) if X is not None else float(lo[2])
+        lines = grid_lines([lo[0], lo[1], z], [hi[0], hi[1], z + 1e-3], 0.05, 40)
+        lines = lines[np.ptp(lines, axis=1).max(axis=1) > 0.01]  # drop the 1 mm z stubs
+        try:
+            strips = lines if self.site == "local" else map_lines(m, lines)
+        except MappingError as exc:
+            self.event(f"grid not drawn: {exc}", "WARN")
+            return
+        self.rec.static_lines(f"{self.site}/world/grid", list(strips))
+
     # -- events and summary ----------------------------------------------------------------
     def event(self, text: str, level: str = "INFO") -> None:
         """A link or safety event: a log line, and a text entry in the recording."""
@@ -316,8 +347,17 @@ class SiteCore:
         }
 
 
-def run_loop(core: SiteCore, stop: StopFlag) -> dict[str, Any]:
-    """Pace ``core.tick`` at the configured rate until stopped or the duration is over."""
+def run_loop(
+    core: SiteCore, stop: StopFlag, on_tick: Callable[[int], bool] | None = None
+) -> dict[str, Any]:
+    """Pace ``core.tick`` at the configured rate until stopped or the duration is over.
+
+    Args:
+        core: The site.
+        stop: Set by a signal handler.
+        on_tick: Called after every tick with the tick count (e.g. to draw a viewer);
+            returning False stops the loop.
+    """
     opts = core.opts
     rate = RateLimiter(opts.rate_hz)
     max_ticks = None if opts.duration_s is None else round(opts.duration_s * opts.rate_hz)
@@ -326,6 +366,8 @@ def run_loop(core: SiteCore, stop: StopFlag) -> dict[str, Any]:
         t0 = monotonic_ns()
         core.tick(t0)
         work.add((monotonic_ns() - t0) * 1e-6)
+        if on_tick is not None and not on_tick(core.ticks):
+            break
         timing = rate.sleep()
         core.slack_ms = timing.slack_ns * 1e-6
         core.periods.add(timing.period_ns * 1e-6)

@@ -150,7 +150,10 @@ class Recorder:
             sinks.append(rr.FileSink(str(config.path)))
         if config.spawn_viewer:
             if not has_display():
-                raise ConfigError("recording: --spawn-viewer needs a display; use --connect")
+                raise ConfigError(
+                    "--spawn-viewer needs a display; stream to a viewer elsewhere with a "
+                    "gRPC URL (--connect), or open the .rrd later with telemap view"
+                )
             rr.spawn(connect=False)
         if config.connect_url is not None or config.spawn_viewer:
             url = config.connect_url or "rerun+http://127.0.0.1:9876/proxy"

@@ -25,6 +25,9 @@ from telemap.site import (
     write_summary,
 )
 
+TARGET_SPEED_MAX_MPS = 1.0
+"""Fastest a site's target may move [m/s]; faster target motion is slewed."""
+
 
 def build_robot(opts: SiteOptions) -> tuple[Any, Any, Any, Any]:
     """Scenario, workspace, simulated robot and controller of the site.
@@ -40,7 +43,13 @@ def build_robot(opts: SiteOptions) -> tuple[Any, Any, Any, Any]:
     scenario = load_scenario(opts.scenario)
     ws = scenario.workspace(opts.site)
     sim = SimulatedWorkspace(ws, dt_s=opts.dt_s, seed=opts.seed)
-    limits = SafetyLimits(workspace_min_m=ws.workspace_min_m, workspace_max_m=ws.workspace_max_m)
+    limits = SafetyLimits(
+        workspace_min_m=ws.workspace_min_m,
+        workspace_max_m=ws.workspace_max_m,
+        # A moving object can switch the locally linear mapping to another chart, and
+        # far from the objects Φ(x) may then jump: the arm never sees the step.
+        target_speed_max_mps=TARGET_SPEED_MAX_MPS,
+    )
     ctl = ImpedanceController(PandaModel(base=ws.base), limits=limits, dt_s=opts.dt_s)
     return scenario, ws, sim, ctl
 
@@ -74,6 +83,22 @@ def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
     core: Any = None
     with stop_on_signals() as stop:
         scenario, ws, sim, ctl = build_robot(opts)
+        viewer: Any = None
+        on_tick = None
+        if opts.site == "local" and opts.operator == "viewer":
+            try:
+                from robot.viewer import ViewerWindow
+
+                viewer = ViewerWindow(sim)  # refuses at once without a display
+            except BaseException:
+                sim.close()
+                raise
+
+            def on_tick(ticks: int) -> bool:
+                if ticks % 16 == 0:  # ~60 Hz is enough to drag the arm
+                    viewer.sync()
+                return bool(viewer.is_running())
+
         rec_cfg = RecordingConfig(
             run_id=opts.run_id,
             path=opts.record_path,
@@ -102,6 +127,10 @@ def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
                         "link": link,
                         "recorder": recorder,
                         "object_ids": ws.object_ids,
+                        "grid_box_local_m": (
+                            scenario.local.workspace_min_m,
+                            scenario.local.workspace_max_m,
+                        ),
                     }
                     if opts.site == "local":
                         core = LocalSite(
@@ -124,7 +153,7 @@ def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
                         f"running {opts.scenario} with the {opts.mapping} mapping "
                         f"at {opts.rate_hz:.0f} Hz (session {opts.session!r})",
                     )
-                    timing = run_loop(core, stop)
+                    timing = run_loop(core, stop, on_tick)
                     summary = core.summary()
                     summary["timing"] = timing
                     summary["link"] = link.snapshot()
@@ -132,6 +161,8 @@ def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
                     if recorder is not None:
                         recorder.close()
         finally:
+            if viewer is not None:
+                viewer.close()
             sim.close()
     if opts.run_dir is not None:
         write_summary(Path(opts.run_dir) / f"{opts.site}.json", summary)

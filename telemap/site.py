@@ -38,6 +38,7 @@ import numpy.typing as npt
 
 from telemap.errors import ConfigError
 from telemap.mappings import MAPPINGS
+from telemap.recording import has_display
 from telemap.units import parse_duration_s
 
 FloatArray = npt.NDArray[np.float64]
@@ -122,6 +123,11 @@ class SiteOptions:
             raise ConfigError(f"--sample-every must be at least 1, got {self.sample_every}")
         if self.operator not in ("virtual", "viewer", "none"):
             raise ConfigError(f"--operator {self.operator!r}: choose virtual, viewer or none")
+        if self.spawn_viewer and not has_display():
+            raise ConfigError(
+                "--spawn-viewer needs a display; stream to a viewer elsewhere with "
+                "--connect-viewer URL, or open the .rrd later with telemap view"
+            )
 
     @property
     def dt_s(self) -> float:
