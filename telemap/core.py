@@ -23,7 +23,7 @@ import numpy as np
 from protocol import Command, EEState, Link, ObjectSet, Site
 from robot import CartesianState, CartesianTarget, ControlMode, ImpedanceController
 from telemap.mappings import MappingHolder
-from telemap.rate import RateLimiter
+from telemap.rate import RateLimiter, tighten_timer_slack
 from telemap.recording import Recorder
 from telemap.safety import Engagement, PeerWatchdog, Phase
 from telemap.site import SCALARS, Percentiles, SiteOptions, StopFlag, log, monotonic_ns
@@ -359,9 +359,13 @@ def run_loop(
             returning False stops the loop.
     """
     opts = core.opts
+    tighten_timer_slack()
     rate = RateLimiter(opts.rate_hz)
     max_ticks = None if opts.duration_s is None else round(opts.duration_s * opts.rate_hz)
     work = Percentiles()
+    jitter = Percentiles()
+    nominal_ms = 1e3 / opts.rate_hz
+    streak = longest = 0
     while not stop.stop and (max_ticks is None or core.ticks < max_ticks):
         t0 = monotonic_ns()
         core.tick(t0)
@@ -370,11 +374,17 @@ def run_loop(
             break
         timing = rate.sleep()
         core.slack_ms = timing.slack_ns * 1e-6
-        core.periods.add(timing.period_ns * 1e-6)
+        period_ms = timing.period_ns * 1e-6
+        core.periods.add(period_ms)
+        jitter.add(abs(period_ms - nominal_ms))
+        streak = streak + 1 if timing.slack_ns < 0 else 0
+        longest = max(longest, streak)
     timing_summary = {
         "rate_hz": opts.rate_hz,
         "period_ms": core.periods.summary(),
         "work_ms": work.summary(),
+        "jitter_ms": jitter.summary(),
+        "longest_overrun_streak": longest,
         "overruns": rate.overruns,
         "stopped_by": "signal" if stop.stop else "duration",
     }

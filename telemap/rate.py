@@ -7,8 +7,10 @@ counts the overrun. It measures the loop period, the slack (time left before the
 when the work of a tick was done) and overruns, for recording.
 
 Waiting is a coarse ``time.sleep`` to about ``spin_s`` before the deadline, then a short
-spin on ``time.perf_counter_ns``: Linux sleeps overshoot by 50–100 µs, which a 1 kHz loop
-cannot afford on every tick.
+spin on ``time.perf_counter_ns``. Linux sleeps overshoot by the thread's timer slack
+(50 µs by default); :func:`tighten_timer_slack` brings that down to 1 µs, so the spin
+can stay short — a spin holds a core and the GIL, which the other site and the Zenoh
+callbacks need on a 2-core machine.
 """
 
 from __future__ import annotations
@@ -45,7 +47,7 @@ class RateLimiter:
         spin_s: How long before a deadline to stop sleeping and spin, in [s].
     """
 
-    def __init__(self, frequency_hz: float, *, spin_s: float = 2e-4) -> None:
+    def __init__(self, frequency_hz: float, *, spin_s: float = 6e-5) -> None:
         if not (frequency_hz > 0.0) or frequency_hz > 1e5:
             raise ConfigError(f"loop rate must be in (0, 100000] Hz, got {frequency_hz!r}")
         self.frequency_hz = float(frequency_hz)
@@ -83,3 +85,17 @@ class RateLimiter:
         self.ticks += 1
         self.last = LoopTiming(period, slack, self.overruns, self.ticks)
         return self.last
+
+
+def tighten_timer_slack(slack_ns: int = 1000) -> bool:
+    """Set this thread's timer slack (Linux ``PR_SET_TIMERSLACK``); False where unsupported."""
+    import ctypes
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return int(libc.prctl(29, ctypes.c_ulong(slack_ns), 0, 0, 0)) == 0  # PR_SET_TIMERSLACK
+    except (OSError, AttributeError):
+        return False

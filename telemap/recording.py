@@ -41,6 +41,8 @@ import numpy.typing as npt
 from telemap.errors import ConfigError
 
 SITES = ("local", "remote")
+_YIELD_S = 0.001
+"""Pause of the writer thread between two sends [s]: spreads its GIL use over many ticks."""
 SITE_COLORS = {"local": (66, 135, 245), "remote": (245, 120, 66)}
 
 
@@ -61,7 +63,7 @@ class RecordingConfig:
     path: Path | None = None
     connect_url: str | None = None
     spawn_viewer: bool = False
-    flush_period_s: float = 0.1
+    flush_period_s: float = 0.5
     capacity: int = 512
 
     def __post_init__(self) -> None:
@@ -285,6 +287,7 @@ class Recorder:
                     columns=rr.Scalars.columns(scalars=c.scalars[:n, k].copy()),
                     strict=True,
                 )
+                time.sleep(_YIELD_S)
             ee = c.vectors[:n, self._ee].copy()
             self.stream.send_columns(
                 f"{self.site}/world/ee/pose",

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import re
 import signal
+import subprocess
 import time
 import uuid
 from pathlib import Path
@@ -182,14 +183,17 @@ def test_silence_is_held_within_the_gap_and_resumed_without_a_jump(tmp_path: Pat
     """Cut the local's messages (a 300 ms outage every 2.5 s) while the operator moves."""
     router = Router()
     session = f"wd{uuid.uuid4().hex[:6]}"
+    procs: list[subprocess.Popen[bytes]] = []
     try:
-        remote = start_site("remote", router, tmp_path, session, "--duration", "7",
-                            "--watchdog", "50ms")  # fmt: skip
-        local = start_site("local", router, tmp_path, session, "--duration", "7",
-                           "--outage", "300ms/2.5s", "--seed", "2")  # fmt: skip
-        assert remote.wait(timeout=90) == 0
-        assert local.wait(timeout=30) == 0
+        procs.append(start_site("remote", router, tmp_path, session, "--duration", "7",
+                                "--watchdog", "50ms"))  # fmt: skip
+        procs.append(start_site("local", router, tmp_path, session, "--duration", "7",
+                                "--outage", "300ms/2.5s", "--seed", "2"))  # fmt: skip
+        assert procs[0].wait(timeout=90) == 0
+        assert procs[1].wait(timeout=30) == 0
     finally:
+        for proc in procs:
+            stop(proc)
         router.stop()
     holds = [e for e in _events(tmp_path, "remote") if "engaged -> holding" in e]
     assert holds, _events(tmp_path, "remote")
@@ -234,16 +238,19 @@ def test_a_killed_peer_is_seen_and_a_restarted_one_resumes(tmp_path: Path) -> No
     router = Router()
     session = f"kp{uuid.uuid4().hex[:6]}"
     log = tmp_path / "remote.log"
-    local2 = None
+    procs: list[subprocess.Popen[bytes]] = []
     try:
         remote = start_site("remote", router, tmp_path, session, log=log)
+        procs.append(remote)
         local = start_site("local", router, tmp_path / "first", session)
+        procs.append(local)
         wait_for_line(log, "engaging -> engaged")
         local.send_signal(signal.SIGKILL)
         local.wait()
         wait_for_line(log, "peer local is gone (liveliness)")
         wait_for_line(log, "engaged -> holding")
         local2 = start_site("local", router, tmp_path / "second", session)
+        procs.append(local2)
         wait_for_line(log, "holding -> engaging")
         time.sleep(1.0)
         code_l, _ = stop(local2)
@@ -252,8 +259,8 @@ def test_a_killed_peer_is_seen_and_a_restarted_one_resumes(tmp_path: Path) -> No
         assert code_l == 0
         assert code_r == 0
     finally:
-        if local2 is not None:
-            stop(local2)
+        for proc in procs:
+            stop(proc)
         router.stop()
     summary = json.loads((tmp_path / "remote.json").read_text())
     assert summary["timing"]["stopped_by"] == "signal"
