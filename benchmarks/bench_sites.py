@@ -105,7 +105,7 @@ def main() -> None:
     )
     results["target_jitter_p99_ms"] = JITTER_P99_TARGET_MS
     results["duration_s"] = args.duration
-    write_results("sites", results)
+    write_results("bench_sites", results)
 
 
 if __name__ == "__main__":

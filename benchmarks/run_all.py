@@ -15,7 +15,11 @@ def main() -> None:
     for name in BENCHMARKS:
         print(f"\n=== benchmarks.{name}", flush=True)
         sys.argv = [name]
-        runpy.run_module(f"benchmarks.{name}", run_name="__main__")
+        try:
+            runpy.run_module(f"benchmarks.{name}", run_name="__main__")
+        except SystemExit as exc:  # a benchmark's main() may end with sys.exit
+            if exc.code not in (None, 0):
+                raise
 
 
 if __name__ == "__main__":
