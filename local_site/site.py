@@ -85,7 +85,6 @@ class LocalSite(SiteCore):
     def set_clutch(self, clutched: bool, ee: CartesianState) -> None:
         """Clutch (disengage to relocate the hand) or re-engage (direct mapping re-anchors)."""
         self.clutched = clutched
-        self.engagement.enabled = not clutched
         m = self.holder.mapping
         if isinstance(m, DirectMapping) and clutched and self.peer_state is not None:
             m.clutch(np.asarray(self.peer_state.position_m))
@@ -98,6 +97,9 @@ class LocalSite(SiteCore):
             m.engage(ee.position_m, np.asarray(peer.position_m))
             if self.operator is not None and self.holder.remote_objects is not None:
                 self.operator.observe_remote(self.object_ids, self.holder.remote_objects, m.offset)
+
+    def coupling_allowed(self) -> bool:
+        return not self.clutched
 
     def on_command(self, cmd: Command) -> None:
         if cmd.kind is CommandKind.CLUTCH and self.ee is not None:

@@ -77,7 +77,6 @@ class RemoteSite(SiteCore):
         if peer is not None:
             if peer.clutched != self._peer_clutched:
                 self._peer_clutched = peer.clutched
-                self.engagement.enabled = not peer.clutched
                 m = self.holder.mapping
                 if isinstance(m, DirectMapping) and peer.clutched:
                     m.clutch(ee.position_m)
@@ -110,6 +109,9 @@ class RemoteSite(SiteCore):
         m = self.holder.mapping
         if isinstance(m, DirectMapping):
             m.engage(np.asarray(peer.position_m), ee.position_m)
+
+    def coupling_allowed(self) -> bool:
+        return not self._peer_clutched
 
     def uncoupled(self, ee: CartesianState) -> tuple[CartesianTarget | None, ControlMode]:
         """Brake to rest with damping, then hold the pose where the arm stopped.

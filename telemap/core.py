@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from protocol import Command, EEState, Link, ObjectSet, Site
+from protocol import Command, CommandKind, EEState, Link, ObjectSet, Site
 from robot import CartesianState, CartesianTarget, ControlMode, ImpedanceController
 from telemap.mappings import MappingHolder
 from telemap.rate import RateLimiter, tighten_timer_slack
@@ -92,6 +92,7 @@ class SiteCore:
         self.peer_state: EEState | None = None
         self.peer_receive_ns = 0
         self.peer_alive_before = False
+        self.peer_stopped = False
         self.target_position = np.zeros(3)
         self.mapped_position = np.full(3, math.nan)
         self.gripper_closed = False
@@ -141,6 +142,25 @@ class SiteCore:
     def on_command(self, cmd: Command) -> None:
         """A command from the peer or an operator tool."""
 
+    def coupling_allowed(self) -> bool:
+        """Whether this site may couple now (besides a fresh peer): not clutched, say."""
+        return True
+
+    def _command(self, cmd: Command) -> None:
+        if cmd.kind is CommandKind.DISENGAGE:
+            # The peer stops in order: uncouple without counting a watchdog hold.
+            self.peer_stopped = True
+            self.event(f"peer {self.peer} disengaged ({cmd.reason or 'no reason given'})")
+        else:
+            self.on_command(cmd)
+
+    def farewell(self, reason: str) -> None:
+        """Tell the peer that this site stops (it uncouples without a watchdog hold)."""
+        self.link.send_command(
+            Command(kind=CommandKind.DISENGAGE, site=self._site_literal, seq=self.seq + 1,
+                    stamp_ns=monotonic_ns(), reason=reason)
+        )  # fmt: skip
+
     # -- the tick ------------------------------------------------------------------------
     def tick(self, now_ns: int) -> None:
         """One control step (read → map → control → publish → record)."""
@@ -154,6 +174,9 @@ class SiteCore:
         if alive != self.peer_alive_before:
             self.event(f"peer {self.peer} {'appeared' if alive else 'is gone (liveliness)'}")
             self.peer_alive_before = alive
+            if alive:
+                self.peer_stopped = False  # a (re)started peer may couple again
+        self.engagement.enabled = not self.peer_stopped and self.coupling_allowed()
         ready = self.holder.ready
         if ready and not self._grid_logged:
             self._log_grid()
@@ -200,7 +223,7 @@ class SiteCore:
             self._peer_objects_seq = objs[0].seq
             self.peer_objects(objs[0])
         for cmd in self.link.drain_commands():
-            self.on_command(cmd)
+            self._command(cmd)
 
     def peer_objects(self, msg: ObjectSet) -> None:
         """The peer's object set: reorder to our ids, then offer it to the mapping."""

@@ -13,10 +13,12 @@ process with an open session and a callback subscriber does not exit):
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 from typing import Any
 
+from telemap.errors import TelemapError
 from telemap.site import (
     SiteOptions,
     log,
@@ -154,6 +156,8 @@ def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
                         f"at {opts.rate_hz:.0f} Hz (session {opts.session!r})",
                     )
                     timing = run_loop(core, stop, on_tick)
+                    with contextlib.suppress(TelemapError):  # the peer may be gone already
+                        core.farewell("stopped by signal" if stop.stop else "duration reached")
                     summary = core.summary()
                     summary["timing"] = timing
                     summary["link"] = link.snapshot()
