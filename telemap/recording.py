@@ -27,6 +27,8 @@ Timelines: ``sim_time`` (the site's simulated or robot time) and ``wall_time``.
 
 from __future__ import annotations
 
+import contextlib
+import os
 import queue
 import threading
 import time
@@ -41,6 +43,8 @@ import numpy.typing as npt
 from telemap.errors import ConfigError
 
 SITES = ("local", "remote")
+WRITER_NICE = 10
+"""Nice value of the writer thread (Linux: per thread), above the loop's."""
 _YIELD_S = 0.001
 """Pause of the writer thread between two sends [s]: spreads its GIL use over many ticks."""
 SITE_COLORS = {"local": (66, 135, 245), "remote": (245, 120, 66)}
@@ -260,6 +264,9 @@ class Recorder:
         self._queue.put(lambda: self._send(full))
 
     def _run(self) -> None:
+        # The control loop shares the CPU with this thread: let the scheduler favour it.
+        with contextlib.suppress(OSError, AttributeError):
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), WRITER_NICE)
         while True:
             item = self._queue.get()
             if item is None:
