@@ -76,13 +76,25 @@ def run(args: argparse.Namespace) -> int:
     env = dict(os.environ)
     if web:
         env["BROWSER"] = "true"  # never try to start a browser on a headless machine
-    proc = subprocess.Popen(cmd, env=env)
+    # Its own process group, so that stopping the viewer stops whatever it started too.
+    proc = subprocess.Popen(cmd, env=env, start_new_session=True)
     try:
         return proc.wait()
     except KeyboardInterrupt:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
         return 0
+    finally:
+        _stop_group(proc)
+
+
+def _stop_group(proc: subprocess.Popen[bytes]) -> None:
+    """SIGINT the viewer's process group; SIGKILL it if it is still there after 5 s."""
+    for sig, wait_s in ((signal.SIGINT, 5.0), (signal.SIGKILL, 5.0)):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            return
+        try:
+            proc.wait(timeout=wait_s)
+            return
+        except subprocess.TimeoutExpired:
+            continue

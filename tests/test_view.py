@@ -6,6 +6,7 @@ import socket
 import subprocess
 import sys
 import time
+import urllib.error
 import urllib.request
 from pathlib import Path
 
@@ -39,7 +40,9 @@ def test_headless_view_serves_the_web_viewer(tmp_path: Path) -> None:
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     cmd = [sys.executable, "-m", "telemap", "view", str(tmp_path)]
     cmd += ["--web-port", str(web), "--grpc-port", str(grpc)]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    log = tmp_path / "view.log"
+    with open(log, "wb") as out:
+        proc = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT)
     try:
         status = None
         deadline = time.monotonic() + 60
@@ -53,5 +56,9 @@ def test_headless_view_serves_the_web_viewer(tmp_path: Path) -> None:
         assert status == 200
     finally:
         proc.send_signal(signal.SIGINT)
-        out = proc.communicate(timeout=20)[0].decode()
-    assert f"http://127.0.0.1:{web}/?url=rerun+http://127.0.0.1:{grpc}/proxy" in out
+        code = proc.wait(timeout=30)
+    assert code == 0
+    text = log.read_text()
+    assert f"http://127.0.0.1:{web}/?url=rerun+http://127.0.0.1:{grpc}/proxy" in text
+    with pytest.raises(urllib.error.URLError):  # the viewer is gone with it
+        urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=2)
