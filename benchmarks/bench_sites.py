@@ -58,6 +58,9 @@ def run(duration_s: float, record: bool) -> dict[str, Any]:
             "overruns": t["overruns"],
             "ticks": t["period_ms"]["n"],
             "longest_overrun_streak": t["longest_overrun_streak"],
+            "jitter_p99_after_warmup_ms": t["jitter_ms_after_warmup"]["p99"],
+            "overruns_after_warmup": t["overruns_after_warmup"],
+            "warmup_s": t["warmup_s"],
         }
     out["latency_ms"] = summary["latency_ms"]
     out["task_completed"] = summary["task"]["completed"]
@@ -76,33 +79,18 @@ def main() -> None:
         results[key] = r
         for site in ("local", "remote"):
             s = r[site]
-            rows.append(
-                [
-                    key,
-                    site,
-                    s["work_p50_ms"],
-                    s["work_p99_ms"],
-                    s["jitter_p50_ms"],
-                    s["jitter_p99_ms"],
-                    f"{s['overruns']}/{s['ticks']}",
-                    s["longest_overrun_streak"],
-                ]
-            )
+            rows.append([
+                key, site, s["work_p50_ms"], s["work_p99_ms"], s["jitter_p99_ms"],
+                s["jitter_p99_after_warmup_ms"], f"{s['overruns']}/{s['ticks']}",
+                s["overruns_after_warmup"], s["longest_overrun_streak"],
+            ])  # fmt: skip
     print_table(
         f"router + both sites on this machine, {args.duration:.0f} s each "
         f"(target: p99 jitter <= {JITTER_P99_TARGET_MS} ms, no cascades)",
-        [
-            "mode",
-            "site",
-            "work p50 ms",
-            "work p99 ms",
-            "jitter p50 ms",
-            "jitter p99 ms",
-            "overruns",
-            "longest streak",
-        ],
+        ["mode", "site", "work p50 ms", "work p99 ms", "jitter p99 ms",
+         "p99 after 3 s", "overruns", "after 3 s", "longest streak"],
         rows,
-    )
+    )  # fmt: skip
     results["target_jitter_p99_ms"] = JITTER_P99_TARGET_MS
     results["duration_s"] = args.duration
     write_results("bench_sites", results)

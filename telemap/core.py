@@ -370,6 +370,10 @@ class SiteCore:
         }
 
 
+WARMUP_S = 3.0
+"""Start of the steady-state timing figures [s of loop time]."""
+
+
 def run_loop(
     core: SiteCore, stop: StopFlag, on_tick: Callable[[int], bool] | None = None
 ) -> dict[str, Any]:
@@ -387,7 +391,9 @@ def run_loop(
     max_ticks = None if opts.duration_s is None else round(opts.duration_s * opts.rate_hz)
     work = Percentiles()
     jitter = Percentiles()
+    late_after_warmup = 0
     nominal_ms = 1e3 / opts.rate_hz
+    warmup = round(WARMUP_S * opts.rate_hz)
     streak = longest = 0
     while not stop.stop and (max_ticks is None or core.ticks < max_ticks):
         t0 = monotonic_ns()
@@ -400,6 +406,8 @@ def run_loop(
         period_ms = timing.period_ns * 1e-6
         core.periods.add(period_ms)
         jitter.add(abs(period_ms - nominal_ms))
+        if timing.slack_ns < 0 and core.ticks > warmup:
+            late_after_warmup += 1
         streak = streak + 1 if timing.slack_ns < 0 else 0
         longest = max(longest, streak)
     timing_summary = {
@@ -407,6 +415,11 @@ def run_loop(
         "period_ms": core.periods.summary(),
         "work_ms": work.summary(),
         "jitter_ms": jitter.summary(),
+        # Steady state: without the first seconds, while the peer process starts up
+        # (on a shared 2-core machine its imports take the CPU from this loop).
+        "warmup_s": WARMUP_S,
+        "jitter_ms_after_warmup": jitter.summary(start=warmup),
+        "overruns_after_warmup": late_after_warmup,
         "longest_overrun_streak": longest,
         "overruns": rate.overruns,
         "stopped_by": "signal" if stop.stop else "duration",

@@ -3,9 +3,11 @@
 A single ``rr.log`` call costs ~50–100 µs and a ``send_columns`` call a few hundred, far
 too much for a 1 kHz loop that also controls a robot. So the loop only writes numbers into
 preallocated column buffers (:meth:`Recorder.sample`, a few array stores); every
-``flush_period_s`` the full buffer is swapped with an empty one and handed to a writer
-thread, which sends it with ``send_columns`` (one call per entity, all rows at once). Rare
-things (events, object sets) are queued to the same thread.
+``flush_period_s`` the filled rows are queued, and a sender thread pipes them to a writer
+**process** (nice +10) that owns the Rerun stream and sends them with ``send_columns``
+(one call per entity, all rows at once). Rare things (events, object sets) take the same
+way. Rerun's Python work thus takes neither the loop's GIL nor, on a contended CPU, its
+core.
 
 Both sites log into **one** recording: they share the recording id (the run id), each
 writes its own ``<site>.rrd``, and the viewer merges files with the same id.
@@ -32,7 +34,7 @@ import os
 import queue
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -43,10 +45,10 @@ import numpy.typing as npt
 from telemap.errors import ConfigError
 
 SITES = ("local", "remote")
+READY_TIMEOUT_S = 60.0
+"""How long a site waits for its recording writer process to start [s]."""
 WRITER_NICE = 10
-"""Nice value of the writer thread (Linux: per thread), above the loop's."""
-_YIELD_S = 0.001
-"""Pause of the writer thread between two sends [s]: spreads its GIL use over many ticks."""
+"""Nice increment of the writer process: the scheduler favours the control loop."""
 SITE_COLORS = {"local": (66, 135, 245), "remote": (245, 120, 66)}
 
 
@@ -102,9 +104,23 @@ class _Columns:
         self.quat_xyzw = np.zeros((capacity, 4))
         self.n = 0
 
+    def rows(self) -> tuple[np.ndarray, ...]:
+        """Copies of the filled rows (what is sent to the writer)."""
+        n = self.n
+        return (
+            self.sim_s[:n].copy(), self.wall_ns[:n].copy(), self.scalars[:n].copy(),
+            self.vectors[:n].copy(), self.quat_xyzw[:n].copy(),
+        )  # fmt: skip
+
 
 class Recorder:
     """Buffered Rerun logging for one site.
+
+    The loop's side (:meth:`sample`, :meth:`event`, ...) only stores numbers or queues a
+    tuple. A sender thread pickles full buffers into a pipe to a **writer process**, which
+    owns the Rerun recording stream and runs at a lower priority (nice +10): all of Rerun's
+    Python work (Arrow conversion in ``send_columns``) happens outside the control loop's
+    process, so it takes neither the loop's GIL nor, when the CPU is contended, its core.
 
     Args:
         config: Where to record.
@@ -127,46 +143,44 @@ class Recorder:
             raise ConfigError(f"recording: site must be one of {SITES}, got {site!r}")
         if "ee" not in vectors:
             raise ConfigError("recording: the vectors must include 'ee'")
-        import rerun as rr
+        if config.spawn_viewer and not has_display():
+            raise ConfigError(
+                "--spawn-viewer needs a display; stream to a viewer elsewhere with a "
+                "gRPC URL (--connect), or open the .rrd later with telemap view"
+            )
+        import multiprocessing
 
-        self._rr = rr
         self.config = config
         self.site = site
         self.scalar_names = tuple(scalars)
         self.vector_names = tuple(vectors)
-        self._ee = self.vector_names.index("ee")
-        self._cols = _Columns(config.capacity, len(self.scalar_names), len(self.vector_names))
-        self._spare: list[_Columns] = [
-            _Columns(config.capacity, len(self.scalar_names), len(self.vector_names))
-            for _ in range(2)
-        ]
+        n_s, n_v = len(self.scalar_names), len(self.vector_names)
+        self._cols = _Columns(config.capacity, n_s, n_v)
         self._flush_ns = round(config.flush_period_s * 1e9)
         self._next_flush_ns = time.monotonic_ns() + self._flush_ns
-        self._last_point: npt.NDArray[np.float64] | None = None
-        self._wall_anchor_ns = time.time_ns() - time.monotonic_ns()  # wall clock label only
-        self._queue: queue.Queue[Callable[[], None] | None] = queue.Queue()
-        self._lock = threading.Lock()
+        self._queue: queue.Queue[tuple[Any, ...] | None] = queue.Queue()
         self.rows_sent = 0
         self.errors = 0
-
-        self.stream = rr.RecordingStream("telemap", recording_id=config.run_id)
-        sinks: list[Any] = []
+        self._closed = False
         if config.path is not None:
             Path(config.path).parent.mkdir(parents=True, exist_ok=True)
-            sinks.append(rr.FileSink(str(config.path)))
-        if config.spawn_viewer:
-            if not has_display():
-                raise ConfigError(
-                    "--spawn-viewer needs a display; stream to a viewer elsewhere with a "
-                    "gRPC URL (--connect), or open the .rrd later with telemap view"
-                )
-            rr.spawn(connect=False)
-        if config.connect_url is not None or config.spawn_viewer:
-            url = config.connect_url or "rerun+http://127.0.0.1:9876/proxy"
-            sinks.append(rr.GrpcSink(url))
-        if sinks:
-            self.stream.set_sinks(*sinks, default_blueprint=blueprint())
-        self._thread = threading.Thread(target=self._run, name=f"rerun-{site}", daemon=True)
+        ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: no Zenoh threads
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(
+            target=_writer_main,
+            args=(child, config, site, self.scalar_names, self.vector_names,
+                  time.time_ns() - time.monotonic_ns()),
+            name=f"telemap-rerun-{site}",
+            daemon=True,
+        )  # fmt: skip
+        self._proc.start()
+        child.close()
+        # Wait until the writer has imported Rerun and opened its sinks, so that this cost
+        # is paid before the control loop starts, not during its first seconds.
+        if not self._conn.poll(READY_TIMEOUT_S) or self._conn.recv() != "ready":
+            self._proc.kill()
+            raise ConfigError(f"recording: the writer process did not start ({config.path})")
+        self._thread = threading.Thread(target=self._pump, name=f"rerun-{site}", daemon=True)
         self._thread.start()
 
     # -- the loop's side: cheap ------------------------------------------------------------
@@ -192,13 +206,7 @@ class Recorder:
 
     def event(self, sim_time_s: float, text: str, level: str = "INFO") -> None:
         """Log a text event (link or safety) at ``events/<site>``."""
-        rr = self._rr
-
-        def send() -> None:
-            self.stream.set_time("sim_time", duration=sim_time_s)
-            self.stream.log(f"events/{self.site}", rr.TextLog(text, level=level))
-
-        self._queue.put(send)
+        self._queue.put(("event", float(sim_time_s), str(text), str(level)))
 
     def objects(
         self,
@@ -208,40 +216,29 @@ class Recorder:
         workspace: str | None = None,
     ) -> None:
         """Log an object set at ``<workspace>/world/objects`` (default: this site's)."""
-        rr = self._rr
-        ws = workspace or self.site
         pos = np.array(positions_m, dtype=float)
-        names = list(labels)
-
-        def send() -> None:
-            self.stream.set_time("sim_time", duration=sim_time_s)
-            self.stream.log(
-                f"{ws}/world/objects",
-                rr.Points3D(pos, labels=names, radii=0.02, colors=(40, 180, 90)),
-            )
-
-        self._queue.put(send)
+        self._queue.put(("objects", float(sim_time_s), pos, list(labels), workspace or self.site))
 
     def static_lines(self, path: str, strips: Sequence[npt.NDArray[np.float64]]) -> None:
         """Log static line strips (e.g. the mapping's reshaped grid) at ``path``."""
-        rr = self._rr
-        data = [np.array(s, dtype=float) for s in strips]
-        color = SITE_COLORS[self.site]
+        self._queue.put(("lines", path, [np.array(s, dtype=float) for s in strips]))
 
-        def send() -> None:
-            self.stream.log(path, rr.LineStrips3D(data, radii=0.001, colors=color), static=True)
-
-        self._queue.put(send)
+    def static_axes(self, length_m: float = 0.08) -> None:
+        """Draw the end-effector pose as axes of ``length_m`` [m] (static)."""
+        self._queue.put(("axes", float(length_m)))
 
     def close(self) -> None:
-        """Send what is buffered, stop the writer thread and flush the sinks."""
-        if not self._thread.is_alive():
+        """Send what is buffered, stop the writer (it flushes the sinks) and wait for it."""
+        if self._closed:
             return
+        self._closed = True
         self._hand_over()
         self._queue.put(None)
         self._thread.join(timeout=10.0)
-        self.stream.flush()
-        self.stream.disconnect()  # closes the file sink, which writes the footer
+        self._proc.join(timeout=30.0)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self.errors += 1
 
     def __enter__(self) -> Recorder:
         return self
@@ -249,90 +246,168 @@ class Recorder:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    # -- the writer thread ----------------------------------------------------------------
+    # -- hand-over to the writer process ----------------------------------------------------
     def _hand_over(self) -> None:
-        full = self._cols
         self._next_flush_ns = time.monotonic_ns() + self._flush_ns
-        if full.n == 0:
+        c = self._cols
+        if c.n == 0:
             return
-        with self._lock:
-            fresh = self._spare.pop() if self._spare else None
-        if fresh is None:  # writer is behind: allocate rather than block the loop
-            fresh = _Columns(len(full.sim_s), full.scalars.shape[1], full.vectors.shape[1])
-        fresh.n = 0
-        self._cols = fresh
-        self._queue.put(lambda: self._send(full))
+        self._queue.put(("columns", *c.rows()))
+        c.n = 0
 
-    def _run(self) -> None:
-        # The control loop shares the CPU with this thread: let the scheduler favour it.
-        with contextlib.suppress(OSError, AttributeError):
-            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), WRITER_NICE)
+    def _pump(self) -> None:
+        """Sender thread: pickle queued items into the pipe; at the end, read the tally."""
+        conn = self._conn
         while True:
             item = self._queue.get()
-            if item is None:
-                return
             try:
-                item()
-            except Exception:  # a recording failure must never reach the control loop
+                conn.send(item)
+            except (OSError, ValueError):  # writer gone: count, never raise into the loop
                 self.errors += 1
-
-    def _send(self, c: _Columns) -> None:
-        rr = self._rr
-        n = c.n
+            if item is None:
+                break
         try:
-            times = [
-                rr.TimeColumn("sim_time", duration=c.sim_s[:n].copy()),
-                rr.TimeColumn(
-                    "wall_time",
-                    timestamp=(c.wall_ns[:n] + self._wall_anchor_ns).astype("datetime64[ns]"),
-                ),
-            ]
-            for k, name in enumerate(self.scalar_names):
-                self.stream.send_columns(
-                    f"plots/{name}/{self.site}",
-                    indexes=times,
-                    columns=rr.Scalars.columns(scalars=c.scalars[:n, k].copy()),
-                    strict=True,
-                )
-                time.sleep(_YIELD_S)
-            ee = c.vectors[:n, self._ee].copy()
-            self.stream.send_columns(
-                f"{self.site}/world/ee/pose",
-                indexes=times,
-                columns=rr.Transform3D.columns(translation=ee, quaternion=c.quat_xyzw[:n].copy()),
-                strict=True,
+            if conn.poll(30.0):
+                self.rows_sent, errors = conn.recv()
+                self.errors += errors
+        except (OSError, EOFError):
+            self.errors += 1
+        conn.close()
+
+
+def _writer_main(
+    conn: Any,
+    config: RecordingConfig,
+    site: str,
+    scalar_names: tuple[str, ...],
+    vector_names: tuple[str, ...],
+    wall_anchor_ns: int,
+) -> None:
+    """The writer process: owns the Rerun stream, logs what the pipe brings, then flushes."""
+    with contextlib.suppress(OSError):
+        os.nice(WRITER_NICE)
+    import rerun as rr
+
+    stream = rr.RecordingStream("telemap", recording_id=config.run_id)
+    sinks: list[Any] = []
+    if config.path is not None:
+        sinks.append(rr.FileSink(str(config.path)))
+    if config.spawn_viewer:
+        rr.spawn(connect=False)
+    if config.connect_url is not None or config.spawn_viewer:
+        sinks.append(rr.GrpcSink(config.connect_url or "rerun+http://127.0.0.1:9876/proxy"))
+    if sinks:
+        stream.set_sinks(*sinks, default_blueprint=blueprint())
+    writer = _Writer(rr, stream, site, scalar_names, vector_names, wall_anchor_ns)
+    conn.send("ready")
+    while True:
+        try:
+            item = conn.recv()
+        except (EOFError, OSError):  # the site process is gone: flush what we have
+            item = None
+        if item is None:
+            break
+        try:
+            writer.handle(item)
+        except Exception:  # one bad item must not lose the rest of the recording
+            writer.errors += 1
+    stream.flush()
+    stream.disconnect()  # closes the file sink, which writes the footer
+    with contextlib.suppress(OSError):
+        conn.send((writer.rows_sent, writer.errors))
+    conn.close()
+
+
+class _Writer:
+    """Turns the pipe's items into Rerun calls (in the writer process)."""
+
+    def __init__(
+        self,
+        rr: Any,
+        stream: Any,
+        site: str,
+        scalar_names: tuple[str, ...],
+        vector_names: tuple[str, ...],
+        wall_anchor_ns: int,
+    ) -> None:
+        self.rr, self.stream, self.site = rr, stream, site
+        self.scalar_names, self.vector_names = scalar_names, vector_names
+        self.ee = vector_names.index("ee")
+        self.wall_anchor_ns = wall_anchor_ns
+        self.last_point: np.ndarray | None = None
+        self.rows_sent = 0
+        self.errors = 0
+
+    def handle(self, item: tuple[Any, ...]) -> None:
+        rr, stream, kind = self.rr, self.stream, item[0]
+        if kind == "columns":
+            self.columns(*item[1:])
+        elif kind == "event":
+            _, t, text, level = item
+            stream.set_time("sim_time", duration=t)
+            stream.log(f"events/{self.site}", rr.TextLog(text, level=level))
+        elif kind == "objects":
+            _, t, pos, labels, ws = item
+            stream.set_time("sim_time", duration=t)
+            stream.log(
+                f"{ws}/world/objects",
+                rr.Points3D(pos, labels=labels, radii=0.02, colors=(40, 180, 90)),
             )
-            for k, name in enumerate(self.vector_names):
-                if k == self._ee:
-                    continue
-                self.stream.send_columns(
-                    f"{self.site}/world/{name}",
-                    indexes=times,
-                    columns=rr.Points3D.columns(positions=c.vectors[:n, k].copy()),
-                    strict=True,
-                )
-            # One strip segment per flush, joined to the previous one: a growing line.
-            seg = ee if self._last_point is None else np.vstack([self._last_point, ee])
-            self._last_point = ee[-1].copy()
-            self.stream.set_time("sim_time", duration=float(c.sim_s[n - 1]))
-            self.stream.log(
-                f"{self.site}/world/ee/trajectory",
-                rr.LineStrips3D([seg], radii=0.002, colors=SITE_COLORS[self.site]),
-            )
-            self.rows_sent += n
-        finally:
-            with self._lock:
-                self._spare.append(c)
+        elif kind == "lines":
+            _, path, strips = item
+            color = SITE_COLORS[self.site]
+            stream.log(path, rr.LineStrips3D(strips, radii=0.001, colors=color), static=True)
+        elif kind == "axes":
+            stream.log(f"{self.site}/world/ee/pose", rr.TransformAxes3D(item[1]), static=True)
+        else:
+            self.errors += 1
+
+    def columns(
+        self,
+        sim_s: np.ndarray,
+        wall_ns: np.ndarray,
+        scalars: np.ndarray,
+        vectors: np.ndarray,
+        quat_xyzw: np.ndarray,
+    ) -> None:
+        rr, stream, site = self.rr, self.stream, self.site
+        n = len(sim_s)
+        times = [
+            rr.TimeColumn("sim_time", duration=sim_s),
+            rr.TimeColumn(
+                "wall_time", timestamp=(wall_ns + self.wall_anchor_ns).astype("datetime64[ns]")
+            ),
+        ]
+        for k, name in enumerate(self.scalar_names):
+            stream.send_columns(
+                f"plots/{name}/{site}", indexes=times,
+                columns=rr.Scalars.columns(scalars=scalars[:, k].copy()), strict=True,
+            )  # fmt: skip
+        ee = vectors[:, self.ee].copy()
+        stream.send_columns(
+            f"{site}/world/ee/pose", indexes=times,
+            columns=rr.Transform3D.columns(translation=ee, quaternion=quat_xyzw), strict=True,
+        )  # fmt: skip
+        for k, name in enumerate(self.vector_names):
+            if k != self.ee:
+                stream.send_columns(
+                    f"{site}/world/{name}", indexes=times,
+                    columns=rr.Points3D.columns(positions=vectors[:, k].copy()), strict=True,
+                )  # fmt: skip
+        # One strip segment per flush, joined to the previous one: a growing line.
+        seg = ee if self.last_point is None else np.vstack([self.last_point, ee])
+        self.last_point = ee[-1].copy()
+        stream.set_time("sim_time", duration=float(sim_s[n - 1]))
+        stream.log(
+            f"{site}/world/ee/trajectory",
+            rr.LineStrips3D([seg], radii=0.002, colors=SITE_COLORS[site]),
+        )
+        self.rows_sent += n
 
 
 def log_static_setup(recorder: Recorder) -> None:
-    """Log the axes of the end-effector pose entity once (static)."""
-    rr = recorder._rr
-    recorder._queue.put(
-        lambda: recorder.stream.log(
-            f"{recorder.site}/world/ee/pose", rr.TransformAxes3D(0.08), static=True
-        )
-    )
+    """Log the static parts every site has (the end-effector pose axes)."""
+    recorder.static_axes()
 
 
 PLOTS: tuple[tuple[str, str], ...] = (

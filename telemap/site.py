@@ -242,10 +242,11 @@ class Percentiles:
             self._values[self._n] = value
             self._n += 1
 
-    def summary(self, scale: float = 1.0) -> dict[str, float]:
-        if self._n == 0:
+    def summary(self, scale: float = 1.0, *, start: int = 0) -> dict[str, float]:
+        """p50, p99, max and count of the values from index ``start`` on ({} if none)."""
+        if self._n <= start:
             return {}
-        v = self._values[: self._n] * scale
+        v = self._values[start : self._n] * scale
         return {
             "p50": float(np.percentile(v, 50)),
             "p99": float(np.percentile(v, 99)),
