@@ -158,6 +158,8 @@ def test_the_recording_holds_both_trajectories_the_objects_and_latency(
             f"{site}/world/ee/trajectory", f"{site}/world/ee/pose", f"{site}/world/target",
             f"{site}/world/objects", f"plots/latency_ms/{site}", f"plots/rtt_ms/{site}",
             f"plots/tracking_error_m/{site}", f"plots/slack_ms/{site}", f"events/{site}",
+            f"plots/coupling_force_n/{site}", f"plots/gripper_closed/{site}",
+            f"{site}/world/grid",
         ):  # fmt: skip
             assert rows.get(entity, 0) > 0, (entity, sorted(rows))
         _, lat = read_series(run / f"{site}.rrd", f"plots/latency_ms/{site}", "Scalars:scalars")
@@ -253,7 +255,8 @@ def test_a_killed_peer_is_seen_and_a_restarted_one_resumes(tmp_path: Path) -> No
         procs.append(local2)
         wait_for_line(log, "holding -> engaging")
         time.sleep(1.0)
-        code_l, _ = stop(local2)
+        local2.send_signal(signal.SIGTERM)  # SIGTERM stops a site as cleanly as SIGINT
+        code_l = local2.wait(timeout=30)
         code_r, took_s = stop(remote)
         print(f"remote stopped {took_s:.2f} s after SIGINT")
         assert code_l == 0
@@ -264,5 +267,7 @@ def test_a_killed_peer_is_seen_and_a_restarted_one_resumes(tmp_path: Path) -> No
         router.stop()
     summary = json.loads((tmp_path / "remote.json").read_text())
     assert summary["timing"]["stopped_by"] == "signal"
+    second = json.loads((tmp_path / "second" / "local.json").read_text())
+    assert second["timing"]["stopped_by"] == "signal"
     assert summary["holds"] >= 1
     assert read_entities(tmp_path / "remote.rrd").get("remote/world/ee/trajectory", 0) > 0
