@@ -26,7 +26,8 @@ from telemap.mappings import MappingHolder
 from telemap.rate import RateLimiter, tighten_timer_slack
 from telemap.recording import Recorder
 from telemap.safety import Engagement, PeerWatchdog, Phase
-from telemap.site import SCALARS, Percentiles, SiteOptions, StopFlag, log, monotonic_ns
+from telemap.signals import StopFlag
+from telemap.site import SCALARS, Percentiles, SiteOptions, log, monotonic_ns
 
 FloatArray = np.ndarray
 

@@ -25,6 +25,7 @@ from typing import Any
 
 from telemap.errors import ConfigError
 from telemap.recording import has_display
+from telemap.signals import stop_on_signals
 from telemap.units import parse_duration_s, parse_fraction
 
 MAPPINGS = ("locally-linear", "diffeomorphic", "direct")
@@ -181,29 +182,27 @@ def run(args: argparse.Namespace) -> int:
     out = subprocess.DEVNULL if args.quiet else None
     procs: dict[str, subprocess.Popen[bytes]] = {}
     codes: dict[str, int] = {}
-    interrupted = False
-    try:
-        procs["router"] = subprocess.Popen(
-            [sys.executable, "-m", "telemap", "router", "--listen", endpoint], env=env, stdout=out
-        )
-        _wait_ready(procs["router"], port, STARTUP_TIMEOUT_S)
-        for site in ("remote", "local"):
-            argv = site_argv(args, site, endpoint, run_dir, run_id, session)
-            procs[site] = subprocess.Popen(argv, env=env, stdout=out)
-        deadline = time.monotonic() + duration_s + STARTUP_TIMEOUT_S
-        for site in ("local", "remote"):
-            try:
-                codes[site] = procs[site].wait(timeout=max(1.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                print(f"telemap demo: {site} site overran; stopping it", file=sys.stderr)
-                codes[site] = _stop(procs[site])
-    except KeyboardInterrupt:
-        interrupted = True
-    finally:
-        for site in ("local", "remote", "router"):
-            if site in procs:
-                code = _stop(procs[site])
-                codes.setdefault(site, code)
+    with stop_on_signals() as stop:
+        try:
+            procs["router"] = subprocess.Popen(
+                [sys.executable, "-m", "telemap", "router", "--listen", endpoint],
+                env=env, stdout=out,
+            )  # fmt: skip
+            _wait_ready(procs["router"], port, STARTUP_TIMEOUT_S)
+            for site in ("remote", "local"):
+                argv = site_argv(args, site, endpoint, run_dir, run_id, session)
+                procs[site] = subprocess.Popen(argv, env=env, stdout=out)
+            deadline = time.monotonic() + duration_s + STARTUP_TIMEOUT_S
+            while not stop.stop and any(procs[s].poll() is None for s in ("local", "remote")):
+                if time.monotonic() > deadline:
+                    print("telemap demo: a site overran its duration; stopping", file=sys.stderr)
+                    break
+                time.sleep(0.05)
+        finally:
+            for site in ("local", "remote", "router"):
+                if site in procs:
+                    codes[site] = _stop(procs[site])
+    interrupted = stop.stop
     summary = merge_summaries(run_dir, args, codes)
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print_summary(summary, run_dir)

@@ -19,13 +19,8 @@ from pathlib import Path
 from typing import Any
 
 from telemap.errors import TelemapError
-from telemap.site import (
-    SiteOptions,
-    log,
-    options_from_args,
-    stop_on_signals,
-    write_summary,
-)
+from telemap.signals import stop_on_signals
+from telemap.site import SiteOptions, log, options_from_args, write_summary
 
 TARGET_SPEED_MAX_MPS = 1.0
 """Fastest a site's target may move [m/s]; faster target motion is slewed."""

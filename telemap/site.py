@@ -20,17 +20,13 @@ mapping is the only thing that moves a quantity from one workspace to the other.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
-import signal
 import sys
 import time
 import uuid
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 import numpy as np
@@ -253,30 +249,6 @@ class Percentiles:
             "max": float(v.max()),
             "n": int(self._n),
         }
-
-
-class StopFlag:
-    """Set by SIGINT/SIGTERM; the loop polls it each tick (no exception in the loop)."""
-
-    def __init__(self) -> None:
-        self.stop = False
-        self.signal: int | None = None
-
-    def __call__(self, signum: int, _frame: FrameType | None) -> None:
-        self.stop = True
-        self.signal = signum
-
-
-@contextlib.contextmanager
-def stop_on_signals() -> Iterator[StopFlag]:
-    """Route SIGINT and SIGTERM to a :class:`StopFlag` for the duration of the block."""
-    flag = StopFlag()
-    previous = {s: signal.signal(s, flag) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield flag
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
 
 
 def write_summary(path: Path | None, summary: dict[str, Any]) -> None:

@@ -13,10 +13,12 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 from telemap.errors import ConfigError
 from telemap.recording import has_display
+from telemap.signals import stop_on_signals
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -76,14 +78,15 @@ def run(args: argparse.Namespace) -> int:
     env = dict(os.environ)
     if web:
         env["BROWSER"] = "true"  # never try to start a browser on a headless machine
-    # Its own process group, so that stopping the viewer stops whatever it started too.
-    proc = subprocess.Popen(cmd, env=env, start_new_session=True)
-    try:
-        return proc.wait()
-    except KeyboardInterrupt:
-        return 0
-    finally:
-        _stop_group(proc)
+    with stop_on_signals() as stop:
+        # Its own process group, so that stopping the viewer stops whatever it started too.
+        proc = subprocess.Popen(cmd, env=env, start_new_session=True)
+        try:
+            while proc.poll() is None and not stop.stop:
+                time.sleep(0.1)
+        finally:
+            _stop_group(proc)
+    return 0 if stop.stop else int(proc.returncode)
 
 
 def _stop_group(proc: subprocess.Popen[bytes]) -> None:
