@@ -22,7 +22,7 @@ import pytest
 from mapping import LocallyLinearMapping
 from robot.scene import load_scenario
 from telemap.recording import read_entities, read_series
-from tests.site_procs import Router, run_demo, start_site, stop, wait_for_line
+from tests.site_procs import Router, env, run_demo, start_site, stop, telemap, wait_for_line
 
 pytestmark = pytest.mark.slow
 
@@ -271,3 +271,25 @@ def test_a_killed_peer_is_seen_and_a_restarted_one_resumes(tmp_path: Path) -> No
     assert second["timing"]["stopped_by"] == "signal"
     assert summary["holds"] >= 1
     assert read_entities(tmp_path / "remote.rrd").get("remote/world/ee/trajectory", 0) > 0
+
+
+def test_sigint_stops_the_whole_demo_cleanly(tmp_path: Path) -> None:
+    """Ctrl-C on the demo: every process exits 0, the summary and recordings are written."""
+    log = tmp_path / "demo.log"
+    cmd = telemap("demo", "--duration", "120", "--runs-dir", str(tmp_path), "--name", "int")
+    with open(log, "wb") as out:
+        proc = subprocess.Popen(cmd, env=env(), stdout=out, stderr=subprocess.STDOUT)
+    try:
+        wait_for_line(log, "operator starts", timeout_s=90)
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        code = proc.wait(timeout=30)
+        print(f"demo stopped {time.monotonic() - t0:.2f} s after SIGINT")
+    finally:
+        stop(proc)
+    assert code == 130  # interrupted, as a shell expects
+    summary = json.loads((tmp_path / "int" / "summary.json").read_text())
+    assert summary["exit_codes"] == {"local": 0, "remote": 0, "router": 0}
+    for site in ("local", "remote"):
+        assert summary["sites"][site]["timing"]["stopped_by"] == "signal"
+        assert read_entities(tmp_path / "int" / f"{site}.rrd").get(f"{site}/world/ee/pose", 0) > 0
