@@ -107,10 +107,6 @@ class LocalSite(SiteCore):
         elif cmd.kind is CommandKind.UNCLUTCH and self.ee is not None:
             self.set_clutch(False, self.ee)
 
-    def peer_objects_positions(self) -> np.ndarray | None:
-        """The remote objects as last received (for an operator that aims at them)."""
-        return self.holder.remote_objects
-
     def target(self, ee: CartesianState, peer: EEState) -> CartesianTarget:
         """x_d = Φ⁻¹(x^r) with the local-owned centre, blended by the engagement ramp."""
         m = self.holder.mapping

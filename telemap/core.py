@@ -105,6 +105,7 @@ class SiteCore:
         self._next_objects_ns = 0
         self._peer_objects_seq = -1
         self._prev_gap_ns = 0
+        self.slack_ms = 0.0  # set by the loop after each tick (time left before its deadline)
         self._incoming = link.stats.incoming
         self._scalars = np.zeros(len(SCALARS))
         self._vectors = np.zeros((2, 3))
@@ -232,7 +233,7 @@ class SiteCore:
             try:
                 order = [msg.ids.index(i) for i in self.object_ids]
             except ValueError:
-                self.holder._refuse(
+                self.holder.refuse(
                     f"the {self.peer} objects {list(msg.ids)} do not match ours "
                     f"{list(self.object_ids)}"
                 )
@@ -306,8 +307,6 @@ class SiteCore:
             self._vectors[0] = ee.position_m
             self._vectors[1] = self.ctl.last_target_position_m
             self.rec.sample(self.time_s, s, self._vectors, ee.quat_wxyz)
-
-    slack_ms = 0.0
 
     def _log_grid(self) -> None:
         """Log the mapping's grid once (static): straight in the local workspace, and its

@@ -4,8 +4,9 @@
 first time both object sets are known, and updated from every newer valid set: an invalid
 set is refused with its reason (counted, and returned to the caller for the log) and the
 previous mapping is kept. The locally linear and direct mappings update in microseconds,
-inside the loop. The diffeomorphic one must be learnt again (tens of ms), so it is learnt
-on a worker thread and swapped in when ready; the loop keeps the previous one meanwhile.
+inside the loop. The diffeomorphic one must be learnt (tens of ms), so it is always learnt
+on a worker thread and swapped in when ready: the loop keeps the previous one meanwhile,
+and before the first one is ready the site waits (holds) as it does for a missing peer.
 """
 
 from __future__ import annotations
@@ -114,6 +115,10 @@ class MappingHolder:
             and self.mapping is not None
         ):
             return True
+        if self.kind == "diffeomorphic":
+            # Learning takes tens of milliseconds: never inside the control loop.
+            self._learn_in_background(X, Y)
+            return False
         try:
             if self.kind == "direct":
                 pass
@@ -122,19 +127,17 @@ class MappingHolder:
                     self.kind, X, Y, threshold_m=self.threshold_m, neighbors=self.neighbors
                 )
                 self._on_event(f"mapping {self.kind} built from {len(X)} objects")
-            elif self.kind == "diffeomorphic":
-                self._learn_in_background(X, Y)
-                return False
             else:
                 self.mapping.update(X=X, Y=Y)
         except MappingError as exc:
-            self._refuse(str(exc))
+            self.refuse(str(exc))
             return False
         self.local_objects, self.remote_objects = X, Y
         self.rebuilds += 1
         return True
 
-    def _refuse(self, reason: str) -> None:
+    def refuse(self, reason: str) -> None:
+        """Count a refused object set and log its reason (once per distinct reason)."""
         self.refused += 1
         if reason != self.last_refusal:
             self._on_event(f"object set refused, previous mapping kept: {reason}")
@@ -148,7 +151,7 @@ class MappingHolder:
             try:
                 m = build_mapping(self.kind, X, Y)
             except MappingError as exc:
-                self._refuse(str(exc))
+                self.refuse(str(exc))
                 return
             with self._lock:
                 self._pending = m
@@ -161,7 +164,12 @@ class MappingHolder:
         if self._pending is None:
             return
         with self._lock:
+            first = self.mapping is None
             self.mapping, self._pending = self._pending, None
             if self._pending_sets is not None:
                 self.local_objects, self.remote_objects = self._pending_sets
         self.rebuilds += 1
+        if first:
+            m = self.mapping
+            learnt = getattr(m, "learning_time_s", float("nan")) * 1e3
+            self._on_event(f"mapping {self.kind} learnt in {learnt:.0f} ms (in the background)")

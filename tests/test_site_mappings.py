@@ -1,5 +1,7 @@
 """MappingHolder: builds when both sets are known, refuses invalid sets and keeps the old map."""
 
+import time
+
 import numpy as np
 import pytest
 
@@ -54,3 +56,32 @@ def test_an_invalid_set_is_refused_with_its_reason_and_the_old_mapping_kept() ->
 def test_unknown_mapping_kind_is_refused() -> None:
     with pytest.raises(ConfigError, match="unknown mapping"):
         MappingHolder("teleportation")
+
+
+def test_the_diffeomorphic_mapping_is_learnt_off_the_loop_and_swapped_in() -> None:
+    events: list[str] = []
+    h = MappingHolder("diffeomorphic", on_event=events.append)
+    assert not h.set_objects(local=X, remote=Y)  # learning started, not finished
+    deadline = time.monotonic() + 30
+    while not h.ready and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert h.ready
+    assert h.mapping is not None
+    y, _ = h.mapping.forward(X[2])
+    assert np.linalg.norm(y - Y[2]) < 0.01  # learnt to within its matching error
+    assert any("learnt" in e for e in events)
+    moved = Y.copy()
+    moved[0] += [0.0, 0.02, 0.0]
+    first = h.mapping
+    assert not h.set_objects(remote=moved)  # relearning in the background; old one kept
+    assert h.mapping is first
+    while h.mapping is first and time.monotonic() < deadline:
+        time.sleep(0.01)
+        h.ready  # noqa: B018 - reading ready swaps a finished mapping in
+    assert h.mapping is not first
+    np.testing.assert_array_equal(h.remote_objects, moved)
+
+
+def test_direct_mapping_needs_no_objects() -> None:
+    h = MappingHolder("direct")
+    assert h.ready
