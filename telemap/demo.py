@@ -40,7 +40,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--scenario", default="pick-and-place", choices=sorted(SCENARIOS), help="the task"
     )
-    parser.add_argument("--mapping", default="locally-linear", choices=MAPPINGS)
+    parser.add_argument(
+        "--mapping", default="locally-linear", choices=MAPPINGS,
+        help="workspace mapping: the paper's locally linear one, or a baseline",
+    )  # fmt: skip
     parser.add_argument("--duration", default="30s", help="run time of each site (e.g. 30s)")
     parser.add_argument("--seed", type=int, default=0, help="seed of operator, noise and link")
     for name, what in (
@@ -51,7 +54,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         parser.add_argument(f"--{name}", default=None, help=f"{what}, both directions")
         parser.add_argument(f"--{name}-l2r", default=None, help=f"{what}, local to remote only")
         parser.add_argument(f"--{name}-r2l", default=None, help=f"{what}, remote to local only")
-    parser.add_argument("--jitter-dist", default="uniform", choices=("uniform", "normal"))
+    parser.add_argument(
+        "--jitter-dist", default="uniform", choices=("uniform", "normal"),
+        help="jitter distribution: uniform (± jitter) or normal (std = jitter)",
+    )  # fmt: skip
     parser.add_argument("--outage", default=None, help="blackouts both ways, e.g. 200ms/5s")
     parser.add_argument("--name", default=None, help="run name: results go to <runs-dir>/<name>")
     parser.add_argument("--runs-dir", type=Path, default=Path("runs"), help="where runs go")

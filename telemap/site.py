@@ -142,7 +142,12 @@ def add_site_arguments(parser: argparse.ArgumentParser, site: str) -> None:
         default="pick-and-place",
         help=f"scenario name ({', '.join(sorted(SCENARIOS))}) or a scene file path",
     )
-    g.add_argument("--mapping", default="locally-linear", choices=MAPPINGS)
+    g.add_argument(
+        "--mapping",
+        default="locally-linear",
+        choices=MAPPINGS,
+        help="workspace mapping: the paper's locally linear one, or a baseline",
+    )
     g.add_argument("--threshold", default="5cm", help="centre-switch threshold, e.g. 5cm, 0.05")
     g.add_argument("--neighbors", type=int, default=None, help="charts from K nearest objects")
     g.add_argument("--seed", type=int, default=0)
