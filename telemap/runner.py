@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -170,6 +171,12 @@ def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
         f"stopped after {summary.get('duration_s', 0.0):.2f} s "
         f"({'signal' if stop.stop else 'duration'})",
     )
+    if viewer is not None:
+        # MuJoCo's passive viewer can hang or crash in interpreter teardown (its GLFW
+        # context is destroyed from another thread). Everything is written and closed.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
     return 0
 
 
