@@ -1,6 +1,6 @@
 """Run every benchmark in turn; each prints its table and writes benchmarks/results/<name>.json.
 
-    python -m benchmarks.run_all
+python -m benchmarks.run_all
 """
 
 from __future__ import annotations
