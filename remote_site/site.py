@@ -32,6 +32,8 @@ HOLD_INERTIA = 0.05
 """Effective end-effector rotational inertia used to size the holding damping [kg m²]."""
 BRAKED_SPEED_MPS = 0.01
 """End-effector speed below which a braking arm is held where it is [m/s]."""
+MONITOR_EVERY = 10
+"""Task progress is evaluated every N-th tick (100 Hz at 1 kHz: ~40 µs a call saved)."""
 BRAKE_KV = 200.0
 """Translational damping while braking to rest [N s/m] (τ = m / kv ≈ 25 ms at 5 kg)."""
 
@@ -84,7 +86,7 @@ class RemoteSite(SiteCore):
             if self.engagement.coupled and peer.gripper_closed != self.gripper_closed:
                 self.gripper_closed = peer.gripper_closed
                 self.robot.set_gripper(closed=self.gripper_closed)
-        if self.monitor is not None:
+        if self.monitor is not None and self.ticks % MONITOR_EVERY == 0:
             self.monitor.update()
 
     def _target(self, ee: CartesianState, peer: EEState) -> CartesianTarget:

@@ -284,7 +284,8 @@ class SiteCore:
 
     def _statistics(self, ee: CartesianState) -> None:
         if self.engagement.phase is Phase.ENGAGED and not math.isnan(self.mapped_position[0]):
-            err = float(np.linalg.norm(ee.position_m - self.mapped_position))
+            ex, ey, ez = (ee.position_m - self.mapped_position).tolist()
+            err = math.sqrt(ex * ex + ey * ey + ez * ez)
             self._err_sq_sum += err * err
             self._err_n += 1
             self._err_max = max(self._err_max, err)
@@ -293,7 +294,8 @@ class SiteCore:
         if self.rec is not None and self.ticks % self.opts.sample_every == 0:
             s = self._scalars
             s[0] = err
-            s[1] = float(np.linalg.norm(self.ctl.last_wrench[:3]))
+            fx, fy, fz = self.ctl.last_wrench[:3].tolist()
+            s[1] = math.sqrt(fx * fx + fy * fy + fz * fz)
             peer = self.peer_state
             now = monotonic_ns()
             s[2] = (self.peer_receive_ns - peer.stamp_ns) * 1e-6 if peer is not None else math.nan
