@@ -31,7 +31,11 @@ from __future__ import annotations
 
 import contextlib
 import os
+import pickle
 import queue
+import select
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Sequence
@@ -148,8 +152,6 @@ class Recorder:
                 "--spawn-viewer needs a display; stream to a viewer elsewhere with a "
                 "gRPC URL (--connect), or open the .rrd later with telemap view"
             )
-        import multiprocessing
-
         self.config = config
         self.site = site
         self.scalar_names = tuple(scalars)
@@ -164,21 +166,30 @@ class Recorder:
         self._closed = False
         if config.path is not None:
             Path(config.path).parent.mkdir(parents=True, exist_ok=True)
-        ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: no Zenoh threads
-        self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(
-            target=_writer_main,
-            args=(child, config, site, self.scalar_names, self.vector_names,
-                  time.time_ns() - time.monotonic_ns()),
-            name=f"telemap-rerun-{site}",
-            daemon=True,
-        )  # fmt: skip
-        self._proc.start()
-        child.close()
+        # The writer is a fresh interpreter (no Zenoh threads, no copy of the site) started
+        # with `python -m telemap.recording`, talking over two pipes of its own: not
+        # multiprocessing, which re-imports the caller's main module in the child.
+        to_child_r, to_child_w = os.pipe()
+        from_child_r, from_child_w = os.pipe()
+        self._proc = subprocess.Popen(
+            [sys.executable, "-m", "telemap.recording", str(to_child_r), str(from_child_w)],
+            pass_fds=(to_child_r, from_child_w),
+            stdin=subprocess.DEVNULL,
+        )
+        os.close(to_child_r)
+        os.close(from_child_w)
+        self._conn = FramedPipe(from_child_r, to_child_w)
+        anchor = time.time_ns() - time.monotonic_ns()
+        self._conn.send((config, site, self.scalar_names, self.vector_names, anchor))
         # Wait until the writer has imported Rerun and opened its sinks, so that this cost
         # is paid before the control loop starts, not during its first seconds.
-        if not self._conn.poll(READY_TIMEOUT_S) or self._conn.recv() != "ready":
+        try:
+            ready = self._conn.poll(READY_TIMEOUT_S) and self._conn.recv() == "ready"
+        except (EOFError, OSError):
+            ready = False
+        if not ready:
             self._proc.kill()
+            self._conn.close()
             raise ConfigError(f"recording: the writer process did not start ({config.path})")
         self._thread = threading.Thread(target=self._pump, name=f"rerun-{site}", daemon=True)
         self._thread.start()
@@ -234,10 +245,12 @@ class Recorder:
         self._closed = True
         self._hand_over()
         self._queue.put(None)
-        self._thread.join(timeout=10.0)
-        self._proc.join(timeout=30.0)
-        if self._proc.is_alive():
+        self._thread.join(timeout=40.0)
+        try:
+            self._proc.wait(timeout=30.0)
+        except subprocess.TimeoutExpired:
             self._proc.kill()
+            self._proc.wait()
             self.errors += 1
 
     def __enter__(self) -> Recorder:
@@ -262,8 +275,8 @@ class Recorder:
             item = self._queue.get()
             try:
                 conn.send(item)
-            except (OSError, ValueError):  # writer gone: count, never raise into the loop
-                self.errors += 1
+            except (OSError, ValueError, pickle.PicklingError):  # writer gone: count it,
+                self.errors += 1  # never raise into the loop
             if item is None:
                 break
         try:
@@ -273,6 +286,43 @@ class Recorder:
         except (OSError, EOFError):
             self.errors += 1
         conn.close()
+
+
+class FramedPipe:
+    """Length-prefixed pickle frames over a pair of pipe file descriptors (both ends ours)."""
+
+    def __init__(self, fd_in: int, fd_out: int) -> None:
+        self._fd_in = fd_in
+        self._fd_out = fd_out
+
+    def send(self, obj: Any) -> None:
+        data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+        view = memoryview(len(data).to_bytes(8, "little") + data)
+        while view:
+            view = view[os.write(self._fd_out, view) :]
+
+    def _read(self, n: int) -> bytes:
+        chunks = []
+        while n:
+            chunk = os.read(self._fd_in, min(n, 1 << 20))
+            if not chunk:
+                raise EOFError("the other end closed the pipe")
+            chunks.append(chunk)
+            n -= len(chunk)
+        return b"".join(chunks)
+
+    def recv(self) -> Any:
+        size = int.from_bytes(self._read(8), "little")
+        return pickle.loads(self._read(size))
+
+    def poll(self, timeout_s: float) -> bool:
+        """Whether a frame (or EOF) can be read within ``timeout_s`` [s]."""
+        return bool(select.select([self._fd_in], [], [], timeout_s)[0])
+
+    def close(self) -> None:
+        for fd in (self._fd_in, self._fd_out):
+            with contextlib.suppress(OSError):
+                os.close(fd)
 
 
 def _writer_main(
@@ -509,3 +559,8 @@ def read_series(
 def read_scalars(path: str | Path, entity: str) -> tuple[np.ndarray, np.ndarray]:
     """Read a scalar series back: (sim_time [s], values), sorted by time."""
     return read_series(path, entity, "Scalars:scalars")
+
+
+if __name__ == "__main__":  # the writer process: python -m telemap.recording FD_IN FD_OUT
+    _pipe = FramedPipe(int(sys.argv[1]), int(sys.argv[2]))
+    _writer_main(_pipe, *_pipe.recv())
