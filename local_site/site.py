@@ -56,7 +56,6 @@ class LocalSite(SiteCore):
         self.action: Any = None
         self._fade_target = np.zeros(3)
         self._zero3 = np.zeros(3)
-        self.remote_objects_m: np.ndarray | None = None
 
     def inputs(self, ee: CartesianState, now_ns: int) -> None:
         """Apply the operator's hand wrench and gripper; handle clutching.
@@ -161,9 +160,6 @@ class LocalSite(SiteCore):
     def summary(self) -> dict[str, Any]:
         out = super().summary()
         if self.action is not None:
-            out["operator"] = {
-                "phase": str(getattr(self.action, "phase", "")),
-                "done": bool(getattr(self.action, "done", False)),
-            }
+            out["operator"] = {"phase": self.action.phase, "done": self.action.done}
         out["clutched_at_end"] = self.clutched
         return out
