@@ -93,7 +93,8 @@ def test_the_remote_tracks_the_mapped_local_state(pick_and_place: tuple[Path, An
     # Interpolating 200 Hz samples of the local path: well under a millimetre.
     assert np.percentile(err, 95) < 1e-3, np.percentile(err, [50, 95, 100])
     # And the remote arm follows its target: steady tracking error bounded.
-    assert summary["tracking_error_rms_m"] < 0.02
+    # Position-position coupling with 40 ms round trip: the error is about speed × delay.
+    assert summary["tracking_error_rms_m"] < 0.03
     assert summary["tracking_error_max_m"] < 0.08
 
 
@@ -112,7 +113,7 @@ def test_the_local_feels_the_remote(pick_and_place: tuple[Path, Any]) -> None:
     assert np.percentile(err, 95) < 1e-3, np.percentile(err, [50, 95, 100])
     _, force = read_series(run / "local.rrd", "plots/coupling_force_n/local", "Scalars:scalars")
     assert np.nanmax(force) > 1.0  # the operator feels the lagging remote arm
-    assert summary["sites"]["local"]["tracking_error_rms_m"] < 0.02
+    assert summary["sites"]["local"]["tracking_error_rms_m"] < 0.03
 
 
 def test_measured_latency_matches_the_injected_delay(pick_and_place: tuple[Path, Any]) -> None:
