@@ -97,11 +97,9 @@ class SiteCore:
         self.target_position = np.zeros(3)
         self.mapped_position = np.full(3, math.nan)
         self.gripper_closed = False
-        self.tracking_error = Percentiles()
         self._err_sq_sum = 0.0
         self._err_n = 0
         self._err_max = 0.0
-        self.periods = Percentiles()
         self._next_objects_ns = 0
         self._peer_objects_seq = -1
         self._prev_gap_ns = 0
@@ -391,8 +389,10 @@ def run_loop(
     tighten_timer_slack()
     rate = RateLimiter(opts.rate_hz)
     max_ticks = None if opts.duration_s is None else round(opts.duration_s * opts.rate_hz)
-    work = Percentiles()
-    jitter = Percentiles()
+    capacity = (1 << 20) if max_ticks is None else min(max_ticks + 1, 1 << 20)
+    work = Percentiles(capacity)
+    jitter = Percentiles(capacity)
+    periods = Percentiles(capacity)
     late_after_warmup = 0
     nominal_ms = 1e3 / opts.rate_hz
     warmup = round(WARMUP_S * opts.rate_hz)
@@ -406,7 +406,7 @@ def run_loop(
         timing = rate.sleep()
         core.slack_ms = timing.slack_ns * 1e-6
         period_ms = timing.period_ns * 1e-6
-        core.periods.add(period_ms)
+        periods.add(period_ms)
         jitter.add(abs(period_ms - nominal_ms))
         if timing.slack_ns < 0 and core.ticks > warmup:
             late_after_warmup += 1
@@ -414,7 +414,7 @@ def run_loop(
         longest = max(longest, streak)
     timing_summary = {
         "rate_hz": opts.rate_hz,
-        "period_ms": core.periods.summary(),
+        "period_ms": periods.summary(),
         "work_ms": work.summary(),
         "jitter_ms": jitter.summary(),
         # Steady state: without the first seconds, while the peer process starts up

@@ -150,7 +150,8 @@ def site_argv(
     return argv
 
 
-def _stop(proc: subprocess.Popen[bytes], timeout_s: float = 5.0) -> int:
+def stop_process(proc: subprocess.Popen[bytes], timeout_s: float = 5.0) -> int:
+    """SIGINT ``proc``, wait up to ``timeout_s`` [s], SIGKILL it if still there; its exit code."""
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
         try:
@@ -207,7 +208,7 @@ def run(args: argparse.Namespace) -> int:
         finally:
             for site in ("local", "remote", "router"):
                 if site in procs:
-                    codes[site] = _stop(procs[site])
+                    codes[site] = stop_process(procs[site])
     interrupted = stop.stop
     summary = merge_summaries(run_dir, args, codes)
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

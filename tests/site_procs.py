@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import socket
 import subprocess
 import sys
@@ -16,11 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+from telemap.demo import free_port, stop_process
 
 
 def telemap(*args: str) -> list[str]:
@@ -79,14 +74,7 @@ def start_site(
 def stop(proc: subprocess.Popen[bytes], timeout_s: float = 10.0) -> tuple[int, float]:
     """SIGINT, wait; SIGKILL if it does not stop. Returns (exit code, seconds it took)."""
     t0 = time.monotonic()
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    return int(proc.returncode), time.monotonic() - t0
+    return stop_process(proc, timeout_s), time.monotonic() - t0
 
 
 def wait_for_line(path: Path, text: str, timeout_s: float = 60.0) -> str:

@@ -2,7 +2,6 @@
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -14,13 +13,8 @@ import numpy as np
 import pytest
 
 from telemap.cli import main
+from telemap.demo import free_port
 from telemap.recording import Recorder, RecordingConfig
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def test_a_run_without_recordings_is_refused(
@@ -36,7 +30,7 @@ def test_a_run_without_recordings_is_refused(
 def test_headless_view_serves_the_web_viewer(tmp_path: Path) -> None:
     with Recorder(RecordingConfig(run_id="v", path=tmp_path / "local.rrd"), "local", ()) as rec:
         rec.sample(0.0, [], np.zeros((2, 3)), np.array([1.0, 0, 0, 0]))
-    web, grpc = _free_port(), _free_port()
+    web, grpc = free_port(), free_port()
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     cmd = [sys.executable, "-m", "telemap", "view", str(tmp_path)]
     cmd += ["--web-port", str(web), "--grpc-port", str(grpc)]
