@@ -183,17 +183,19 @@ def _events(run: Path, site: str) -> list[str]:
 
 
 def test_silence_is_held_within_the_gap_and_resumed_without_a_jump(tmp_path: Path) -> None:
-    """Cut the local's messages (a 300 ms outage every 2.5 s) while the operator moves."""
+    """Cut the local's messages (a 300 ms outage every 2 s) while the operator moves."""
     router = Router()
     session = f"wd{uuid.uuid4().hex[:6]}"
     procs: list[subprocess.Popen[bytes]] = []
     try:
-        procs.append(start_site("remote", router, tmp_path, session, "--duration", "7",
+        # The remote outlives the local, so no hold is cut off by the remote's own end; the
+        # outages fall where they fall relative to start-up, and 7 s hold three of them.
+        procs.append(start_site("remote", router, tmp_path, session, "--duration", "10",
                                 "--watchdog", "50ms"))  # fmt: skip
         procs.append(start_site("local", router, tmp_path, session, "--duration", "7",
-                                "--outage", "300ms/2.5s", "--seed", "2"))  # fmt: skip
-        assert procs[0].wait(timeout=90) == 0
-        assert procs[1].wait(timeout=30) == 0
+                                "--outage", "300ms/2s", "--seed", "2"))  # fmt: skip
+        assert procs[1].wait(timeout=90) == 0
+        assert procs[0].wait(timeout=30) == 0
     finally:
         for proc in procs:
             stop(proc)
