@@ -5,10 +5,14 @@ Run ``python -m benchmarks.bench_robot`` (about half a minute). Prints a table a
 
 Target (issue 4): controller compute per tick (Pinocchio terms + impedance law) plus
 mj_step of the arm <= 50 µs together, judged on CPU time (the machine is shared: wall
-time includes waiting for a core; both are reported, with the load average). Also
-reported: the pieces (Pinocchio terms, the pure law, observe, compute), a whole simulated
-tick (read, observe, compute, write, step) of the bare arm and of each scenario's
-workspace, the virtual operator and the task monitor.
+time includes waiting for a core; both are reported, with the load average) of the two run
+in sequence as in a control loop. That is the honest figure: run alone in a tight loop,
+each piece keeps its code and data in the CPU caches, and the sum of the pieces is about
+20 % lower than the sequence, where mj_step and Pinocchio evict each other. The law runs
+in C when ``robot._native`` is built (``robot.native.BACKEND``, printed); the pure-Python
+reference law is timed beside it. Also reported: the pieces (Pinocchio terms, the law,
+observe, compute), a whole simulated tick (read, observe, compute, write, step) of the
+bare arm and of each scenario's workspace, the virtual operator and the task monitor.
 """
 
 from __future__ import annotations
@@ -23,8 +27,9 @@ import mujoco
 import numpy as np
 
 from benchmarks._common import print_table, time_per_call_s, write_results
+from robot import native
 from robot.controller import ImpedanceController
-from robot.law import ImpedanceGains, SafetyLimits, impedance_law
+from robot.law import ImpedanceGains, SafetyLimits, impedance_law, impedance_law_python
 from robot.model import Q_HOME, PandaModel
 from robot.monitor import TaskMonitor
 from robot.operator import VirtualOperator
@@ -88,9 +93,21 @@ def _controller_rows(min_time_s: float) -> tuple[list[list[Any]], dict[str, floa
             gains, limits, q_null=Q_HOME, tau_prev=tau_prev, twist=t.twist,
         )  # fmt: skip
 
+    def law_python() -> None:
+        impedance_law_python(
+            q, dq, t.position_m, t.rotation, t.J, t.g, t.c,
+            target.position_m, target.linear_velocity, target.rotation, target.angular_velocity,
+            gains, limits, q_null=Q_HOME, tau_prev=tau_prev, twist=t.twist,
+        )  # fmt: skip
+
     def control() -> None:
         ctl.observe(state)
         ctl.compute(target, ControlMode.TRACK)
+
+    def control_then_step() -> None:  # the two in sequence, as in a loop (shared caches)
+        ctl.observe(state)
+        ctl.compute(target, ControlMode.TRACK)
+        mujoco.mj_step(m_model, m_data)
 
     def arm_tick() -> None:
         ctl.observe(sim.read())
@@ -101,9 +118,11 @@ def _controller_rows(min_time_s: float) -> tuple[list[list[Any]], dict[str, floa
     cases: dict[str, Callable[[], object]] = {
         "pinocchio_terms": lambda: model.compute(q, dq),
         "impedance_law": law,
+        "impedance_law_python": law_python,
         "observe": lambda: ctl.observe(state),
         "controller_tick": control,
         "mj_step_arm": lambda: mujoco.mj_step(m_model, m_data),
+        "controller_then_mj_step": control_then_step,
         "target_construction": lambda: CartesianTarget(
             target.position_m, target.linear_velocity, target.rotation
         ),
@@ -118,19 +137,21 @@ def _controller_rows(min_time_s: float) -> tuple[list[list[Any]], dict[str, floa
             res[f"controller_tick{suffix}"] + res[f"mj_step_arm{suffix}"]
         )
     labels = [
-        ("pinocchio_terms", "Pinocchio FK + J + g + nle"),
-        ("impedance_law", "impedance_law (pure)"),
+        ("pinocchio_terms", "Pinocchio FK + J + nle"),
+        ("impedance_law", f"impedance_law ({native.BACKEND}, public API)"),
+        ("impedance_law_python", "impedance_law_python (reference)"),
         ("observe", "controller observe"),
         ("controller_tick", "controller observe + compute"),
         ("mj_step_arm", "mj_step (arm)"),
-        ("controller_plus_mj_step", "controller + mj_step"),
+        ("controller_plus_mj_step", "controller + mj_step (sum)"),
+        ("controller_then_mj_step", "controller then mj_step (loop)"),
         ("target_construction", "CartesianTarget(...) per tick"),
         ("sim_arm_tick", "whole arm tick (read..step)"),
     ]
     rows: list[list[Any]] = []
     for key, label in labels:
         verdict = ""
-        if key == "controller_plus_mj_step":
+        if key == "controller_then_mj_step":
             ok = res[f"{key}_cpu_us"] <= TARGET_US
             verdict = f"<= {TARGET_US:g} (CPU): {'yes' if ok else 'NO'}"
         rows.append([label, res[f"{key}_us"], res[f"{key}_cpu_us"], verdict])
@@ -193,7 +214,9 @@ def main(argv: list[str] | None = None) -> int:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     res["load_average_1min"] = load
     print(f"\n1-minute load average during the run: {load:.2f} on {os.cpu_count()} CPUs")
-    res["meets_target"] = float(res["controller_plus_mj_step_cpu_us"] <= TARGET_US)
+    print(f"law backend: {native.BACKEND}" + (f" ({native.REASON})" if native.REASON else ""))
+    res["law_backend_c"] = float(native.BACKEND == "c")
+    res["meets_target"] = float(res["controller_then_mj_step_cpu_us"] <= TARGET_US)
     write_results("bench_robot", res)
     return 0
 

@@ -6,9 +6,10 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     MUJOCO_GL=egl \
     PIP_NO_CACHE_DIR=1
 
-# libgl/libegl: MuJoCo's wheel links them even when nothing is rendered.
+# libgl/libegl: MuJoCo's wheel links them even when nothing is rendered. gcc builds the
+# impedance law's C kernel (robot/_native.c) and is removed again after the install.
 RUN apt-get update \
- && apt-get install -y --no-install-recommends libgl1 libegl1 libglib2.0-0 \
+ && apt-get install -y --no-install-recommends libgl1 libegl1 libglib2.0-0 gcc libc6-dev \
  && rm -rf /var/lib/apt/lists/*
 
 WORKDIR /opt/telemap
@@ -19,7 +20,9 @@ COPY robot robot
 COPY local_site local_site
 COPY remote_site remote_site
 COPY telemap telemap
-RUN pip install .
+RUN pip install . \
+ && python -c "import robot.native as n; assert n.BACKEND == 'c', n.REASON" \
+ && apt-get purge -y --auto-remove gcc libc6-dev
 
 WORKDIR /runs
 ENTRYPOINT ["telemap"]

@@ -19,14 +19,23 @@ import operator
 import numpy as np
 from numpy.typing import NDArray
 
+from robot import native
 from robot.errors import RobotError
-from robot.law import ImpedanceGains, SafetyLimits, impedance_law, limit_torque
-from robot.model import PandaModel
-from robot.types import N_JOINTS, CartesianState, CartesianTarget, ControlMode, JointState
+from robot.law import ImpedanceGains, SafetyLimits, impedance_law_python, limit_torque
+from robot.model import KinematicTerms, PandaModel
+from robot.types import (
+    N_JOINTS,
+    CartesianState,
+    CartesianTarget,
+    ControlMode,
+    JointState,
+    _cartesian_from_pose,
+)
 
 __all__ = ["ImpedanceController"]
 
 FloatArray = NDArray[np.float64]
+_EXT = native.ext
 
 
 class ImpedanceController:
@@ -76,6 +85,7 @@ class ImpedanceController:
             self._q_null[:] = qn
             self._q_null_set = True
         self._observed = False
+        self._ee = np.zeros(22)  # packed TCP state of the last observe (robot.types)
         self._tau_prev = np.zeros(N_JOINTS)
         self._have_prev = False
         self._mode: ControlMode | None = None
@@ -96,20 +106,18 @@ class ImpedanceController:
     # -- state ---------------------------------------------------------------------------
     def observe(self, state: JointState) -> CartesianState:
         """Run the model at the measured state; return the TCP state (workspace frame)."""
-        self._q = state.q
-        self._dq = state.dq
-        t = self.model.compute(self._q, self._dq)
+        q, dq = state.q, state.dq
+        t = self.model.compute(q, dq)
+        self._q, self._dq = q, dq
         if not self._q_null_set:
-            self._q_null[:] = self._q
+            self._q_null[:] = q
             self._q_null_set = True
         self._observed = True
-        v = t.twist
-        vx, vy, vz = v[:3].tolist()
-        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        ee, speed, self._ee = _cartesian_from_pose(t.H, t.J, dq, state.time_s)
         self.last_ee_speed_mps = speed
         if speed > self.max_ee_speed_mps:
             self.max_ee_speed_mps = speed
-        return CartesianState.from_model(t.position_m, t.rotation, v, state.time_s)
+        return ee
 
     @property
     def mode(self) -> ControlMode | None:
@@ -163,7 +171,7 @@ class ImpedanceController:
         if not self._have_prev:
             # Start from the model's gravity/Coriolis torque so the arm does not drop.
             self._tau_prev[:] = np.clip(
-                t.g + t.c, -self.limits.torque_max_nm, self.limits.torque_max_nm
+                t.nle, -self.limits.torque_max_nm, self.limits.torque_max_nm
             )
             self._have_prev = True
         if mode is ControlMode.HOLD and self._mode is not ControlMode.HOLD:
@@ -173,9 +181,10 @@ class ImpedanceController:
         self._mode = mode
 
         if mode is ControlMode.FREE:
-            limit_torque(t.g + t.c, self._tau_prev, self.limits, self.dt_s, out=self.last_tau)
+            limit_torque(t.nle, self._tau_prev, self.limits, self.dt_s, out=self.last_tau)
             self.last_wrench[:] = 0.0
             self.last_target_position_m[:] = t.position_m
+            rate, peak = self._torque_statistics()
         else:
             xd: FloatArray = self._hold_position
             vd: FloatArray = self._zero3
@@ -190,43 +199,52 @@ class ImpedanceController:
                     vd = target.linear_velocity
                 if target.angular_velocity is not None:
                     wd = target.angular_velocity
-            impedance_law(
-                self._q,
-                self._dq,
-                t.position_m,
-                t.rotation,
-                t.J,
-                t.g,
-                t.c,
-                xd,
-                vd,
-                Rd,
-                wd,
-                self.gains,
-                self.limits,
-                q_null=self._q_null,
-                tau_prev=self._tau_prev,
-                dt_s=self.dt_s,
-                twist=t.twist,
-                out_tau=self.last_tau,
-                out_wrench=self.last_wrench,
-            )
-            lo, hi = self.limits.workspace_min_m, self.limits.workspace_max_m
-            if lo is not None and hi is not None:
-                np.minimum(xd, hi, out=self.last_target_position_m)
-                np.maximum(self.last_target_position_m, lo, out=self.last_target_position_m)
-            else:
-                self.last_target_position_m[:] = xd
-        now = self.last_tau.tolist()
-        rate = max(map(abs, map(operator.sub, now, self._tau_prev.tolist()))) / self.dt_s
+            rate, peak = self._law(t, xd, vd, Rd, wd)
         self.last_tau_rate_nm_per_s = rate
         if rate > self.max_tau_rate_nm_per_s:
             self.max_tau_rate_nm_per_s = rate
-        peak = max(map(abs, now))
         if peak > self.max_abs_tau_nm:
             self.max_abs_tau_nm = peak
         self._tau_prev[:] = self.last_tau
         return self.last_tau.copy()
+
+    def _law(
+        self,
+        t: KinematicTerms,
+        xd: FloatArray,
+        vd: FloatArray,
+        Rd: FloatArray | None,
+        wd: FloatArray,
+    ) -> tuple[float, float]:
+        """Run the impedance law into the ``last_*`` buffers; return (τ rate, max |τ|)."""
+        if _EXT is not None:  # the same law in C, statistics included (robot.native)
+            rate: float
+            peak: float
+            rate, peak = _EXT.impedance(
+                self._q, self._dq, self._ee, t.J, t.nle, xd, vd, Rd, wd, self._q_null,
+                self._tau_prev, self.dt_s, self.gains.packed, self.limits.packed,
+                self.last_tau, self.last_wrench, self.last_target_position_m,
+            )  # fmt: skip
+            return rate, peak
+        ee = self._ee
+        impedance_law_python(
+            self._q, self._dq, ee[0:3], ee[3:12].reshape(3, 3), t.J, t.g, t.c, xd, vd, Rd, wd,
+            self.gains, self.limits, q_null=self._q_null, tau_prev=self._tau_prev,
+            dt_s=self.dt_s, twist=ee[16:22], out_tau=self.last_tau, out_wrench=self.last_wrench,
+        )  # fmt: skip
+        lo, hi = self.limits.workspace_min_m, self.limits.workspace_max_m
+        if lo is not None and hi is not None:
+            np.minimum(xd, hi, out=self.last_target_position_m)
+            np.maximum(self.last_target_position_m, lo, out=self.last_target_position_m)
+        else:
+            self.last_target_position_m[:] = xd
+        return self._torque_statistics()
+
+    def _torque_statistics(self) -> tuple[float, float]:
+        """(max_i |τ_i - τ_prev,i| / dt [N m/s], max_i |τ_i| [N m]) of ``last_tau``."""
+        now = self.last_tau.tolist()
+        rate = max(map(abs, map(operator.sub, now, self._tau_prev.tolist()))) / self.dt_s
+        return rate, max(map(abs, now))
 
     def _slewed(self, requested_m: FloatArray) -> FloatArray:
         vmax = self.limits.target_speed_max_mps

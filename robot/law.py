@@ -2,6 +2,12 @@
 
 Nothing here touches a simulator or a robot: the caller passes the model terms (from
 :meth:`robot.model.PandaModel.compute` or a real robot's library) and gets torques back.
+
+:func:`impedance_law_python` is the reference implementation, written out in numpy and
+scalar Python. :func:`impedance_law` runs the same arithmetic in C (:mod:`robot.native`)
+when the extension is built: some thirty small numpy operations cost about a microsecond
+each in CPython, too much for a 1 kHz tick on a slow machine, while the C port costs two.
+Both give the same torques to rounding (``tests/test_robot_native.py``).
 """
 
 from __future__ import annotations
@@ -13,12 +19,19 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from robot import native
 from robot.errors import RobotError
 from robot.model import TORQUE_LIMITS_NM
 from robot.rotations import log_so3_tuple
 from robot.types import N_JOINTS
 
-__all__ = ["ImpedanceGains", "SafetyLimits", "impedance_law", "limit_torque"]
+__all__ = [
+    "ImpedanceGains",
+    "SafetyLimits",
+    "impedance_law",
+    "impedance_law_python",
+    "limit_torque",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -52,10 +65,16 @@ class ImpedanceGains:
     k_null: float = 10.0
     d_null: float = 1.0
     damping_lambda: float = 0.005
+    packed: FloatArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        for name in ("kp", "kv", "kpr", "kvr", "k_null", "d_null", "damping_lambda"):
+        names = ("kp", "kv", "kpr", "kvr", "k_null", "d_null", "damping_lambda")
+        for name in names:
             _positive("ImpedanceGains", name, float(getattr(self, name)))
+        # The gains in the order robot/_native.c reads them (read-only).
+        packed = np.array([float(getattr(self, name)) for name in names])
+        packed.flags.writeable = False
+        object.__setattr__(self, "packed", packed)
 
 
 @dataclass(frozen=True)
@@ -86,6 +105,7 @@ class SafetyLimits:
     workspace_max_m: FloatArray | None = None
     brake_gain_n_per_mps: float = 300.0
     target_speed_max_mps: float | None = None
+    packed: FloatArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         o = "SafetyLimits"
@@ -125,6 +145,25 @@ class SafetyLimits:
             hi.flags.writeable = False
             object.__setattr__(self, "workspace_min_m", lo)
             object.__setattr__(self, "workspace_max_m", hi)
+        # The limits in the order robot/_native.c reads them (read-only).
+        box = self.workspace_min_m is not None and self.workspace_max_m is not None
+        packed = np.concatenate(
+            (
+                [
+                    self.torque_rate_max_nm_per_s,
+                    self.ee_speed_max_mps,
+                    self.force_max_n,
+                    self.moment_max_nm,
+                    self.brake_gain_n_per_mps,
+                    1.0 if box else 0.0,
+                ],
+                self.workspace_min_m if self.workspace_min_m is not None else np.zeros(3),
+                self.workspace_max_m if self.workspace_max_m is not None else np.zeros(3),
+                tmax,
+            )
+        ).astype(np.float64)
+        packed.flags.writeable = False
+        object.__setattr__(self, "packed", packed)
 
 
 def limit_torque(
@@ -182,6 +221,8 @@ def _solve(A: FloatArray, b: FloatArray) -> FloatArray:
         return x
     return np.asarray(np.linalg.solve(A, b), dtype=np.float64)
 
+
+_EXT = native.ext
 
 try:  # numpy >= 1.8 keeps the LAPACK gufunc here; fall back to the public API otherwise.
     from numpy.linalg import _umath_linalg
@@ -264,6 +305,57 @@ def impedance_law(
 
     Returns:
         (τ [N m] (7,), f [N, N m] (6,)), the given buffers if any.
+    """
+    if _EXT is None or ddq_ff is not None:
+        return impedance_law_python(
+            q, dq, position_m, rotation, J, g, c,
+            target_position_m, target_linear_velocity, target_rotation, target_angular_velocity,
+            gains, limits, q_null=q_null, tau_prev=tau_prev, dt_s=dt_s,
+            mass_matrix=mass_matrix, ddq_ff=ddq_ff, twist=twist,
+            out_tau=out_tau, out_wrench=out_wrench,
+        )  # fmt: skip
+    tau = np.empty(N_JOINTS) if out_tau is None else out_tau
+    f = np.empty(6) if out_wrench is None else out_wrench
+    ee = np.zeros(22)  # the packed TCP state of robot.types (the quaternion is not read)
+    ee[0:3] = position_m
+    ee[3:12] = rotation.reshape(9)
+    ee[16:22] = J @ dq if twist is None else twist
+    _EXT.impedance(
+        q, dq, ee, J, g + c,
+        target_position_m, target_linear_velocity, target_rotation, target_angular_velocity,
+        q_null, tau_prev, dt_s, gains.packed, limits.packed, tau, f, None,
+    )  # fmt: skip
+    return tau, f
+
+
+def impedance_law_python(
+    q: FloatArray,
+    dq: FloatArray,
+    position_m: FloatArray,
+    rotation: FloatArray,
+    J: FloatArray,
+    g: FloatArray,
+    c: FloatArray,
+    target_position_m: FloatArray,
+    target_linear_velocity: FloatArray,
+    target_rotation: FloatArray | None,
+    target_angular_velocity: FloatArray,
+    gains: ImpedanceGains,
+    limits: SafetyLimits,
+    *,
+    q_null: FloatArray,
+    tau_prev: FloatArray | None = None,
+    dt_s: float = 0.001,
+    mass_matrix: FloatArray | None = None,
+    ddq_ff: FloatArray | None = None,
+    twist: FloatArray | None = None,
+    out_tau: FloatArray | None = None,
+    out_wrench: FloatArray | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """The reference implementation of :func:`impedance_law` in numpy and scalar Python.
+
+    Same arguments and result; :func:`impedance_law` runs this arithmetic in C when the
+    extension is built (``ddq_ff`` always takes this path).
     """
     if twist is None:
         twist = J @ dq

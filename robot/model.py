@@ -9,8 +9,6 @@ model returns is in the workspace frame (see :mod:`robot.types`). The end-effect
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
@@ -55,27 +53,60 @@ ARMATURE_KGM2 = 0.1
 JOINT_DAMPING_NMS = 1.0
 
 
-@dataclass
 class KinematicTerms:
     """Terms of the last :meth:`PandaModel.compute` (replaced on every call; do not mutate).
 
+    The loop needs only the pose, J and the bias torque g + c (what Pinocchio's
+    ``nonLinearEffects`` returns); the other terms are derived on first access, so a 1 kHz
+    tick does not pay for them.
+
     Attributes:
-        position_m: TCP position x [m] (3,).
-        rotation: Hand orientation R (3x3).
+        H: TCP pose as a homogeneous matrix (4x4), workspace frame.
         J: TCP Jacobian (6x7), rows [linear; angular], world-aligned.
-        g: Gravity torque g(q) [N m] (7,).
-        c: Coriolis/centrifugal torque c(q, q̇) = C(q, q̇) q̇ [N m] (7,).
-        twist: J q̇ = [ẋ; ω] [m/s, rad/s] (6,).
+        nle: Bias torque g(q) + c(q, q̇) [N m] (7,).
+        q: Joint positions the terms were computed at [rad] (7,).
+        dq: Joint velocities [rad/s] (7,).
         M: Joint-space mass matrix M(q) [kg m²] (7x7), filled only if asked for.
     """
 
-    position_m: FloatArray
-    rotation: FloatArray
-    J: FloatArray
-    g: FloatArray
-    c: FloatArray
-    twist: FloatArray
-    M: FloatArray
+    __slots__ = ("H", "J", "M", "_g", "_model", "dq", "nle", "q")
+
+    def __init__(self, model: PandaModel) -> None:
+        self._model = model
+        self.H = np.eye(4)
+        self.J = np.zeros((6, N_JOINTS))
+        self.nle = np.zeros(N_JOINTS)
+        self.q = np.zeros(N_JOINTS)
+        self.dq = np.zeros(N_JOINTS)
+        self.M = np.zeros((N_JOINTS, N_JOINTS))
+        self._g: FloatArray | None = None
+
+    @property
+    def position_m(self) -> FloatArray:
+        """TCP position x [m] (3,) (a view of :attr:`H`)."""
+        return self.H[:3, 3]
+
+    @property
+    def rotation(self) -> FloatArray:
+        """Hand orientation R (3x3) (a view of :attr:`H`)."""
+        return self.H[:3, :3]
+
+    @property
+    def twist(self) -> FloatArray:
+        """J q̇ = [ẋ; ω] [m/s, rad/s] (6,)."""
+        return np.asarray(self.J @ self.dq, dtype=np.float64)
+
+    @property
+    def g(self) -> FloatArray:
+        """Gravity torque g(q) [N m] (7,), computed on first access."""
+        if self._g is None:
+            self._g = self._model.gravity(self.q)
+        return self._g
+
+    @property
+    def c(self) -> FloatArray:
+        """Coriolis/centrifugal torque c(q, q̇) = C(q, q̇) q̇ = nle - g [N m] (7,)."""
+        return np.asarray(self.nle - self.g, dtype=np.float64)
 
 
 class PandaModel:
@@ -118,38 +149,31 @@ class PandaModel:
         self.data = model.createData()
         self.frame_id = model.getFrameId(EE_FRAME)
         self.finger_m = float(finger_m)
-        self.terms = KinematicTerms(
-            position_m=np.zeros(3),
-            rotation=np.eye(3),
-            J=np.zeros((6, N_JOINTS)),
-            g=np.zeros(N_JOINTS),
-            c=np.zeros(N_JOINTS),
-            twist=np.zeros(6),
-            M=np.zeros((N_JOINTS, N_JOINTS)),
-        )
+        self.terms = KinematicTerms(self)
+        self._lwa = pin.LOCAL_WORLD_ALIGNED
 
     def compute(
         self, q: FloatArray, dq: FloatArray, *, mass_matrix: bool = False
     ) -> KinematicTerms:
-        """Compute x, R, J, g(q), c(q, q̇), J q̇ (and M(q) if asked) into :attr:`terms`.
+        """Compute the TCP pose, J and g + c (and M(q) if asked) into :attr:`terms`.
+
+        Four Pinocchio calls and nothing else: on a slow machine each small numpy operation
+        in a 1 kHz loop costs about a microsecond and evicts the caches the next call needs.
 
         Args:
-            q: Joint positions [rad] (7,).
-            dq: Joint velocities [rad/s] (7,).
+            q: Joint positions [rad] (7,), kept by reference (pass arrays you do not mutate).
+            dq: Joint velocities [rad/s] (7,), kept by reference.
             mass_matrix: Also run CRBA for M(q).
 
         Returns:
-            :attr:`terms`, the model's own buffers (valid until the next call).
+            :attr:`terms` (its arrays are replaced, valid until the next call).
         """
-        m, d, t = self.model, self.data, self.terms
+        m, d, t, f = self.model, self.data, self.terms, self.frame_id
         pin.computeJointJacobians(m, d, q)
-        oMf = pin.updateFramePlacement(m, d, self.frame_id)
-        t.position_m = oMf.translation
-        t.rotation = oMf.rotation
-        t.J = pin.getFrameJacobian(m, d, self.frame_id, pin.LOCAL_WORLD_ALIGNED)
-        t.g = pin.computeGeneralizedGravity(m, d, q)  # a new array (Pinocchio copies out)
-        t.c = pin.nonLinearEffects(m, d, q, dq) - t.g
-        t.twist = t.J @ dq
+        t.H = pin.updateFramePlacement(m, d, f).homogeneous
+        t.J = pin.getFrameJacobian(m, d, f, self._lwa)
+        t.nle = pin.nonLinearEffects(m, d, q, dq)
+        t.q, t.dq, t._g = q, dq, None
         if mass_matrix:
             M = pin.crba(m, d, q)
             t.M = np.triu(M) + np.triu(M, 1).T

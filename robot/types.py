@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from robot import native
 from robot.errors import RobotError
 from robot.rotations import matrix_from_quat, quat_from_matrix
 
@@ -88,6 +89,9 @@ def _quat(name: str, value: object, owner: str) -> FloatArray:
 
 _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
+_EXT = native.ext
+#: Size of CartesianState's packed buffer: x (3), R row-major (9), quaternion (4), ẋ, ω (6).
+EE_SIZE = 22
 
 
 def _is_vec3(a: object) -> bool:
@@ -214,21 +218,52 @@ class CartesianState:
             twist: [ẋ; ω] [m/s, rad/s] (6,).
             time_s: Measurement time [s].
         """
-        buf = np.concatenate((position_m, rotation.reshape(9), twist))  # one copy, 18 values
-        buf.flags.writeable = False
-        q = quat_from_matrix(rotation)
-        q.flags.writeable = False
-        self = object.__new__(cls)
-        # frozen dataclass: fill the instance dict in one call (no per-field __setattr__)
-        self.__dict__.update(
-            position_m=buf[0:3],
-            rotation=buf[3:12].reshape(3, 3),
-            quat_wxyz=q,
-            linear_velocity=buf[12:15],
-            angular_velocity=buf[15:18],
-            time_s=float(time_s),
-        )
-        return self
+        return _cartesian_from_model(position_m, rotation, twist, time_s)[0]
+
+
+def _cartesian_from_model(
+    position_m: FloatArray, rotation: FloatArray, twist: FloatArray, time_s: float
+) -> tuple[CartesianState, float]:
+    """:meth:`CartesianState.from_model` and the TCP speed ‖ẋ‖ [m/s]."""
+    buf = np.empty(EE_SIZE)
+    buf[0:3] = position_m
+    buf[3:12] = rotation.reshape(9)
+    buf[12:16] = quat_from_matrix(rotation)
+    buf[16:22] = twist
+    vx, vy, vz = buf[16:19].tolist()
+    return _state_on(buf, time_s), math.sqrt(vx * vx + vy * vy + vz * vz)
+
+
+def _cartesian_from_pose(
+    H: FloatArray, J: FloatArray, dq: FloatArray, time_s: float
+) -> tuple[CartesianState, float, FloatArray]:
+    """The TCP state from the pose H (4x4), J (6x7) and q̇ (one pass in C when built).
+
+    Returns:
+        (state, ‖ẋ‖ [m/s], the state's packed read-only buffer: x, R, quaternion, J q̇).
+    """
+    if _EXT is None:
+        state, speed = _cartesian_from_model(H[:3, 3], H[:3, :3], J @ dq, time_s)
+        return state, speed, state.position_m.base  # type: ignore[return-value]
+    buf = np.empty(EE_SIZE)
+    ext_speed: float = _EXT.observe(H, J, dq, buf)
+    return _state_on(buf, time_s), ext_speed, buf
+
+
+def _state_on(buf: FloatArray, time_s: float) -> CartesianState:
+    """A CartesianState whose fields are read-only views of the packed ``buf`` (22,)."""
+    buf.flags.writeable = False
+    self = object.__new__(CartesianState)
+    # frozen dataclass: fill the instance dict in one call (no per-field __setattr__)
+    self.__dict__.update(
+        position_m=buf[0:3],
+        rotation=buf[3:12].reshape(3, 3),
+        quat_wxyz=buf[12:16],
+        linear_velocity=buf[16:19],
+        angular_velocity=buf[19:22],
+        time_s=float(time_s),
+    )
+    return self
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,8 @@
-"""The pure impedance law (paper eq. 1-2) and its limits, without any simulator."""
+"""The pure impedance law (paper eq. 1-2) and its limits, without any simulator.
+
+Every test runs twice: on :func:`impedance_law` (the C kernel when built) and on the
+pure-Python reference :func:`impedance_law_python`.
+"""
 
 from __future__ import annotations
 
@@ -6,18 +10,30 @@ import numpy as np
 import pytest
 
 from robot.errors import RobotError
-from robot.law import ImpedanceGains, SafetyLimits, impedance_law, limit_torque
+from robot.law import (
+    ImpedanceGains,
+    SafetyLimits,
+    impedance_law,
+    impedance_law_python,
+    limit_torque,
+)
 from robot.model import Q_HOME, Q_MAX, Q_MIN, TORQUE_LIMITS_NM, PandaModel
 from robot.rotations import matrix_from_quat
 
 MODEL = PandaModel()
 GAINS = ImpedanceGains()
 LIMITS = SafetyLimits()
+LAW = [impedance_law]
+
+
+@pytest.fixture(autouse=True, params=["dispatch", "python"])
+def _implementation(request: pytest.FixtureRequest) -> None:
+    LAW[0] = impedance_law if request.param == "dispatch" else impedance_law_python
 
 
 def _law(q, dq, xd, vd=None, Rd=None, wd=None, gains=GAINS, limits=LIMITS, **kw):  # type: ignore[no-untyped-def]
     t = MODEL.compute(np.asarray(q, float), np.asarray(dq, float))
-    return t, impedance_law(
+    return t, LAW[0](
         np.asarray(q, float),
         np.asarray(dq, float),
         t.position_m,
