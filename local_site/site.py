@@ -110,7 +110,7 @@ class LocalSite(SiteCore):
         """x_d = Φ⁻¹(x^r) with the local-owned centre, blended by the engagement ramp."""
         m = self.holder.mapping
         if m is None:  # cannot happen while coupled: engagement requires a ready mapping
-            return CartesianTarget(position_m=ee.position_m)
+            return CartesianTarget.build(ee.position_m)
         centre: int | None = None
         if isinstance(m, LocallyLinearMapping):
             centre = m.select_center(ee.position_m)
@@ -122,11 +122,11 @@ class LocalSite(SiteCore):
         blended = self.engagement.target(x_d, self.target_position)
         s = self.engagement.blend
         self._fade_target[:] = blended
-        return CartesianTarget(
-            position_m=blended,
-            linear_velocity=(v_d if v_d is not None else self._zero3) * s,
-            quat_wxyz=np.asarray(peer.orientation_wxyz),
-            angular_velocity=np.asarray(peer.angular_velocity_rad_s) * s,
+        return CartesianTarget.build(
+            blended,
+            (v_d if v_d is not None else self._zero3) * s,
+            peer.orientation_wxyz,
+            np.asarray(peer.angular_velocity_rad_s) * s,
         )
 
     def uncoupled(self, ee: CartesianState) -> tuple[CartesianTarget | None, ControlMode]:
@@ -136,7 +136,7 @@ class LocalSite(SiteCore):
             pos = ee.position_m + s * (self._fade_target - ee.position_m)
         else:
             pos = ee.position_m
-        return CartesianTarget(position_m=pos), ControlMode.TRACK
+        return CartesianTarget.build(pos), ControlMode.TRACK
 
     def state_extras(self) -> dict[str, Any]:
         m = self.holder.mapping

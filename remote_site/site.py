@@ -93,17 +93,17 @@ class RemoteSite(SiteCore):
         """x_d = Φ(x^l) with the chart the local sent, blended by the engagement ramp."""
         m = self.holder.mapping
         if m is None:
-            return CartesianTarget(position_m=ee.position_m)
+            return CartesianTarget.build(ee.position_m)
         centre = peer.chart.n1 if peer.chart.n1 >= 0 else None
         y_d, v_d = m.forward(peer.position_m, peer.linear_velocity_m_s, center=centre)
         self.mapped_position[:] = y_d
         blended = self.engagement.target(y_d, self.target_position)
         s = self.engagement.blend
-        return CartesianTarget(
-            position_m=blended,
-            linear_velocity=(v_d if v_d is not None else self._zero3) * s,
-            quat_wxyz=np.asarray(peer.orientation_wxyz),
-            angular_velocity=np.asarray(peer.angular_velocity_rad_s) * s,
+        return CartesianTarget.build(
+            blended,
+            (v_d if v_d is not None else self._zero3) * s,
+            peer.orientation_wxyz,
+            np.asarray(peer.angular_velocity_rad_s) * s,
         )
 
     def on_engage(self, ee: CartesianState, peer: EEState) -> None:
@@ -126,7 +126,7 @@ class RemoteSite(SiteCore):
         """
         if self._braking and self.ctl.last_ee_speed_mps > BRAKED_SPEED_MPS:
             self.ctl.gains = self.brake_gains
-            brake = CartesianTarget(position_m=ee.position_m, rotation=ee.rotation)
+            brake = CartesianTarget.build(ee.position_m, None, ee.quat_wxyz)
             return brake, ControlMode.TRACK
         self.ctl.gains = self.hold_gains
         self._braking = False

@@ -16,6 +16,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
+#include <stdio.h>
 #include <string.h>
 
 #define NJ 7
@@ -32,12 +33,34 @@ enum {
 enum { EE_X = 0, EE_R = 3, EE_QUAT = 12, EE_TWIST = 16, EE_SIZE = 22 };
 typedef char p_count_matches_the_packed_sizes[(P_COUNT == P_GAINS + P_LIMITS) ? 1 : -1];
 
+/* Copy a tuple or list of n numbers into dst. */
+static int read_sequence(PyObject *obj, const char *name, Py_ssize_t n, double *dst) {
+    if (PySequence_Fast_GET_SIZE(obj) != n) {
+        PyErr_Format(PyExc_ValueError, "%s: expected %zd numbers, got %zd", name, n,
+                     PySequence_Fast_GET_SIZE(obj));
+        return -1;
+    }
+    PyObject **items = PySequence_Fast_ITEMS(obj);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        dst[i] = PyFloat_AsDouble(items[i]);
+        if (dst[i] == -1.0 && PyErr_Occurred()) {
+            PyErr_Format(PyExc_TypeError, "%s: item %zd is not a number", name, i);
+            return -1;
+        }
+    }
+    return 0;
+}
+
 /* Copy a float64 buffer of shape (rows, cols) (cols == 0: a vector of `rows`) into dst,
  * row-major. Returns 0, or -1 with a Python exception set naming the argument. */
 static int read_array(PyObject *obj, const char *name, Py_ssize_t rows, Py_ssize_t cols,
                       double *dst) {
     Py_buffer v;
     if (PyObject_GetBuffer(obj, &v, PyBUF_RECORDS_RO) != 0) {
+        PyErr_Clear();
+        if (cols == 0 && (PyTuple_Check(obj) || PyList_Check(obj))) {
+            return read_sequence(obj, name, rows, dst);  /* e.g. a decoded message's tuple */
+        }
         PyErr_Format(PyExc_TypeError, "%s: expected a float64 array", name);
         return -1;
     }
@@ -371,6 +394,62 @@ static PyObject *observe(PyObject *self, PyObject *const *args, Py_ssize_t nargs
     return PyFloat_FromDouble(sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]));
 }
 
+/* target(position_m, linear_velocity | None, quat_wxyz | None, angular_velocity | None,
+ *        out) -> has_orientation
+ *
+ * Validates and packs a CartesianTarget into out (22,): x_d (3), ẋ_d (3), ω_d (3), the
+ * normalised quaternion (4) and R_d row-major (9) (robot.rotations.matrix_from_quat).
+ * Missing velocities are zero. Raises ValueError naming the problem: a non-finite value,
+ * or a quaternion whose norm is not within (0.5, 1.5).
+ */
+static PyObject *target(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 5) {
+        PyErr_Format(PyExc_TypeError, "target() takes 5 arguments (%zd given)", nargs);
+        return NULL;
+    }
+    double o[22] = {0.0};
+    double *qt = o + 9, *R = o + 13;
+    int has_q = args[2] != Py_None;
+    if (read_array(args[0], "position_m", 3, 0, o) ||
+        (args[1] != Py_None && read_array(args[1], "linear_velocity", 3, 0, o + 3)) ||
+        (args[3] != Py_None && read_array(args[3], "angular_velocity", 3, 0, o + 6)) ||
+        (has_q && read_array(args[2], "quat_wxyz", 4, 0, qt))) {
+        return NULL;
+    }
+    static const char *names[] = {"position_m", "linear_velocity", "angular_velocity",
+                                  "quat_wxyz"};
+    for (int i = 0; i < (has_q ? 13 : 9); i++) {
+        if (!isfinite(o[i])) {
+            PyErr_Format(PyExc_ValueError, "%s: values must be finite", names[i / 3 < 3 ? i / 3 : 3]);
+            return NULL;
+        }
+    }
+    if (has_q) {
+        double n = sqrt(qt[0] * qt[0] + qt[1] * qt[1] + qt[2] * qt[2] + qt[3] * qt[3]);
+        if (!(n > 0.5 && n < 1.5)) {
+            char msg[120];
+            snprintf(msg, sizeof msg, "quat_wxyz: quaternion (w, x, y, z) norm %.3f is not ≈ 1",
+                     n);
+            PyErr_SetString(PyExc_ValueError, msg);
+            return NULL;
+        }
+        for (int i = 0; i < 4; i++) qt[i] /= n;
+        double w = qt[0], x = qt[1], y = qt[2], z = qt[3];
+        R[0] = 1 - 2 * (y * y + z * z);
+        R[1] = 2 * (x * y - z * w);
+        R[2] = 2 * (x * z + y * w);
+        R[3] = 2 * (x * y + z * w);
+        R[4] = 1 - 2 * (x * x + z * z);
+        R[5] = 2 * (y * z - x * w);
+        R[6] = 2 * (x * z - y * w);
+        R[7] = 2 * (y * z + x * w);
+        R[8] = 1 - 2 * (x * x + y * y);
+    }
+    if (write_vector(args[4], "out", 22, o)) return NULL;
+    return PyBool_FromLong(has_q);
+}
+
 static PyMethodDef methods[] = {
     {"impedance", (PyCFunction)(void (*)(void))impedance, METH_FASTCALL,
      "impedance(q, dq, ee, J, bias, xd, vd, Rd, wd, q_null, tau_prev, dt_s, gains, limits, "
@@ -378,6 +457,9 @@ static PyMethodDef methods[] = {
      "The law of robot.law.impedance_law (ee packed by observe, bias = g + c)."},
     {"observe", (PyCFunction)(void (*)(void))observe, METH_FASTCALL,
      "observe(H, J, dq, out) -> speed: pack x, R, quaternion and J dq into out (22,)."},
+    {"target", (PyCFunction)(void (*)(void))target, METH_FASTCALL,
+     "target(position_m, linear_velocity, quat_wxyz, angular_velocity, out) -> bool: "
+     "validate and pack a CartesianTarget into out (22,)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -98,6 +98,10 @@ def _is_vec3(a: object) -> bool:
     return isinstance(a, np.ndarray) and a.shape == (3,) and a.dtype == np.float64
 
 
+def _array_or_none(value: object) -> FloatArray | None:
+    return None if value is None else np.asarray(value, dtype=float)
+
+
 def _frozen_copy(a: FloatArray) -> FloatArray:
     out = a.copy()
     out.flags.writeable = False
@@ -322,6 +326,47 @@ class CartesianTarget:
             fields["rotation"] = R
             fields["quat_wxyz"] = q
         self.__dict__.update(fields)  # frozen: one dict update instead of setattr per field
+
+    @classmethod
+    def build(
+        cls,
+        position_m: object,
+        linear_velocity: object = None,
+        quat_wxyz: object = None,
+        angular_velocity: object = None,
+    ) -> CartesianTarget:
+        """The 1 kHz constructor: the same target and checks, without the dataclass cost.
+
+        Vectors may be float64 arrays, tuples or lists (a decoded message's fields); the
+        orientation is a quaternion or None (free). With the C extension the validation
+        and R_d = R(q) take one call.
+
+        Raises:
+            RobotError: A non-finite value, a wrong length, or a quaternion norm not ≈ 1.
+        """
+        if _EXT is None:
+            return cls(
+                np.asarray(position_m, dtype=float),
+                _array_or_none(linear_velocity),
+                None,
+                _array_or_none(angular_velocity),
+                _array_or_none(quat_wxyz),
+            )
+        buf = np.empty(22)
+        try:
+            has_q = _EXT.target(position_m, linear_velocity, quat_wxyz, angular_velocity, buf)
+        except (TypeError, ValueError) as exc:
+            raise RobotError(f"CartesianTarget.{exc}") from None
+        buf.flags.writeable = False
+        self = object.__new__(cls)
+        self.__dict__.update(
+            position_m=buf[0:3],
+            linear_velocity=buf[3:6],
+            angular_velocity=buf[6:9],
+            quat_wxyz=buf[9:13] if has_q else None,
+            rotation=buf[13:22].reshape(3, 3) if has_q else None,
+        )
+        return self
 
 
 class ControlMode(enum.Enum):

@@ -222,7 +222,9 @@ def test_cartesian_state_is_the_same_with_and_without_c(monkeypatch: pytest.Monk
     [
         (3, np.zeros((6, 6)), ValueError, "J: expected a float64 array of shape \\(6, 7\\)"),
         (0, np.zeros(7, dtype=np.float32), ValueError, "q: expected a float64"),
-        (2, [0.0] * 22, TypeError, "ee: expected a float64 array"),
+        (2, "x, R, twist", TypeError, "ee: expected a float64 array"),
+        (2, [0.0] * 21, ValueError, "ee: expected 22 numbers, got 21"),
+        (4, (0.0,) * 6 + ("g",), TypeError, "bias: item 6 is not a number"),
         (7, np.eye(3)[:, :2], ValueError, "target_rotation"),
         (14, np.zeros(6), ValueError, "out_tau"),
         (14, np.zeros(14)[::2], None, ""),  # a strided output is fine

@@ -75,3 +75,52 @@ def test_target_fast_path_equals_validated_path_and_rejects_nan() -> None:
         CartesianTarget(np.array([0.1, np.nan, 0.3]))
     with pytest.raises(RobotError, match="finite"):
         CartesianTarget(np.zeros(3), np.array([np.inf, 0.0, 0.0]))
+
+
+@pytest.mark.parametrize("use_c", [True, False])
+def test_build_is_the_constructor_at_1khz_cost(
+    use_c: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from robot import types as types_module
+
+    if not use_c:
+        monkeypatch.setattr(types_module, "_EXT", None)
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        p, v, w = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
+        q = rng.normal(size=4)
+        q *= rng.uniform(0.6, 1.4) / np.linalg.norm(q)  # not unit: both normalise
+        a = CartesianTarget(position_m=p, linear_velocity=v, quat_wxyz=q, angular_velocity=w)
+        b = CartesianTarget.build(p, tuple(v), q.tolist(), w)  # tuples and lists accepted
+        for name in ("position_m", "linear_velocity", "angular_velocity", "quat_wxyz"):
+            np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=0, atol=1e-15)
+            assert not getattr(b, name).flags.writeable
+        np.testing.assert_allclose(b.rotation, a.rotation, rtol=0, atol=1e-14)
+    free = CartesianTarget.build(np.ones(3))
+    assert free.rotation is None
+    assert free.quat_wxyz is None
+    np.testing.assert_array_equal(free.linear_velocity, 0.0)
+    np.testing.assert_array_equal(free.angular_velocity, 0.0)
+
+
+@pytest.mark.parametrize("use_c", [True, False])
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        ((np.array([np.nan, 0, 0]),), "finite"),
+        ((np.zeros(3), np.array([0, np.inf, 0])), "finite"),
+        ((np.zeros(3), None, np.array([0.0, 0.0, 0.0, 0.1])), "norm 0.100"),
+        ((np.zeros(3), None, (1.0, 0.0, 0.0, np.nan)), "finite"),
+        ((np.zeros(2),), "position_m"),
+        ((np.zeros(3), None, (1.0, 0.0, 0.0)), "quat_wxyz"),
+    ],
+)
+def test_build_refuses_bad_targets_with_the_reason(
+    use_c: bool, args: tuple[object, ...], match: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from robot import types as types_module
+
+    if not use_c:
+        monkeypatch.setattr(types_module, "_EXT", None)
+    with pytest.raises(RobotError, match=match):
+        CartesianTarget.build(*args)
