@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from robot.errors import RobotError
-from robot.rotations import log_so3_tuple, rotation_about_z
+from robot.rotations import log_so3_rows
 from robot.scene import Scenario
 from robot.types import CartesianState
 
@@ -454,18 +454,32 @@ class VirtualOperator:
         return x_new
 
     def _wrench(self, ee: CartesianState) -> FloatArray:
+        """The hand's pull on the TCP: a spring-damper to the plan, bounded (scalar maths)."""
         hp = self.hand
-        x, v = ee.position_m, ee.linear_velocity
-        f = hp.stiffness_npm * (self._plan_p - x) + hp.damping_nspm * (self._plan_v - v)
-        n = float(np.linalg.norm(f))
-        if n > hp.force_max_n:
-            f *= hp.force_max_n / n
+        k, d = hp.stiffness_npm, hp.damping_nspm
+        (px, py, pz), (vx, vy, vz) = self._plan_p.tolist(), self._plan_v.tolist()
+        (x, y, z), (u, v, w) = ee.position_m.tolist(), ee.linear_velocity.tolist()
+        fx, fy, fz = (
+            k * (px - x) + d * (vx - u),
+            k * (py - y) + d * (vy - v),
+            k * (pz - z) + d * (vz - w),
+        )
+        n = math.sqrt(fx * fx + fy * fy + fz * fz)
+        s = hp.force_max_n / n if n > hp.force_max_n else 1.0
+        # R_plan Rᵀ with R_plan = Rz(yaw) R_ref: rotate the rows of E = R_ref Rᵀ about z.
         R_ref = self._R_ref if self._R_ref is not None else ee.rotation
-        R_plan = rotation_about_z(self._plan_yaw) @ R_ref
-        e = np.array(log_so3_tuple(R_plan @ ee.rotation.T))
-        w_plan = np.array([0.0, 0.0, self._plan_yaw_rate])
-        m = hp.rot_stiffness_nmprad * e + hp.rot_damping_nmsprad * (w_plan - ee.angular_velocity)
-        n = float(np.linalg.norm(m))
-        if n > hp.moment_max_nm:
-            m *= hp.moment_max_nm / n
-        return np.concatenate([f, m])
+        a, b, c3 = (R_ref @ ee.rotation.T).tolist()
+        cy, sy = math.cos(self._plan_yaw), math.sin(self._plan_yaw)
+        rows = [
+            [cy * a[0] - sy * b[0], cy * a[1] - sy * b[1], cy * a[2] - sy * b[2]],
+            [sy * a[0] + cy * b[0], sy * a[1] + cy * b[1], sy * a[2] + cy * b[2]],
+            c3,
+        ]
+        ex, ey, ez = log_so3_rows(rows)
+        kr, dr = hp.rot_stiffness_nmprad, hp.rot_damping_nmsprad
+        ox, oy, oz = ee.angular_velocity.tolist()
+        mx, my = kr * ex - dr * ox, kr * ey - dr * oy
+        mz = kr * ez + dr * (self._plan_yaw_rate - oz)
+        n = math.sqrt(mx * mx + my * my + mz * mz)
+        r = hp.moment_max_nm / n if n > hp.moment_max_nm else 1.0
+        return np.array([fx * s, fy * s, fz * s, mx * r, my * r, mz * r])

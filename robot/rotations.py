@@ -10,7 +10,14 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["log_so3", "log_so3_tuple", "matrix_from_quat", "quat_from_matrix", "rotation_about_z"]
+__all__ = [
+    "log_so3",
+    "log_so3_rows",
+    "log_so3_tuple",
+    "matrix_from_quat",
+    "quat_from_matrix",
+    "rotation_about_z",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -62,7 +69,12 @@ def log_so3(R: FloatArray) -> FloatArray:
 
 def log_so3_tuple(R: FloatArray) -> tuple[float, float, float]:
     """:func:`log_so3` as three Python floats (scalar arithmetic: cheap in a 1 kHz loop)."""
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+    return log_so3_rows(R.tolist())
+
+
+def log_so3_rows(rows: list[list[float]]) -> tuple[float, float, float]:
+    """:func:`log_so3` of a rotation given as three rows of Python floats."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rows
     cos_t = (r00 + r11 + r22 - 1.0) * 0.5
     cos_t = 1.0 if cos_t > 1.0 else (-1.0 if cos_t < -1.0 else cos_t)
     theta = math.acos(cos_t)

@@ -152,10 +152,10 @@ class MujocoBackend:
             self.data.qfrc_applied[:] = 0.0
             return
         w = np.asarray(wrench, dtype=float)
-        if w.shape != (6,) or not np.isfinite(w).all():
+        if w.shape != (6,) or not math.isfinite(float(w @ w)):  # NaN, inf (or |w| > 1e150)
             raise RobotError(f"apply_external_wrench: need 6 finite numbers, got {w!r}")
         self._wrench[:] = w
-        self._wrench_on = bool(np.any(w != 0.0))
+        self._wrench_on = bool(w.any())
         if not self._wrench_on:
             self.data.qfrc_applied[:] = 0.0
 

@@ -189,3 +189,29 @@ def test_operator_completes_pick_and_place_through_the_locally_linear_mapping() 
     assert local_monitor.update().visited == s.task.cups_in_order
     assert st.completed_at_s is not None
     assert st.completed_at_s < 14.0
+
+
+def test_hand_wrench_is_the_bounded_spring_damper_to_the_plan() -> None:
+    """The scalar-maths wrench equals the formula written in numpy, bounded or not."""
+    from robot.rotations import log_so3, matrix_from_quat, rotation_about_z
+    from robot.types import CartesianState
+
+    rng = np.random.default_rng(12)
+    op = VirtualOperator(SCENARIO, seed=0)
+    hp = op.hand
+    for k in range(300):
+        R = matrix_from_quat(rng.normal(size=4))
+        ee = CartesianState.from_model(rng.normal(size=3), R, rng.normal(size=6), 0.0)
+        op._R_ref = matrix_from_quat(rng.normal(size=4))
+        op._plan_p[:] = ee.position_m + rng.normal(scale=[0.001, 0.05, 1.0][k % 3], size=3)
+        op._plan_v[:] = rng.normal(size=3)
+        op._plan_yaw, op._plan_yaw_rate = rng.uniform(-3, 3), rng.normal()
+        f = hp.stiffness_npm * (op._plan_p - ee.position_m) + hp.damping_nspm * (
+            op._plan_v - ee.linear_velocity
+        )
+        f *= min(1.0, hp.force_max_n / np.linalg.norm(f))
+        e = log_so3(rotation_about_z(op._plan_yaw) @ op._R_ref @ R.T)
+        w_plan = np.array([0.0, 0.0, op._plan_yaw_rate])
+        m = hp.rot_stiffness_nmprad * e + hp.rot_damping_nmsprad * (w_plan - ee.angular_velocity)
+        m *= min(1.0, hp.moment_max_nm / np.linalg.norm(m))
+        np.testing.assert_allclose(op._wrench(ee), np.r_[f, m], rtol=1e-9, atol=1e-9)
