@@ -1,7 +1,8 @@
 """Mapping benchmark: the paper's Table 1, scaling with N, and the ``neighbors`` experiment.
 
-Run ``python -m benchmarks.bench_mapping`` (about two minutes on two cores). Prints tables
-and writes ``benchmarks/results/bench_mapping.json``.
+Run ``python -m benchmarks.bench_mapping`` (about two minutes on two cores; ``--quick`` for
+short rounds). Prints tables and a MET/MISSED line per target, and writes
+``benchmarks/results/bench_mapping.json`` (the verdicts under ``"targets"``).
 
 Targets (issue 2): locally linear forward and backward <= 10 µs per call with cached
 charts and <= 100 µs including a rebuild after an object moved (N = 5); batch >= 1 M
@@ -13,6 +14,7 @@ error <= 2.7 mm. The paper's Table 1: locally linear 0 / 1 ms / 1 ms / 0; diffeo
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from typing import Any
 
@@ -20,6 +22,7 @@ import numpy as np
 
 from benchmarks._common import print_table, time_per_call_s, write_results
 from mapping import DiffeomorphicMapping, DirectMapping, LocallyLinearMapping, Mapping, MappingError
+from mapping.base import FloatArray
 from mapping.examples import paper_objects, random_objects
 
 US = 1e6
@@ -152,9 +155,105 @@ def _ll_row(n: int, min_time_s: float) -> dict[str, Any]:
     }
 
 
+def _rebuild_time_s(
+    X: FloatArray,
+    Y: FloatArray,
+    x: FloatArray,
+    side: str,
+    sets: list[FloatArray],
+    min_time_s: float,
+) -> float:
+    """Time of ``update`` (cycling through ``sets`` on ``side``) + ``forward`` [s]."""
+    m = LocallyLinearMapping(X, Y)
+    m.forward(x, None, 1)
+    counter = iter(range(1 << 62))
+
+    def rebuild() -> None:
+        new = sets[next(counter) % len(sets)]
+        if side == "X":
+            m.update(X=new)
+        else:
+            m.update(Y=new)
+        m.forward(x, None, 1)
+
+    return time_per_call_s(rebuild, min_time_s=min_time_s)
+
+
+def rebuild_cases(min_time_s: float) -> list[dict[str, Any]]:
+    """update + forward at N = 5 for several kinds of object motion (the target is judged
+    on the first, a tracked object moving 1 mm per update; the others show the range).
+
+    Small moves reuse projections and chart certificates (``mapping/_charts.py``); a jump,
+    or noise on every object (the centre and axis objects move too), falls back to the
+    exact check, and a fresh construction shares nothing.
+    """
+    X, Y = paper_objects()
+    x = X[1] + 0.02
+    rng = np.random.default_rng(3)
+    ring = np.array([[np.cos(k), np.sin(k), 0.0] for k in range(64)])
+
+    def one(scale: float) -> list[FloatArray]:
+        out = [Y.copy() for _ in range(64)]
+        for k, Yk in enumerate(out):
+            Yk[-1] += scale * ring[k]
+        return out
+
+    noisy_y = [Y + rng.normal(0, 1e-3, Y.shape) for _ in range(64)]
+    noisy_x = [X + rng.normal(0, 1e-3, X.shape) for _ in range(64)]
+    cases = [
+        ("one remote object moves 1 mm", "Y", one(1e-3)),
+        ("one remote object jumps 3 cm", "Y", one(3e-2)),
+        ("every remote object moves (1 mm noise)", "Y", noisy_y),
+        ("every local object moves (1 mm noise)", "X", noisy_x),
+    ]
+    rows = [
+        {"case": label, "us": _rebuild_time_s(X, Y, x, side, sets, min_time_s) * US}
+        for label, side, sets in cases
+    ]
+    fresh = time_per_call_s(
+        lambda: LocallyLinearMapping(X, Y).forward(x, None, 1), min_time_s=min_time_s
+    )
+    rows.append({"case": "fresh construction + forward", "us": fresh * US})
+    return rows
+
+
 def locally_linear_details(min_time_s: float) -> list[dict[str, Any]]:
     """Per-call costs of the locally linear mapping: centre modes, rebuilds, batch."""
     return [_ll_row(n, min_time_s) for n in (5, 10, 20)]
+
+
+def target_verdicts(t1: list[dict[str, Any]], ll: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Each issue 2 target with the measured value (N = 5) and whether it is met."""
+    ll5 = next(r for r in ll if r["n"] == 5)
+    dm5 = next(r for r in t1 if r["mapping"] == "diffeomorphic" and r["n"] == 5)
+    checks = [  # (what, value, limit, unit, met when value <= limit)
+        ("locally linear forward, cached charts", ll5["forward_center_us"], 10.0, "µs", True),
+        ("locally linear backward, cached charts", ll5["backward_center_us"], 10.0, "µs", True),
+        (
+            "locally linear update + forward (rebuild)",
+            ll5["update_and_forward_us"],
+            100.0,
+            "µs",
+            True,
+        ),
+        ("locally linear batch forward", ll5["batch_forward_Mpts_s"], 1.0, "M points/s", False),
+        ("locally linear batch backward", ll5["batch_backward_Mpts_s"], 1.0, "M points/s", False),
+        ("diffeomorphic learning", dm5["learning_ms"], 100.0, "ms", True),
+        ("diffeomorphic forward", dm5["forward_us"], 50.0, "µs", True),
+        ("diffeomorphic backward", dm5["backward_us"], 500.0, "µs", True),
+        ("diffeomorphic mean error", dm5["mean_error_mm"], 2.7, "mm", True),
+    ]
+    return [
+        {
+            "target": what,
+            "value": value,
+            "limit": limit,
+            "unit": unit,
+            "at_most": at_most,
+            "met": bool(value <= limit if at_most else value >= limit),
+        }
+        for what, value, limit, unit, at_most in checks
+    ]
 
 
 def neighbors_experiment(configs: int, ks: tuple[int, ...]) -> list[dict[str, Any]]:
@@ -247,13 +346,38 @@ def main() -> int:
             for r in ll
         ],
     )
+    cases = rebuild_cases(min_time_s)
+    print_table(
+        "Locally linear rebuild + forward, N = 5, by kind of motion",
+        ["case", "update+fwd [µs]"],
+        [[r["case"], r["us"]] for r in cases],
+    )
+    verdicts = target_verdicts(t1, ll)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"\nIssue 2 targets, N = 5 (1-minute load average {load:.2f} on {os.cpu_count()} CPUs)")
+    for v in verdicts:
+        sign = "<=" if v["at_most"] else ">="
+        print(
+            f"  {'MET   ' if v['met'] else 'MISSED'} {v['target']}: {v['value']:.4g} {v['unit']} "
+            f"(target {sign} {v['limit']:g} {v['unit']})"
+        )
     nb = neighbors_experiment(configs, ks)
     print_table(
         "Fraction of random configurations that map (remote = local + 1-5 cm noise)",
         ["N", "configs", "global", *(f"neighbors={k}" for k in ks)],
         [[r["n"], r["configs"], r["global"], *(r[f"K={k}"] for k in ks)] for r in nb],
     )
-    write_results("bench_mapping", {"table1": t1, "locally_linear": ll, "neighbors": nb})
+    write_results(
+        "bench_mapping",
+        {
+            "table1": t1,
+            "locally_linear": ll,
+            "rebuild_cases_n5": cases,
+            "targets": verdicts,
+            "load_average_1min": load,
+            "neighbors": nb,
+        },
+    )
     return 0
 
 

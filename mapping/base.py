@@ -121,56 +121,88 @@ def vec3(value: ArrayLike, name: str) -> Vec3:
 
 def points(value: ArrayLike, name: str) -> FloatArray:
     """Read an (M,3) array of finite points [m] as float64 (a new array)."""
+    arr = _point_array(value, name)
+    if not math.isfinite(arr.sum()):  # one reduction; NaN and ±inf propagate
+        _refuse_non_finite(arr, name)
+    return arr
+
+
+def _point_array(value: ArrayLike, name: str) -> FloatArray:
+    """``value`` as a new float64 array of shape (M,3) (not yet checked for finiteness)."""
     try:
         arr = np.array(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise MappingError(f"{name} must be an (M,3) array of numbers") from None
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise MappingError(f"{name} must have shape (M,3), got shape {arr.shape}")
-    if not math.isfinite(arr.sum()):  # one reduction; NaN and ±inf propagate
-        finite = np.isfinite(arr).all(axis=1)
-        if not finite.all():
-            row = int(np.flatnonzero(~finite)[0])
-            raise MappingError(f"{name}[{row}] is not finite: {arr[row].tolist()}")
-        raise MappingError(f"{name} is too large to be positions in [m] (sum overflows)")
     return arr
+
+
+def _refuse_non_finite(arr: FloatArray, name: str) -> None:
+    """Raise for the first non-finite row of ``arr``, or if its sum overflows."""
+    finite = np.isfinite(arr).all(axis=1)
+    if not finite.all():
+        row = int(np.flatnonzero(~finite)[0])
+        raise MappingError(f"{name}[{row}] is not finite: {arr[row].tolist()}")
+    if not math.isfinite(arr.sum()):
+        raise MappingError(f"{name} is too large to be positions in [m] (sum overflows)")
 
 
 def object_set(value: ArrayLike, side: str) -> FloatArray:
     """Validate one workspace's object positions (N,3) [m]; return a read-only copy.
 
+    The positions must be finite and no two closer than :data:`MIN_SEPARATION_M`. For a
+    handful of objects (N <= 16) one pure Python pass checks both (finiteness through the
+    sum of the coordinates), which is faster than numpy there.
+
     Args:
         value: The positions.
         side: ``"local"`` or ``"remote"``, for the messages.
     """
-    name = "X" if side == "local" else "Y"
-    arr = points(value, f"{name} ({side} objects)")
+    name = "X (local objects)" if side == "local" else "Y (remote objects)"
+    arr = _point_array(value, name)
     n = arr.shape[0]
-    if n <= 16:  # pure Python is faster than numpy for a handful of objects
+    if n <= 16:
         rows = arr.tolist()
-        best2, pair = math.inf, (0, 0)
+        total = 0.0
+        best2 = math.inf
         for i in range(n):
             a0, a1, a2 = rows[i]
+            total += a0 + a1 + a2
             for j in range(i + 1, n):
-                b = rows[j]
-                d2 = (a0 - b[0]) ** 2 + (a1 - b[1]) ** 2 + (a2 - b[2]) ** 2
-                if d2 < best2:
-                    best2, pair = d2, (i, j)
-        best = math.sqrt(best2)
+                b0, b1, b2 = rows[j]
+                d0 = a0 - b0
+                d1 = a1 - b1
+                d2 = a2 - b2
+                dd = d0 * d0 + d1 * d1 + d2 * d2
+                if dd < best2:
+                    best2 = dd
+        if not math.isfinite(total):  # NaN and ±inf propagate; the numpy check words it
+            _refuse_non_finite(arr, name)
+        if best2 < MIN_SEPARATION_M * MIN_SEPARATION_M:
+            _refuse_duplicates(arr, side)
     else:
-        diff = arr[:, None, :] - arr[None, :, :]
-        dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-        dist[np.arange(n), np.arange(n)] = np.inf
-        flat = int(np.argmin(dist))
-        a, b = sorted(divmod(flat, n))
-        best, pair = float(dist[a, b]), (a, b)
-    if best < MIN_SEPARATION_M:
-        raise MappingError(
-            f"objects {pair[0]} and {pair[1]} are {best:.3g} m apart in the {side} workspace "
-            f"(minimum {MIN_SEPARATION_M:g} m): duplicate objects"
-        )
+        if not math.isfinite(arr.sum()):
+            _refuse_non_finite(arr, name)
+        _refuse_duplicates(arr, side)
     arr.setflags(write=False)
     return arr
+
+
+def _refuse_duplicates(arr: FloatArray, side: str) -> None:
+    """Raise if two objects are closer than :data:`MIN_SEPARATION_M`, naming the closest."""
+    n = arr.shape[0]
+    diff = arr[:, None, :] - arr[None, :, :]
+    dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+    dist[np.arange(n), np.arange(n)] = np.inf
+    flat = int(np.argmin(dist))
+    a, b = sorted(divmod(flat, n))
+    best = float(dist[a, b])
+    if best < MIN_SEPARATION_M:
+        raise MappingError(
+            f"objects {a} and {b} are {best:.3g} m apart in the {side} workspace "
+            f"(minimum {MIN_SEPARATION_M:g} m): duplicate objects"
+        )
 
 
 def object_pair(X: ArrayLike, Y: ArrayLike, min_objects: int) -> tuple[FloatArray, FloatArray]:

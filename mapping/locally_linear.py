@@ -39,13 +39,25 @@ The paper leaves some choices open. This implementation fixes them as follows.
    (N,3), finite, no two objects of one side closer than 1e-6 m, and at least one valid
    chart for every centre. Otherwise :class:`~mapping.MappingError` names the objects and
    the reason. A failed ``update`` leaves the previous mapping in place.
-7. **Caching.** Charts depend only on the objects, so they are cached: the constructor
-   and ``update`` check every centre (stopping at its first valid axis), build the best
-   chart of the centre in use and build any other centre's chart on its first use. The
-   per-sector matrices β α⁻¹ and α β⁻¹ and the sorted sector angles are precomputed, so a
-   call costs a projection onto the chart's 2D frame, one atan2, one bisection and one 3×3
+7. **Caching.** Charts depend only on the objects, so they are cached, and a rebuild
+   (constructor or ``update``) redoes only what the moved objects affect (see
+   ``mapping._charts``): projections are memoized per workspace, a workspace whose objects
+   did not move is shared with the previous snapshot, and a moved object's angle is
+   recomputed in the charts whose axis it does not belong to. Every centre is validated on
+   every rebuild, trying its previous axis first and stopping at the first valid one; a
+   centre whose previous chart comes with a *certificate* (every other remote object still
+   within its safe radius of where it was when the chart was last checked exactly, and
+   the local objects and the chart's centre and axis not moved) is valid without
+   recomputing anything: the safe radius bounds how far an object can move before any
+   sector width could reach a refused value. The centre in use gets the full search for
+   the smallest ρ and its chart now; any other centre on first use. A chart's sector maps
+   β α⁻¹ and α β⁻¹ are computed on the first call that lands in the sector. A call then
+   costs a projection onto the chart's 2D frame, one atan2, one bisection and one 3×3
    product. ``update`` builds a new snapshot and swaps it in atomically (a concurrent call
-   sees either the old or the new mapping, never a mix).
+   sees either the old or the new mapping, never a mix; lazily filled caches are
+   idempotent). Outcomes do not depend on what was reused: an updated mapping equals one
+   built afresh from the same objects, and a refused update gives the same reasons (the
+   previous axis's first).
 
 Beyond the paper: with ``neighbors=K`` the charts of centre n1 are built from n1 and its K
 nearest objects in the local workspace only (K >= 3), so that a single object far away in a
@@ -64,7 +76,7 @@ from bisect import bisect_right
 import numpy as np
 from numpy.typing import ArrayLike
 
-from mapping._charts import CentreChart, ChartSet
+from mapping._charts import P3, CentreChart, ChartSet
 from mapping.base import (
     Chart,
     FloatArray,
@@ -200,9 +212,7 @@ class LocallyLinearMapping(Mapping):
             raise MappingError(f"center must be an object index in [0, {n}), got {center}")
         return center
 
-    def _hysteresis(
-        self, objects: list[tuple[float, float, float]], p0: float, p1: float, p2: float
-    ) -> int:
+    def _hysteresis(self, objects: list[P3], p0: float, p1: float, p2: float) -> int:
         best = 0
         best_d2 = math.inf
         for i, (a, b, c) in enumerate(objects):
@@ -286,6 +296,8 @@ class LocallyLinearMapping(Mapping):
         if k < 0:
             k = len(ch.theta) - 1
         a = ch.A[k]
+        if a is None:
+            a = ch.forward_map(k)
         o = ch.origin_y
         y = np.array(
             (
@@ -342,6 +354,8 @@ class LocallyLinearMapping(Mapping):
         )
         k = ch.remote_sector[k]  # index -1 is the wrap-around sector
         a = ch.Ainv[k]
+        if a is None:
+            a = ch.backward_map(k)
         o = ch.origin_x
         x = np.array(
             (
@@ -370,7 +384,7 @@ class LocallyLinearMapping(Mapping):
         x0, x1, x2 = vec3(x, "x")
         ch = s.get(n1)
         k = _sector(ch, x0, x1, x2, remote=False)
-        return np.array(ch.A[k]).reshape(3, 3)
+        return np.array(ch.forward_map(k)).reshape(3, 3)
 
     # ------------------------------------------------------------------ batch
     def forward_batch(self, P: ArrayLike, center: int | ArrayLike | None = None) -> FloatArray:
