@@ -1,16 +1,20 @@
 """Protocol speed: codec cost, one-way latency vs bare Zenoh, injection accuracy.
 
-Run ``python -m benchmarks.bench_protocol`` (about 1 minute; ``--quick`` for ~20 s). It
-prints tables and writes ``benchmarks/results/bench_protocol.json``.
+Run ``python -m benchmarks.bench_protocol`` (about 1.5 minutes; ``--quick`` for ~40 s;
+``--only latency_1khz`` for one section, not written). It prints tables and writes
+``benchmarks/results/bench_protocol.json``.
 
 1. Codec: build + encode + decode of one :class:`EEState` (target: encode+decode ≤ 10 µs).
 2. Zero-delay cost: ``Link.publish_state`` with an identity injection vs a bare
    ``Publisher.put(encode(msg))`` on the same session (target: no measurable difference).
 3. One-way latency over loopback at 1 kHz between two processes, p50/p99: telemap
-   (sender's stamp → valid message in the receiver's mailbox: build, encode, put,
-   decode and checks included) next to a bare
-   zenoh-python publisher/subscriber with a payload of the same size and the same QoS
-   (target: telemap within 20 % of bare Zenoh). Both use the host's shared monotonic clock.
+   (sender's stamp → end of the receiver's state callback: build, encode, put, decode,
+   checks, mailbox and statistics included) next to a bare zenoh-python
+   publisher/subscriber (stamp → end of its callback) with a payload of the same size,
+   the same QoS, the same default callback handler, the same 1 kHz pacing and the same
+   clock (the host's shared monotonic clock). The two alternate over several rounds and
+   the median per-round ratio is reported, since the machine's load drifts (target:
+   telemap within 20 % of bare Zenoh).
 4. Injection accuracy: 1 kHz, 50 ms injected delay, delivery time vs schedule on the
    sender (target: 99 % within 0.5 ms), while the same process also receives the peer's
    1 kHz stream (realistic GIL contention); plus the delay measured at the receiver.
@@ -32,6 +36,7 @@ import numpy as np
 from benchmarks._common import print_table, time_per_call_s, write_results
 from protocol import (
     STATE_QOS,
+    Chart,
     EEState,
     InjectionConfig,
     Link,
@@ -43,6 +48,7 @@ from protocol import (
 
 ROOT = Path(__file__).resolve().parents[1]
 SESSION = "bench"
+BARE_KEY = "telemap/bench-bare/local/state"
 
 
 def _state(seq: int = 1) -> EEState:
@@ -136,26 +142,24 @@ def bench_zero_delay_cost() -> dict[str, float]:
 
 
 class _TimedLink(Link):
-    """A Link that records stamp → mailbox latency exactly (decode and checks included) [ns].
+    """A Link that records the sender's stamp → end of its state callback [ns].
 
-    The time is taken when the callback swaps the mailbox (the moment the control loop
-    can read the state), through a property over the mailbox attribute.
+    Everything telemap does on receipt is inside: ``to_bytes``, decode and validation,
+    type/site/sequence checks, the mailbox swap and the statistics. The time is taken when
+    the callback returns, as the bare subscriber's is at the end of its callback: the
+    control loop, which needs the GIL the callback holds, reads the mailbox no earlier.
     """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         self.latencies_ns: list[int] = []
-        self._slot: tuple[EEState, int] | None = None
         super().__init__(*args, **kwargs)
 
-    @property  # type: ignore[override]
-    def _state_slot(self) -> tuple[EEState, int] | None:
-        return self._slot
-
-    @_state_slot.setter
-    def _state_slot(self, value: tuple[EEState, int] | None) -> None:
-        self._slot = value
-        if value is not None:
-            self.latencies_ns.append(time.monotonic_ns() - value[0].stamp_ns)
+    def _on_state(self, sample: Any) -> None:
+        before = self._state_slot
+        Link._on_state(self, sample)
+        slot = self._state_slot
+        if slot is not before and slot is not None:
+            self.latencies_ns.append(time.monotonic_ns() - slot[0].stamp_ns)
 
 
 def _pace(rate_hz: float, duration_s: float, tick: Any) -> int:
@@ -181,7 +185,7 @@ def role_bare_rx(args: argparse.Namespace) -> dict[str, Any]:
         ready.set()
 
     with open_session(SessionConfig(listen=(args.endpoint,))) as session:
-        sub = session.declare_subscriber("telemap/bench-bare/local/state", on_sample)
+        sub = session.declare_subscriber(BARE_KEY, on_sample)
         try:
             print("READY", flush=True)
             ready.wait(30)
@@ -191,13 +195,32 @@ def role_bare_rx(args: argparse.Namespace) -> dict[str, Any]:
     return {"latency_ns": lat}
 
 
+_CHART = Chart(2, 0, 1, 3)
+
+
+def _link_state(k: int, echo_stamp_ns: int, echo_age_ns: int) -> EEState:
+    """The state the telemap sender publishes at tick ``k`` (stamped now)."""
+    return EEState(
+        site="local",
+        seq=k,
+        stamp_ns=time.monotonic_ns(),
+        position_m=(0.45, -0.12, 0.31),
+        linear_velocity_m_s=(0.01, 0.02, -0.03),
+        orientation_wxyz=(0.0, 1.0, 0.0, 0.0),
+        angular_velocity_rad_s=(0.1, 0.0, -0.2),
+        echo_stamp_ns=echo_stamp_ns,
+        echo_age_ns=echo_age_ns,
+        chart=_CHART,  # a site keeps its current Chart and passes it every tick
+        engaged=True,
+    )
+
+
 def role_bare_tx(args: argparse.Namespace) -> dict[str, Any]:
-    size = len(encode(_state()))
+    # The payload size of the telemap sender's messages (its peer does not echo here).
+    size = len(encode(_link_state(int(args.rate * args.duration), 0, 0)))
     pad = b"\x00" * (size - 8)
     with open_session(SessionConfig(connect=(args.endpoint,))) as session:
-        pub = session.declare_publisher(
-            "telemap/bench-bare/local/state", **STATE_QOS.publisher_options()
-        )
+        pub = session.declare_publisher(BARE_KEY, **STATE_QOS.publisher_options())
         try:
             time.sleep(0.5)  # let the subscription propagate
             print("READY", flush=True)
@@ -261,22 +284,7 @@ def role_link_tx(args: argparse.Namespace) -> dict[str, Any]:
 
         def tick(k: int) -> None:
             stamp, age = link.echo()
-            link.publish_state(msg_for(k, stamp, age))
-
-        def msg_for(k: int, stamp: int, age: int) -> EEState:
-            return EEState(
-                site="local",
-                seq=k,
-                stamp_ns=time.monotonic_ns(),
-                position_m=(0.45, -0.12, 0.31),
-                linear_velocity_m_s=(0.01, 0.02, -0.03),
-                orientation_wxyz=(0.0, 1.0, 0.0, 0.0),
-                angular_velocity_rad_s=(0.1, 0.0, -0.2),
-                echo_stamp_ns=stamp,
-                echo_age_ns=age,
-                chart=(2, 0, 1, 3),
-                engaged=True,
-            )
+            link.publish_state(_link_state(k, stamp, age))
 
         n = _pace(args.rate, args.duration, tick)
         time.sleep(args.latency_s + 1.0)
@@ -339,46 +347,65 @@ def _pct_ms(values_ns: list[int]) -> dict[str, float]:
     }
 
 
-def bench_latency(duration_s: float) -> dict[str, Any]:
-    bare_rx, _ = _pair("bare-rx", "bare-tx", duration_s, [])
-    link_rx, _ = _pair("link-rx", "link-tx", duration_s, ["--latency", "0"])
-    bare = _pct_ms(bare_rx["latency_ns"])
-    tele = _pct_ms(link_rx["latency_ns"])
-    res = {
-        "bare_zenoh_ms": bare,
-        "telemap_ms": tele,
-        "ratio_p50": tele["p50"] / bare["p50"],
-        "ratio_p99": tele["p99"] / bare["p99"],
+def bench_latency(duration_s: float, rounds: int) -> dict[str, Any]:
+    """Bare Zenoh and telemap, alternately, ``rounds`` times (the machine's load drifts).
+
+    Each round runs both pairs of processes back to back, in alternating order, and gives
+    one telemap/bare ratio per percentile; the summary is the median over rounds.
+    """
+    per_round: list[dict[str, Any]] = []
+    for r in range(rounds):
+        order = ["bare", "telemap"] if r % 2 == 0 else ["telemap", "bare"]
+        got: dict[str, dict[str, float]] = {}
+        for path in order:
+            if path == "bare":
+                rx, _ = _pair("bare-rx", "bare-tx", duration_s, [])
+            else:
+                rx, _ = _pair("link-rx", "link-tx", duration_s, ["--latency", "0"])
+            got[path] = _pct_ms(rx["latency_ns"])
+        bare, tele = got["bare"], got["telemap"]
+        per_round.append(
+            {
+                "bare_zenoh_ms": bare,
+                "telemap_ms": tele,
+                "ratio_p50": tele["p50"] / bare["p50"],
+                "ratio_p99": tele["p99"] / bare["p99"],
+            }
+        )
+
+    def median(key: str, sub: str | None = None) -> float:
+        values = [r[key] if sub is None else r[key][sub] for r in per_round]
+        return float(np.median(values))
+
+    res: dict[str, Any] = {
+        "rounds": per_round,
+        "bare_p50_ms": median("bare_zenoh_ms", "p50"),
+        "bare_p99_ms": median("bare_zenoh_ms", "p99"),
+        "telemap_p50_ms": median("telemap_ms", "p50"),
+        "telemap_p99_ms": median("telemap_ms", "p99"),
+        "ratio_p50": median("ratio_p50"),
+        "ratio_p99": median("ratio_p99"),
+        "ratio_p50_best": min(r["ratio_p50"] for r in per_round),
+        "ratio_p50_worst": max(r["ratio_p50"] for r in per_round),
+        "ratio_p99_best": min(r["ratio_p99"] for r in per_round),
+        "ratio_p99_worst": max(r["ratio_p99"] for r in per_round),
     }
+    rows: list[list[Any]] = []
+    for k, r in enumerate(per_round, 1):
+        b, t = r["bare_zenoh_ms"], r["telemap_ms"]
+        rows.append(
+            [f"{k}: bare zenoh pub/sub", b["count"], b["p50"], b["p90"], b["p99"], b["max"]]
+        )
+        rows.append([f"{k}: telemap Link", t["count"], t["p50"], t["p90"], t["p99"], t["max"]])
+        rows.append([f"{k}: ratio telemap / bare", "", r["ratio_p50"], "", r["ratio_p99"], ""])
+    rows.append(
+        ["median ratio over rounds (target <= 1.2)", "", res["ratio_p50"], "", res["ratio_p99"], ""]
+    )
     print_table(
-        f"one-way latency over loopback at 1 kHz, {duration_s:g} s, two processes [ms]",
+        f"one-way latency over loopback at 1 kHz, {rounds} rounds of {duration_s:g} s, "
+        "two processes, stamp -> end of the receiving callback [ms]",
         ["path", "count", "p50", "p90", "p99", "max"],
-        [
-            [
-                "bare zenoh pub/sub",
-                bare["count"],
-                bare["p50"],
-                bare["p90"],
-                bare["p99"],
-                bare["max"],
-            ],
-            [
-                "telemap Link (stamp->mailbox)",
-                tele["count"],
-                tele["p50"],
-                tele["p90"],
-                tele["p99"],
-                tele["max"],
-            ],
-            [
-                "ratio telemap / bare (target <= 1.2)",
-                "",
-                res["ratio_p50"],
-                "",
-                res["ratio_p99"],
-                "",
-            ],
-        ],
+        rows,
     )
     return res
 
@@ -438,7 +465,18 @@ def bench_injection(duration_s: float, delay_s: float = 0.05) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.bench_protocol")
-    parser.add_argument("--quick", action="store_true", help="shorter runs (~20 s)")
+    parser.add_argument("--quick", action="store_true", help="shorter runs (~30 s)")
+    parser.add_argument(
+        "--rounds",
+        type=int,
+        default=3,
+        help="alternating bare/telemap latency rounds (default 3; the median is reported)",
+    )
+    parser.add_argument(
+        "--only",
+        choices=["codec", "zero_delay_cost", "latency_1khz", "injection_50ms"],
+        help="run one section only (results are then not written)",
+    )
     parser.add_argument("--role", choices=sorted(ROLES), help=argparse.SUPPRESS)
     parser.add_argument("--endpoint", help=argparse.SUPPRESS)
     parser.add_argument("--duration", type=float, default=5.0, help=argparse.SUPPRESS)
@@ -452,13 +490,16 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(ROLES[args.role](args)), flush=True)
         return 0
     duration = 3.0 if args.quick else 10.0
-    results = {
-        "codec": bench_codec(),
-        "zero_delay_cost": bench_zero_delay_cost(),
-        "latency_1khz": bench_latency(duration),
-        "injection_50ms": bench_injection(duration),
+    sections: dict[str, Any] = {
+        "codec": bench_codec,
+        "zero_delay_cost": bench_zero_delay_cost,
+        "latency_1khz": lambda: bench_latency(2.0 if args.quick else 5.0, args.rounds),
+        "injection_50ms": lambda: bench_injection(duration),
     }
-    write_results("bench_protocol", results)
+    if args.only:
+        sections[args.only]()
+        return 0
+    write_results("bench_protocol", {name: run() for name, run in sections.items()})
     return 0
 
 

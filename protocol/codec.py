@@ -9,7 +9,12 @@ gives a ``dict``.
 Why msgspec does the work: its typed decoder checks, in C and in one pass, the tag, every
 field's type and every tuple's length, refuses unknown fields, and then runs the message's
 own ``__post_init__`` (finite numbers, unit quaternions, ranges, schema version), the same
-validation as the constructor. A state message round-trips in a few microseconds, and
+validation as the constructor. For :class:`EEState`, the 1 kHz message, the finiteness,
+ranges and version are ``msgspec.Meta`` constraints checked in C during that pass and
+``__post_init__`` is left with the quaternion (see :mod:`protocol.messages`); when a
+constraint fails, :func:`decode` rebuilds the state through its constructor (error path
+only) to report ``non_finite`` or ``range`` rather than ``schema``. A state message
+round-trips in a few microseconds, and
 :func:`decode` has a single, closed set of outcomes: a valid message or a
 :class:`~protocol.errors.ProtocolError` with a ``reason``:
 
@@ -22,6 +27,7 @@ validation as the constructor. A state message round-trips in a few microseconds
 
 from __future__ import annotations
 
+from threading import get_ident
 from typing import Any
 
 import msgspec
@@ -55,6 +61,8 @@ DECODE_REASONS: tuple[str, ...] = (
 """Every ``reason`` a :class:`ProtocolError` from :func:`decode` can carry."""
 
 _ENCODER = msgspec.msgpack.Encoder()
+_encode_checked = _ENCODER.encode
+""":func:`encode` without its type check, for callers that have just checked the type."""
 _DECODER: msgspec.msgpack.Decoder[Message] = msgspec.msgpack.Decoder(EEState | ObjectSet | Command)
 
 
@@ -100,31 +108,57 @@ def decode(data: bytes | bytearray | memoryview) -> Message:
             "too_large", f"decode: payload of {size} bytes exceeds {MAX_MESSAGE_BYTES} bytes"
         )
     flag = _DECODING
-    flag.active = True
+    flag[0] = get_ident()
     try:
         return _DECODER.decode(data)
     except msgspec.ValidationError as exc:
+        flag[0] = 0
         cause = exc.__cause__
         if isinstance(cause, ProtocolError):
             raise ProtocolError(cause.reason, f"decode: {cause}") from None
-        version = _version_of(data)
+        raw = _raw(data)
+        version = raw.get("v") if isinstance(raw, dict) else None
         if version is not None and version != SCHEMA_VERSION:
             raise ProtocolError(
                 "version",
                 f"decode: unsupported schema version {version!r} "
                 f"(this build speaks {SCHEMA_VERSION})",
             ) from None
+        reason = _value_reason(raw)
+        if reason is not None:
+            raise ProtocolError(reason, f"decode: {exc}") from None
         raise ProtocolError("schema", f"decode: {exc}") from None
     except Exception as exc:  # DecodeError, RecursionError, OverflowError, MemoryError, ...
         raise ProtocolError("malformed", f"decode: {type(exc).__name__}: {exc}") from None
     finally:
-        flag.active = False
+        flag[0] = 0
 
 
-def _version_of(data: bytes | bytearray | memoryview) -> Any:
-    """The ``v`` field of a payload that failed typed decoding, or None (error path only)."""
+def _raw(data: bytes | bytearray | memoryview) -> Any:
+    """The payload decoded without a schema, or None (error path only)."""
     try:
-        raw = msgspec.msgpack.decode(data)
+        return msgspec.msgpack.decode(data)
     except Exception:
         return None
-    return raw.get("v") if isinstance(raw, dict) else None
+
+
+_VALUE_REASONS = ("non_finite", "range")
+
+
+def _value_reason(raw: Any) -> str | None:
+    """Error path only: ``"non_finite"`` or ``"range"`` when that is why a state failed.
+
+    The typed decoder checks an :class:`EEState`'s finiteness and ranges in C (the
+    constraints of its annotations) and reports them as plain validation errors; building
+    the state from the raw map through its constructor names the value at fault. Any
+    other outcome (a type error, or nothing found) leaves the reason at ``"schema"``.
+    """
+    if not isinstance(raw, dict) or raw.get("type") != "ee_state":
+        return None
+    try:
+        EEState(**{k: v for k, v in raw.items() if k != "type"})
+    except ProtocolError as exc:
+        return exc.reason if exc.reason in _VALUE_REASONS else None
+    except Exception:
+        return None
+    return None

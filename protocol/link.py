@@ -24,7 +24,9 @@ Threading model:
       attribute, which is atomic in CPython, so :meth:`latest_state` never blocks and
       never sees a half-written value. Commands go to a ``collections.deque`` (append and
       popleft are thread-safe).
-    - Statistics are recorded under ``stats.lock`` (a few hundred ns, never held across I/O).
+    - Statistics are recorded under ``stats.lock`` (a few hundred ns, never held across
+      I/O), except those of valid states, which only the state callback writes (Zenoh
+      calls one subscriber's callbacks one at a time): no lock on the 1 kHz path.
     - ``publish_state``/``publish_objects`` are meant to be called by one thread (the
       control loop); ``send_command`` may be called from any thread.
     - With injected delay, a :class:`~protocol.scheduler.DelayedSender` thread puts the
@@ -48,7 +50,7 @@ from collections.abc import Callable
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
-from protocol.codec import decode, encode
+from protocol.codec import _encode_checked, decode, encode
 from protocol.errors import ProtocolError
 from protocol.injection import DelayLine, InjectionConfig, TickClock
 from protocol.keys import (
@@ -123,6 +125,7 @@ class Link:
         self.injection = injection if injection is not None else _IDENTITY
         self.clock = clock
         self.stats = LinkStats(own_site, peer_site)
+        self._incoming = self.stats.incoming  # shortcut for the hot callback
         self._on_peer_change = on_peer_change
         self._closed = False
 
@@ -157,6 +160,7 @@ class Link:
                     state_key(session_name, own_site), **STATE_QOS.publisher_options()
                 )
             )
+            self._state_put = self._state_pub.put
             self._objects_pub = self._keep(
                 session.declare_publisher(
                     objects_key(session_name, own_site), **OBJECTS_QOS.publisher_options()
@@ -211,7 +215,7 @@ class Link:
                 f"publish_state: expected an EEState of site {self.own_site!r}, got {msg!r}",
             )
         if self._direct:  # identity injection: encode and put, nothing else
-            self._state_pub.put(encode(msg))
+            self._state_put(_encode_checked(msg))  # msg is an EEState: checked above
             self._sent["state"] += 1
             return
         self._send(self._put_state, encode(msg), "state", reliable=False)
@@ -358,24 +362,18 @@ class Link:
         if msg.site != self.peer_site:
             self._count_incoming_drop("wrong_site")
             return
+        # No lock from here on: this callback is the only writer of the state sequence,
+        # the mailbox and the state statistics (Zenoh runs one subscriber's callbacks one
+        # at a time, on that subscriber's own thread), and each of its stores is atomic
+        # under the GIL. Drops share a Counter with the other callbacks: under the lock.
         seq = msg.seq
-        stats = self.stats
-        with stats.lock:
-            inc = stats.incoming
-            last = self._last_state_seq
-            if seq <= last:
-                inc.dropped["duplicate" if seq == last else "out_of_order"] += 1
-                return
-            self._last_state_seq = seq
-            self._state_slot = (msg, now)
-            inc.received["state"] += 1
-            inc.age.add(now - msg.stamp_ns)
-            inc.arrival(now)
-            echo = msg.echo_stamp_ns
-            if echo:
-                rtt = now - echo - msg.echo_age_ns
-                if rtt >= 0:
-                    inc.rtt.add(rtt)
+        last = self._last_state_seq
+        if seq <= last:
+            self._count_incoming_drop("duplicate" if seq == last else "out_of_order")
+            return
+        self._last_state_seq = seq
+        self._state_slot = (msg, now)
+        self._incoming.record_state(now, msg.stamp_ns, msg.echo_stamp_ns, msg.echo_age_ns)
 
     def _count_incoming_drop(self, reason: str) -> None:
         with self.stats.lock:

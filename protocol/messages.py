@@ -8,9 +8,14 @@ Why :class:`msgspec.Struct` and tuples rather than frozen dataclasses holding nu
 the 1 kHz loop builds one :class:`EEState` per tick and decodes one per tick, and on this
 class of machine a frozen dataclass ``__init__`` alone costs ~5 µs and each read-only
 numpy copy ~1.5 µs, so the pair would blow the ≤ 10 µs encode+decode budget. A frozen
-Struct is built in well under a microsecond, its typed msgpack decoder checks the types,
-the tuple lengths and the tag in C, and it calls the same ``__post_init__`` validation as
-the constructor does, so there is exactly one place where the rules live. Vectors are
+Struct is built in well under a microsecond, and its typed msgpack decoder checks the
+types, the tuple lengths and the tag in C. For :class:`EEState` (one per tick each way)
+the decoder also checks, in C, the value rules that msgspec can express (finite, ranges,
+version: the ``msgspec.Meta`` constraints of its annotations), and its ``__post_init__``
+then checks only the quaternion's norm; a constructor runs ``__post_init__``'s full rules
+in Python. ``tests/test_protocol_fastpath.py`` pins that both refuse the same values
+with the same reasons. :class:`ObjectSet` and :class:`Command` (low rate) run their full
+``__post_init__`` either way. Vectors are
 stored as tuples of ``float``: immutable copies, never aliased to a caller's buffer, and
 ``np.asarray(state.position_m)`` gives an array when one is needed (do not do arithmetic
 on the tuples themselves: ``tuple * 2`` repeats). Constructors accept numpy arrays, lists or
@@ -31,9 +36,10 @@ from __future__ import annotations
 
 import enum
 import math
-import threading
+import sys
 from collections.abc import Sequence
-from typing import Any, Literal, NamedTuple
+from threading import get_ident
+from typing import Annotated, Any, Literal, NamedTuple
 
 import msgspec
 import numpy as np
@@ -42,15 +48,21 @@ from msgspec.structs import force_setattr
 from protocol.errors import ProtocolError
 
 _isfinite = math.isfinite
+_hypot = math.hypot
 
 
-class _DecodingFlag(threading.local):
-    """Per-thread flag: True while :func:`protocol.decode` runs the typed decoder."""
+_DECODING: list[int] = [0]
+"""``[ident]`` of a thread inside :func:`protocol.decode`'s typed decoder, else ``[0]``.
 
-    active = False
-
-
-_DECODING = _DecodingFlag()
+Set by :func:`protocol.decode` before the typed decoder runs and reset after it;
+:meth:`EEState.__post_init__` trusts msgspec's checks only when the value is its own
+thread's ident. Two threads decoding at once may overwrite each other's ident: a decode
+that then sees another ident (or 0) runs the constructor's full checks, which its values
+pass, so the race costs time, never strictness; a constructor sees its own ident only
+while its own thread is inside the decoder, which builds no message by construction.
+(Cheaper than a ``threading.local`` flag: one list store per decode, one list load per
+construction.)
+"""
 
 SCHEMA_VERSION = 1
 """Version of the message schema written in every message's ``v`` field."""
@@ -78,6 +90,19 @@ Origin = Literal["local", "remote", "operator"]
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
+# Wire constraints of EEState, checked in C by msgspec's typed decoder (never by the
+# constructor, which runs __post_init__'s own checks). A NaN fails every comparison, so
+# the bounds of _Finite refuse NaN and both infinities, and _NonNegative also refuses
+# NaN and every negative number (-0.0 passes, as with the constructor's ``>= 0.0``). The
+# quaternion's norm is the one rule msgspec cannot express: __post_init__ checks it.
+_MAX_FLOAT = sys.float_info.max
+_Finite = Annotated[float, msgspec.Meta(ge=-_MAX_FLOAT, le=_MAX_FLOAT)]
+_NonNegative = Annotated[float, msgspec.Meta(ge=0.0, le=_MAX_FLOAT)]
+_Count = Annotated[int, msgspec.Meta(ge=0, le=2**63 - 1)]
+_Index = Annotated[int, msgspec.Meta(ge=-1, le=2**63 - 1)]
+_WireVec3 = tuple[_Finite, _Finite, _Finite]
+_WireQuat = tuple[_Finite, _Finite, _Finite, _Finite]
+
 
 class Chart(NamedTuple):
     """The mapping chart a sender used: centre ``n1``, axis ``n2``, sector ``c``..``d``.
@@ -87,10 +112,10 @@ class Chart(NamedTuple):
     ``[n1, n2, c, d]`` (exactly four integers).
     """
 
-    n1: int
-    n2: int
-    c: int
-    d: int
+    n1: _Index
+    n2: _Index
+    c: _Index
+    d: _Index
 
 
 NO_CHART = Chart(-1, -1, -1, -1)
@@ -142,18 +167,6 @@ def _vector(owner: str, name: str, value: Any, n: int) -> tuple[float, ...]:
     return value
 
 
-def _array_to_tuple(msg: Any, name: str, value: np.ndarray) -> Any:
-    """Replace a float64 1-D array field by a tuple of floats (fast path of the constructor).
-
-    Other dtypes and shapes are left for the slow path, which names the problem.
-    """
-    if value.dtype == np.float64 and value.ndim == 1:
-        converted = tuple(value.tolist())
-        force_setattr(msg, name, converted)
-        return converted
-    return value
-
-
 def _real(owner: str, name: str, value: Any) -> float:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
         raise _fail("type", f"{owner}.{name} must hold numbers, got {value!r}")
@@ -201,6 +214,14 @@ def _version(owner: str, value: Any) -> None:
         )
 
 
+_EE_VECTOR_FIELDS = (
+    "position_m",
+    "linear_velocity_m_s",
+    "orientation_wxyz",
+    "angular_velocity_rad_s",
+)
+
+
 class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
     """The end-effector state of one site, published every control tick.
 
@@ -231,92 +252,61 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
     """
 
     site: Site
-    seq: int
-    stamp_ns: int
-    position_m: Vec3
-    orientation_wxyz: Quat
-    linear_velocity_m_s: Vec3 = (0.0, 0.0, 0.0)
-    angular_velocity_rad_s: Vec3 = (0.0, 0.0, 0.0)
-    echo_stamp_ns: int = 0
-    echo_age_ns: int = 0
+    seq: _Count
+    stamp_ns: _Count
+    position_m: _WireVec3
+    orientation_wxyz: _WireQuat
+    linear_velocity_m_s: _WireVec3 = (0.0, 0.0, 0.0)
+    angular_velocity_rad_s: _WireVec3 = (0.0, 0.0, 0.0)
+    echo_stamp_ns: _Count = 0
+    echo_age_ns: _Count = 0
     gripper_closed: bool = False
-    gripper_width_m: float = 0.0
+    gripper_width_m: _NonNegative = 0.0
     chart: Chart = NO_CHART
     engaged: bool = False
     holding: bool = False
     clutched: bool = False
-    sim_time_s: float = 0.0
-    passivity_energy_j: float = 0.0
-    v: int = SCHEMA_VERSION
+    sim_time_s: _NonNegative = 0.0
+    passivity_energy_j: _Finite = 0.0
+    v: Annotated[int, msgspec.Meta(ge=SCHEMA_VERSION, le=SCHEMA_VERSION)] = SCHEMA_VERSION
 
     def replace(self, **changes: Any) -> EEState:
         """A copy with ``changes`` applied, validated like any construction."""
         return msgspec.structs.replace(self, **changes)
 
     def __post_init__(self) -> None:
-        if _DECODING.active:
+        decoding = _DECODING[0]
+        if decoding and decoding == get_ident():
             # Called by the typed decoder (protocol.decode) on this thread: msgspec has
-            # already checked every type, tuple length, literal and tag in C, so only
-            # values remain: finite, in range, unit quaternion, schema version.
-            p = self.position_m
-            lv = self.linear_velocity_m_s
-            q = self.orientation_wxyz
-            av = self.angular_velocity_rad_s
-            ch = self.chart
-            gw = self.gripper_width_m
-            sim = self.sim_time_s
-            if (
-                _isfinite(
-                    p[0]
-                    + p[1]
-                    + p[2]
-                    + lv[0]
-                    + lv[1]
-                    + lv[2]
-                    + av[0]
-                    + av[1]
-                    + av[2]
-                    + gw
-                    + sim
-                    + self.passivity_energy_j
-                )
-                and abs(math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]) - 1.0)
-                <= QUATERNION_TOLERANCE
-                and gw >= 0.0
-                and sim >= 0.0
-                and self.seq <= MAX_INT
-                and 0 <= self.stamp_ns <= MAX_INT
-                and 0 <= self.echo_stamp_ns <= MAX_INT
-                and 0 <= self.echo_age_ns <= MAX_INT
-                and self.seq >= 0
-                and ch[0] >= -1
-                and ch[1] >= -1
-                and ch[2] >= -1
-                and ch[3] >= -1
-                and self.v == SCHEMA_VERSION
-            ):
+            # already checked, in C, every type, tuple length, literal and tag, and the
+            # constraints of the annotations (finite, ranges, version): only the
+            # quaternion's norm is left.
+            w, x, y, z = self.orientation_wxyz
+            if abs(_hypot(w, x, y, z) - 1.0) <= QUATERNION_TOLERANCE:
                 return
-            self._normalise()
+            self._normalise()  # raises "quaternion"
             return
-        # Fast path for constructors, inlined (the loop builds one state per tick): exact
-        # types, finite, in range, unit quaternion. Anything else goes to the slow path,
-        # which converts array-likes and raises with the precise reason.
+        # Constructor fast path, inlined (the loop builds one state per tick): exact
+        # types, finite, in range, unit quaternion. The unpacking checks the lengths.
+        # Anything else (numpy arrays, lists, ints for floats, plain-tuple charts, bad
+        # values) goes to the slow path, which converts what it may and raises
+        # ProtocolError with the precise reason.
         p = self.position_m
         lv = self.linear_velocity_m_s
         q = self.orientation_wxyz
         av = self.angular_velocity_rad_s
-        ch = self.chart
-        if type(p) is np.ndarray:
-            p = _array_to_tuple(self, "position_m", p)
-        if type(lv) is np.ndarray:
-            lv = _array_to_tuple(self, "linear_velocity_m_s", lv)
-        if type(q) is np.ndarray:
-            q = _array_to_tuple(self, "orientation_wxyz", q)
-        if type(av) is np.ndarray:
-            av = _array_to_tuple(self, "angular_velocity_rad_s", av)
-        if type(ch) is tuple and len(ch) == 4:
-            ch = Chart(*ch)
-            force_setattr(self, "chart", ch)
+        if not (type(p) is tuple and type(lv) is tuple and type(q) is tuple and type(av) is tuple):
+            self._from_arrays()
+            return
+        try:
+            p0, p1, p2 = p
+            l0, l1, l2 = lv
+            w, x, y, z = q
+            a0, a1, a2 = av
+            c0, c1, c2, c3 = ch = self.chart
+        except Exception:  # wrong lengths, or a chart that is not 4 values
+            self._normalise()
+            return
         seq = self.seq
         st = self.stamp_ns
         es = self.echo_stamp_ns
@@ -324,66 +314,79 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
         gw = self.gripper_width_m
         sim = self.sim_time_s
         en = self.passivity_energy_j
+        site = self.site
         if (
-            type(p) is tuple
-            and type(lv) is tuple
-            and type(q) is tuple
-            and type(av) is tuple
-            and len(p) == 3
-            and len(lv) == 3
-            and len(q) == 4
-            and len(av) == 3
-            and type(p[0]) is float
-            and type(p[1]) is float
-            and type(p[2]) is float
-            and type(lv[0]) is float
-            and type(lv[1]) is float
-            and type(lv[2]) is float
-            and type(q[0]) is float
-            and type(q[1]) is float
-            and type(q[2]) is float
-            and type(q[3]) is float
-            and type(av[0]) is float
-            and type(av[1]) is float
-            and type(av[2]) is float
+            type(p0) is float
+            and type(p1) is float
+            and type(p2) is float
+            and type(l0) is float
+            and type(l1) is float
+            and type(l2) is float
+            and type(w) is float
+            and type(x) is float
+            and type(y) is float
+            and type(z) is float
+            and type(a0) is float
+            and type(a1) is float
+            and type(a2) is float
             and type(gw) is float
             and type(sim) is float
             and type(en) is float
-            and _isfinite(
-                p[0] + p[1] + p[2] + lv[0] + lv[1] + lv[2] + av[0] + av[1] + av[2] + gw + sim + en
-            )
-            and abs(math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]) - 1.0)
-            <= QUATERNION_TOLERANCE
+            # inf + (-inf) is NaN and huge + huge is inf: both refused here, and the
+            # slow path then checks each value on its own.
+            and _isfinite(p0 + p1 + p2 + l0 + l1 + l2 + a0 + a1 + a2 + gw + sim + en)
+            and abs(_hypot(w, x, y, z) - 1.0) <= QUATERNION_TOLERANCE  # NaN/inf fail too
             and gw >= 0.0
             and sim >= 0.0
             and type(seq) is int
             and type(st) is int
             and type(es) is int
             and type(ea) is int
-            and 0 <= seq <= MAX_INT
-            and 0 <= st <= MAX_INT
-            and 0 <= es <= MAX_INT
-            and 0 <= ea <= MAX_INT
+            # for ints, a | b | ... is >= 0 iff all are, and <= 2**63-1 iff all are
+            and 0 <= seq | st | es | ea <= MAX_INT
             and type(self.gripper_closed) is bool
             and type(self.engaged) is bool
             and type(self.holding) is bool
             and type(self.clutched) is bool
-            and type(ch) is Chart
-            and type(ch[0]) is int
-            and type(ch[1]) is int
-            and type(ch[2]) is int
-            and type(ch[3]) is int
-            and -1 <= ch[0] <= MAX_INT
-            and -1 <= ch[1] <= MAX_INT
-            and -1 <= ch[2] <= MAX_INT
-            and -1 <= ch[3] <= MAX_INT
-            and (self.site == "local" or self.site == "remote")
-            and type(self.site) is str
-            and self.v == SCHEMA_VERSION
+            and (
+                ch is NO_CHART
+                or (
+                    (type(ch) is Chart or type(ch) is tuple)
+                    and type(c0) is int
+                    and type(c1) is int
+                    and type(c2) is int
+                    and type(c3) is int
+                    and -1 <= c0 <= MAX_INT
+                    and -1 <= c1 <= MAX_INT
+                    and -1 <= c2 <= MAX_INT
+                    and -1 <= c3 <= MAX_INT
+                )
+            )
+            and type(site) is str
+            and (site == "local" or site == "remote")
             and type(self.v) is int
+            and self.v == SCHEMA_VERSION
         ):
+            if type(ch) is tuple:  # a plain (n1, n2, c, d), checked above
+                force_setattr(self, "chart", Chart(c0, c1, c2, c3))
             return
         self._normalise()
+
+    def _from_arrays(self) -> None:
+        """Vectors that are not all tuples: float64 arrays become tuples, then validate.
+
+        Anything else (lists, other dtypes, wrong shapes) is left to :meth:`_normalise`.
+        """
+        converted = False
+        for name in _EE_VECTOR_FIELDS:
+            value = getattr(self, name)
+            if type(value) is np.ndarray and value.dtype == np.float64 and value.ndim == 1:
+                force_setattr(self, name, tuple(value.tolist()))
+                converted = True
+        if converted:
+            self.__post_init__()  # every vector a tuple now, or _normalise explains
+        else:
+            self._normalise()
 
     def _normalise(self) -> None:
         """Slow path of validation: convert array-likes, or raise with the reason."""
@@ -400,7 +403,7 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
             _vector(o, "linear_velocity_m_s", self.linear_velocity_m_s, 3),
         )
         q = _vector(o, "orientation_wxyz", self.orientation_wxyz, 4)
-        norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        norm = _hypot(*q)
         if not abs(norm - 1.0) <= QUATERNION_TOLERANCE:
             raise _fail(
                 "quaternion",

@@ -12,8 +12,12 @@ Definitions (receiver side of a direction):
     - rate = 1 / (exponentially averaged inter-arrival time) [Hz].
 
 Thread safety: each recorder method is called from one Zenoh callback thread at a time
-for a given direction; :meth:`LinkStats.snapshot` may run on any thread and takes the
-same lock, so it sees consistent counters.
+for a given direction. Drops and the counters of objects and commands are recorded under
+:attr:`LinkStats.lock`, which :meth:`LinkStats.snapshot` takes too, so it sees them
+consistent; valid states are recorded without it by :meth:`DirectionStats.record_state`
+(one writer, the state callback; each store atomic under the GIL), so a snapshot taken
+during that call may count the newest state in some of the state figures but not yet in
+the others.
 """
 
 from __future__ import annotations
@@ -142,21 +146,38 @@ class DirectionStats:
         self.age = Histogram()
         self.rtt = Histogram()
         self.lateness = Histogram(resolution_ns=1_000, max_ns=1_000_000_000)
-        self._last_arrival_ns: int | None = None
         self._mean_dt_ns: float | None = None
         self.first_arrival_ns: int | None = None
         self.last_arrival_ns: int | None = None
 
     def arrival(self, now_ns: int) -> None:
         """Record the arrival time of a valid state message, for the rate."""
-        if self._last_arrival_ns is not None:
-            dt = now_ns - self._last_arrival_ns
+        last = self.last_arrival_ns
+        if last is not None:
             m = self._mean_dt_ns
+            dt = now_ns - last
             self._mean_dt_ns = float(dt) if m is None else m + 0.02 * (dt - m)
         else:
             self.first_arrival_ns = now_ns
-        self._last_arrival_ns = now_ns
         self.last_arrival_ns = now_ns
+
+    def record_state(
+        self, now_ns: int, stamp_ns: int, echo_stamp_ns: int, echo_age_ns: int
+    ) -> None:
+        """Record a valid state message received at ``now_ns``, in one call (1 kHz path).
+
+        Counts it, adds its age (``now_ns - stamp_ns``) and, when it carries an echo, the
+        round trip ``now_ns - echo_stamp_ns - echo_age_ns`` (negative ones are skipped),
+        and records the arrival for the rate. All times monotonic [ns]. One writer only
+        (the state callback), no lock (see the module docstring).
+        """
+        self.received["state"] += 1
+        self.age.add(now_ns - stamp_ns)
+        if echo_stamp_ns:
+            rtt = now_ns - echo_stamp_ns - echo_age_ns
+            if rtt >= 0:
+                self.rtt.add(rtt)
+        self.arrival(now_ns)
 
     @property
     def rate_hz(self) -> float:

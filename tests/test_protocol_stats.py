@@ -64,3 +64,43 @@ def test_snapshot_is_json_ready_and_keyed_by_direction() -> None:
     assert inc["dropped_total"] == 2
     assert inc["age_ms"]["p50"] == pytest.approx(20.0, abs=0.01)
     assert snap["local_to_remote"]["dropped"] == {"loss": 1}
+
+
+def _sequential(records: list[tuple[int, int, int, int]]) -> DirectionStats:
+    """The reference: every state added one by one with the per-value recorders."""
+    d = DirectionStats()
+    for now, stamp, echo, echo_age in records:
+        d.received["state"] += 1
+        d.age.add(now - stamp)
+        if echo:
+            rtt = now - echo - echo_age
+            if rtt >= 0:
+                d.rtt.add(rtt)
+        d.arrival(now)
+    return d
+
+
+@pytest.mark.parametrize("n", [1, 2, 500])
+def test_record_state_matches_the_per_value_recorders(n: int) -> None:
+    rng = random.Random(n)
+    records = []
+    now = 10**12
+    for k in range(n):
+        now += rng.randrange(500_000, 1_500_000)
+        stamp = now - rng.randrange(-50_000, 30_000_000)  # some ages negative
+        echo = 0 if k % 3 == 0 else now - rng.randrange(-1_000_000, 60_000_000)
+        records.append((now, stamp, echo, rng.randrange(0, 2_000_000)))
+    d = DirectionStats()
+    for r in records:
+        d.record_state(*r)
+    ref = _sequential(records)
+    assert d.received == ref.received
+    assert d.age.last_ns == ref.age.last_ns
+    assert d.rtt.last_ns == ref.rtt.last_ns
+    got, want = d.snapshot(), ref.snapshot()
+    for key in ("age_ms", "rtt_ms"):
+        assert got[key] == want[key]
+    assert got["rate_hz"] == pytest.approx(want["rate_hz"], rel=1e-9)
+    assert got["mean_rate_hz"] == pytest.approx(want["mean_rate_hz"], rel=1e-9)
+    assert d.age.count == ref.age.count
+    assert d.rtt.count == ref.rtt.count
