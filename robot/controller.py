@@ -166,7 +166,8 @@ class ImpedanceController:
         Raises:
             RobotError: :meth:`observe` was not called, or TRACK without a target.
         """
-        self._require_observed()
+        if not self._observed:
+            self._require_observed()
         t = self.model.terms
         if not self._have_prev:
             # Start from the model's gravity/Coriolis torque so the arm does not drop.
@@ -193,13 +194,22 @@ class ImpedanceController:
             if mode is ControlMode.TRACK:
                 if target is None:
                     raise RobotError("ImpedanceController.compute: TRACK needs a CartesianTarget")
-                xd = self._slewed(target.position_m)
+                xd = target.position_m
+                if self.limits.target_speed_max_mps is not None:
+                    xd = self._slewed(xd)
                 Rd = target.rotation
                 if target.linear_velocity is not None:
                     vd = target.linear_velocity
                 if target.angular_velocity is not None:
                     wd = target.angular_velocity
-            rate, peak = self._law(t, xd, vd, Rd, wd)
+            if _EXT is not None:  # the law in C (robot.native), statistics included
+                rate, peak = _EXT.impedance(
+                    self._q, self._dq, self._ee, t.J, t.nle, xd, vd, Rd, wd, self._q_null,
+                    self._tau_prev, self.dt_s, self.gains.packed, self.limits.packed,
+                    self.last_tau, self.last_wrench, self.last_target_position_m,
+                )  # fmt: skip
+            else:
+                rate, peak = self._law_python(t, xd, vd, Rd, wd)
         self.last_tau_rate_nm_per_s = rate
         if rate > self.max_tau_rate_nm_per_s:
             self.max_tau_rate_nm_per_s = rate
@@ -208,7 +218,7 @@ class ImpedanceController:
         self._tau_prev[:] = self.last_tau
         return self.last_tau.copy()
 
-    def _law(
+    def _law_python(
         self,
         t: KinematicTerms,
         xd: FloatArray,
@@ -216,16 +226,7 @@ class ImpedanceController:
         Rd: FloatArray | None,
         wd: FloatArray,
     ) -> tuple[float, float]:
-        """Run the impedance law into the ``last_*`` buffers; return (τ rate, max |τ|)."""
-        if _EXT is not None:  # the same law in C, statistics included (robot.native)
-            rate: float
-            peak: float
-            rate, peak = _EXT.impedance(
-                self._q, self._dq, self._ee, t.J, t.nle, xd, vd, Rd, wd, self._q_null,
-                self._tau_prev, self.dt_s, self.gains.packed, self.limits.packed,
-                self.last_tau, self.last_wrench, self.last_target_position_m,
-            )  # fmt: skip
-            return rate, peak
+        """The reference law into the ``last_*`` buffers; return (τ rate, max |τ|)."""
         ee = self._ee
         impedance_law_python(
             self._q, self._dq, ee[0:3], ee[3:12].reshape(3, 3), t.J, t.g, t.c, xd, vd, Rd, wd,
