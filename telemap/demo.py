@@ -102,6 +102,25 @@ def _check(args: argparse.Namespace) -> None:
         raise ConfigError(f"--session {args.session!r}: use letters, digits, - and _")
 
 
+def child_env() -> dict[str, str]:
+    """Environment for the router and site processes: they import the telemap we run.
+
+    ``python -m`` puts the working directory first on ``sys.path``, so a child started from
+    a source checkout after ``pip install .`` would import the checkout's packages, which
+    lack the compiled controller kernel (``robot/_native.c``), instead of the installed
+    ones. ``PYTHONSAFEPATH`` (Python >= 3.11) keeps the working directory off the path and
+    ``PYTHONPATH`` points at the directory this process imported ``telemap`` from.
+    """
+    root = str(Path(__file__).resolve().parent.parent)
+    path = os.environ.get("PYTHONPATH")
+    return dict(
+        os.environ,
+        PYTHONUNBUFFERED="1",
+        PYTHONSAFEPATH="1",
+        PYTHONPATH=root if not path else os.pathsep.join((root, path)),
+    )
+
+
 def free_port() -> int:
     """A TCP port on 127.0.0.1 that is free now."""
     with socket.socket() as s:
@@ -185,7 +204,7 @@ def run(args: argparse.Namespace) -> int:
     session = args.session or f"demo{uuid.uuid4().hex[:6]}"
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env = child_env()
     out = subprocess.DEVNULL if args.quiet else None
     procs: dict[str, subprocess.Popen[bytes]] = {}
     codes: dict[str, int] = {}

@@ -139,6 +139,7 @@ def test_the_summary_holds_every_field(pick_and_place: tuple[Path, Any]) -> None
         assert 0 < s["max_torque_rate_nm_per_s"] <= 1000.0 + 1e-6
         assert 0 < s["max_ee_speed_m_per_s"] <= 1.5
         assert s["timing"]["period_ms"]["n"] == 16000
+        assert s["law_backend"] == "c"  # the sites ran the compiled law
 
 
 def test_the_recording_holds_both_trajectories_the_objects_and_latency(
@@ -296,3 +297,24 @@ def test_sigint_stops_the_whole_demo_cleanly(tmp_path: Path) -> None:
     for site in ("local", "remote"):
         assert summary["sites"][site]["timing"]["stopped_by"] == "signal"
         assert read_entities(tmp_path / "int" / f"{site}.rrd").get(f"{site}/world/ee/pose", 0) > 0
+
+
+def test_demo_children_import_the_telemap_the_demo_runs(tmp_path: Path) -> None:
+    """From a checkout after ``pip install .`` the sites must not import the checkout."""
+    import subprocess
+    import sys
+
+    import telemap
+    from telemap.demo import child_env
+
+    fake = tmp_path / "telemap"
+    fake.mkdir()
+    (fake / "__init__.py").write_text("raise ImportError('the shadowing source tree')\n")
+    probe = [sys.executable, "-c", "import telemap; print(telemap.__file__)"]
+    shadowed = subprocess.run(probe, cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert "the shadowing source tree" in shadowed.stderr  # what plain python -m/-c does
+    out = subprocess.run(
+        probe, cwd=tmp_path, env=child_env(), capture_output=True, text=True, timeout=60
+    )
+    assert out.returncode == 0, out.stderr
+    assert Path(out.stdout.strip()) == Path(telemap.__file__).resolve()
