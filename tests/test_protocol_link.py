@@ -234,9 +234,11 @@ def test_simulated_ticks_delay_by_whole_ticks_deterministically(
             # exactly the kept messages due at or before this tick have been put
             assert local.stats.outgoing.sent["state"] == sum(d <= k for d in dues)
             clock.advance()
+            time.sleep(2e-4)  # paced: state samples are latest-value (congestion: drop)
         for _ in range(25):
             local.flush()
             clock.advance()
+            time.sleep(2e-4)
         out = local.snapshot()["local_to_remote"]
         assert out["dropped"] == {"loss": expected.dropped["loss"]}
         kept = 200 - expected.dropped["loss"]
