@@ -123,11 +123,6 @@ def _ll_row(n: int, min_time_s: float) -> dict[str, Any]:
     moved = [Y.copy() for _ in range(64)]
     for k, Yk in enumerate(moved):
         Yk[n - 1] += 1e-3 * np.array([np.cos(k), np.sin(k), 0.0])
-    counter = iter(range(1 << 62))
-
-    def rebuild_and_forward() -> None:
-        m.update(Y=moved[next(counter) % 64])
-        m.forward(x, None, 1)
 
     def forward_center() -> None:
         m.forward(x, None, 1)
@@ -148,7 +143,7 @@ def _ll_row(n: int, min_time_s: float) -> dict[str, Any]:
         "forward_center_us": time_per_call_s(forward_center, min_time_s=min_time_s) * US,
         "forward_hysteresis_us": time_per_call_s(forward_hysteresis, min_time_s=min_time_s) * US,
         "backward_center_us": time_per_call_s(backward_center, min_time_s=min_time_s) * US,
-        "update_and_forward_us": time_per_call_s(rebuild_and_forward, min_time_s=min_time_s) * US,
+        "update_and_forward_us": _rebuild_time_s(X, Y, x, "Y", moved, min_time_s) * US,
         "batch_forward_Mpts_s": len(P) / batch_fwd_s / 1e6,
         "batch_backward_Mpts_s": len(P) / batch_bwd_s / 1e6,
         "batch_nearest_centre_Mpts_s": len(P) / batch_nearest_s / 1e6,
@@ -179,9 +174,10 @@ def _rebuild_time_s(
     return time_per_call_s(rebuild, min_time_s=min_time_s)
 
 
-def rebuild_cases(min_time_s: float) -> list[dict[str, Any]]:
-    """update + forward at N = 5 for several kinds of object motion (the target is judged
-    on the first, a tracked object moving 1 mm per update; the others show the range).
+def rebuild_cases(min_time_s: float, tracked_us: float) -> list[dict[str, Any]]:
+    """update + forward at N = 5 for several kinds of object motion: ``tracked_us``, the
+    target's case (one object moving 1 mm per update, measured by :func:`_ll_row`), first,
+    then the others, which show the range.
 
     Small moves reuse projections and chart certificates (``mapping/_charts.py``); a jump,
     or noise on every object (the centre and axis objects move too), falls back to the
@@ -192,21 +188,18 @@ def rebuild_cases(min_time_s: float) -> list[dict[str, Any]]:
     rng = np.random.default_rng(3)
     ring = np.array([[np.cos(k), np.sin(k), 0.0] for k in range(64)])
 
-    def one(scale: float) -> list[FloatArray]:
-        out = [Y.copy() for _ in range(64)]
-        for k, Yk in enumerate(out):
-            Yk[-1] += scale * ring[k]
-        return out
-
+    jumps = [Y.copy() for _ in range(64)]
+    for k, Yk in enumerate(jumps):
+        Yk[-1] += 3e-2 * ring[k]
     noisy_y = [Y + rng.normal(0, 1e-3, Y.shape) for _ in range(64)]
     noisy_x = [X + rng.normal(0, 1e-3, X.shape) for _ in range(64)]
     cases = [
-        ("one remote object moves 1 mm", "Y", one(1e-3)),
-        ("one remote object jumps 3 cm", "Y", one(3e-2)),
+        ("one remote object jumps 3 cm", "Y", jumps),
         ("every remote object moves (1 mm noise)", "Y", noisy_y),
         ("every local object moves (1 mm noise)", "X", noisy_x),
     ]
-    rows = [
+    rows = [{"case": "one remote object moves 1 mm", "us": tracked_us}]
+    rows += [
         {"case": label, "us": _rebuild_time_s(X, Y, x, side, sets, min_time_s) * US}
         for label, side, sets in cases
     ]
@@ -346,7 +339,8 @@ def main() -> int:
             for r in ll
         ],
     )
-    cases = rebuild_cases(min_time_s)
+    ll5 = next(r for r in ll if r["n"] == 5)
+    cases = rebuild_cases(min_time_s, ll5["update_and_forward_us"])
     print_table(
         "Locally linear rebuild + forward, N = 5, by kind of motion",
         ["case", "update+fwd [µs]"],

@@ -195,8 +195,9 @@ class ImpedanceController:
                 if target is None:
                     raise RobotError("ImpedanceController.compute: TRACK needs a CartesianTarget")
                 xd = target.position_m
-                if self.limits.target_speed_max_mps is not None:
-                    xd = self._slewed(xd)
+                vmax = self.limits.target_speed_max_mps
+                if vmax is not None:
+                    xd = self._slewed(xd, vmax)
                 Rd = target.rotation
                 if target.linear_velocity is not None:
                     vd = target.linear_velocity
@@ -247,10 +248,8 @@ class ImpedanceController:
         rate = max(map(abs, map(operator.sub, now, self._tau_prev.tolist()))) / self.dt_s
         return rate, max(map(abs, now))
 
-    def _slewed(self, requested_m: FloatArray) -> FloatArray:
-        vmax = self.limits.target_speed_max_mps
-        if vmax is None:
-            return requested_m
+    def _slewed(self, requested_m: FloatArray, vmax: float) -> FloatArray:
+        """Move the internal target toward ``requested_m`` at most ``vmax`` [m/s]."""
         if not self._slew_valid:
             self._slew_position[:] = self.model.terms.position_m
             self._slew_valid = True
