@@ -13,8 +13,20 @@ validation as the constructor. For :class:`EEState`, the 1 kHz message, the fini
 ranges and version are ``msgspec.Meta`` constraints checked in C during that pass and
 ``__post_init__`` is left with the quaternion (see :mod:`protocol.messages`); when a
 constraint fails, :func:`decode` rebuilds the state through its constructor (error path
-only) to report ``non_finite`` or ``range`` rather than ``schema``. A state message
-round-trips in a few microseconds, and
+only) to report ``non_finite`` or ``range`` rather than ``schema``.
+
+The state fast path: when ``protocol/_native.c`` is built (:mod:`protocol.native`),
+:func:`decode` first hands the payload to its ``decode_state``, which parses the one layout
+:func:`encode` writes for an :class:`EEState` (the tag, then every field in declaration
+order, floats as float64), checks every value as the constraints above would and builds
+the state through its constructor. Anything else (another writer's key order, float32,
+omitted defaults, any invalid value, trailing bytes) makes it return None, and the general
+decoder then accepts the payload or refuses it with its reason: the fast path decides
+nothing on its own (``tests/test_protocol_native.py`` checks it against msgspec on valid,
+mutated and foreign payloads). It halves the cost of the 1 kHz message, most of which is
+building the Python objects.
+
+A state message round-trips in a few microseconds, and
 :func:`decode` has a single, closed set of outcomes: a valid message or a
 :class:`~protocol.errors.ProtocolError` with a ``reason``:
 
@@ -27,6 +39,7 @@ round-trips in a few microseconds, and
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from threading import get_ident
 from typing import Any
 
@@ -42,6 +55,7 @@ from protocol.messages import (
     Message,
     ObjectSet,
 )
+from protocol.native import ext as _ext
 
 MAX_MESSAGE_BYTES = 64 * 1024
 """Largest accepted payload [bytes]: a full :class:`ObjectSet` is ~25 KiB, a state ~400 B."""
@@ -64,6 +78,9 @@ _ENCODER = msgspec.msgpack.Encoder()
 _encode_checked = _ENCODER.encode
 """:func:`encode` without its type check, for callers that have just checked the type."""
 _DECODER: msgspec.msgpack.Decoder[Message] = msgspec.msgpack.Decoder(EEState | ObjectSet | Command)
+_decode_state: Callable[[bytes | bytearray | memoryview], EEState | None] | None = (
+    None if _ext is None else _ext.decode_state
+)
 
 
 def encode(msg: Message) -> bytes:
@@ -107,6 +124,15 @@ def decode(data: bytes | bytearray | memoryview) -> Message:
         raise ProtocolError(
             "too_large", f"decode: payload of {size} bytes exceeds {MAX_MESSAGE_BYTES} bytes"
         )
+    if _decode_state is not None:
+        # The layout this package writes for an EEState, parsed and checked in C; None
+        # for anything else, which the general decoder below accepts or refuses.
+        try:
+            msg = _decode_state(data)
+        except Exception:  # only out of memory: the general decoder decides and reports
+            msg = None
+        if msg is not None:
+            return msg
     flag = _DECODING
     flag[0] = get_ident()
     try:

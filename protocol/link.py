@@ -50,7 +50,7 @@ from collections.abc import Callable
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
-from protocol.codec import _encode_checked, decode, encode
+from protocol.codec import _decode_state, _encode_checked, decode, encode
 from protocol.errors import ProtocolError
 from protocol.injection import DelayLine, InjectionConfig, TickClock
 from protocol.keys import (
@@ -351,14 +351,25 @@ class Link:
     def _on_state(self, sample: zenoh.Sample) -> None:
         # The hot callback (1 kHz): decode, check, swap the mailbox, then the statistics.
         now = _monotonic_ns()
-        try:
-            msg = decode(sample.payload.to_bytes())
-        except ProtocolError as exc:
-            self._count_incoming_drop(exc.reason)
-            return
-        if type(msg) is not EEState:
-            self._count_incoming_drop("wrong_type")
-            return
+        data = sample.payload.to_bytes()
+        # protocol.decode's own fast path, called directly (no wrapper frame, no checks
+        # the C parser does itself); anything it does not take goes through decode.
+        msg = None
+        if _decode_state is not None:
+            try:
+                msg = _decode_state(data)
+            except Exception:  # only out of memory: decode() decides and reports
+                msg = None
+        if msg is None:
+            try:
+                any_msg = decode(data)
+            except ProtocolError as exc:
+                self._count_incoming_drop(exc.reason)
+                return
+            if type(any_msg) is not EEState:
+                self._count_incoming_drop("wrong_type")
+                return
+            msg = any_msg
         if msg.site != self.peer_site:
             self._count_incoming_drop("wrong_site")
             return

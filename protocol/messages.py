@@ -11,15 +11,19 @@ numpy copy ~1.5 µs, so the pair would blow the ≤ 10 µs encode+decode budget.
 Struct is built in well under a microsecond, and its typed msgpack decoder checks the
 types, the tuple lengths and the tag in C. For :class:`EEState` (one per tick each way)
 the decoder also checks, in C, the value rules that msgspec can express (finite, ranges,
-version: the ``msgspec.Meta`` constraints of its annotations), and its ``__post_init__``
-then checks only the quaternion's norm; a constructor runs ``__post_init__``'s full rules
-in Python. ``tests/test_protocol_fastpath.py`` pins that both refuse the same values
-with the same reasons. :class:`ObjectSet` and :class:`Command` (low rate) run their full
-``__post_init__`` either way. Vectors are
-stored as tuples of ``float``: immutable copies, never aliased to a caller's buffer, and
+version: the ``msgspec.Meta`` constraints of its annotations). Its ``__post_init__`` is
+``check_state`` of ``protocol/_native.c`` when that extension is built: every rule in C,
+with the Python slow path called for anything it does not accept outright, so every
+conversion and every refusal's reason come from Python (``tests/test_protocol_native.py``
+compares it with the Python reference, ``EEState._post_init_python``). Without the
+extension, ``__post_init__`` is that reference: a constructor runs its full rules and a
+decode only its quaternion check. ``tests/test_protocol_fastpath.py`` pins that both
+refuse the same values with the same reasons. :class:`ObjectSet` and :class:`Command`
+(low rate) run their full ``__post_init__`` either way. Vectors are stored as tuples of
+``float``: immutable copies, never aliased to a caller's buffer, and
 ``np.asarray(state.position_m)`` gives an array when one is needed (do not do arithmetic
-on the tuples themselves: ``tuple * 2`` repeats). Constructors accept numpy arrays, lists or
-tuples and convert them.
+on the tuples themselves: ``tuple * 2`` repeats). Constructors accept numpy arrays, lists
+or tuples and convert them.
 
 Conventions (the same everywhere in telemap):
     - positions in [m] in the world frame of the sender's own workspace (table frame, z up);
@@ -39,13 +43,14 @@ import math
 import sys
 from collections.abc import Sequence
 from threading import get_ident
-from typing import Annotated, Any, Literal, NamedTuple
+from typing import TYPE_CHECKING, Annotated, Any, Literal, NamedTuple
 
 import msgspec
 import numpy as np
 from msgspec.structs import force_setattr
 
 from protocol.errors import ProtocolError
+from protocol.native import ext as _ext
 
 _isfinite = math.isfinite
 _hypot = math.hypot
@@ -119,6 +124,9 @@ class Chart(NamedTuple):
 
 
 NO_CHART = Chart(-1, -1, -1, -1)
+
+if _ext is not None:
+    _ext.bind(Chart, NO_CHART, QUATERNION_TOLERANCE, SCHEMA_VERSION)
 
 
 class CommandKind(str, enum.Enum):
@@ -274,7 +282,12 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
         """A copy with ``changes`` applied, validated like any construction."""
         return msgspec.structs.replace(self, **changes)
 
-    def __post_init__(self) -> None:
+    def _post_init_python(self) -> None:
+        """Validation on construction and decoding: the pure-Python reference.
+
+        ``__post_init__`` is this method, or ``check_state`` of ``protocol/_native.c``
+        (its C port, the same rules) when the extension is built: see the end of the class.
+        """
         decoding = _DECODING[0]
         if decoding and decoding == get_ident():
             # Called by the typed decoder (protocol.decode) on this thread: msgspec has
@@ -384,7 +397,7 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
                 force_setattr(self, name, tuple(value.tolist()))
                 converted = True
         if converted:
-            self.__post_init__()  # every vector a tuple now, or _normalise explains
+            EEState.__post_init__(self)  # every vector a tuple now, or _normalise explains
         else:
             self._normalise()
 
@@ -438,6 +451,19 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
             "chart",
             Chart(*(_integer(o, f"chart[{k}]", chart[k], minimum=-1) for k in range(4))),
         )
+
+    # msgspec calls the class's __post_init__ with the instance after every construction
+    # and decode. The C check takes a few hundred ns where the Python one takes a few µs.
+    if TYPE_CHECKING:
+
+        def __post_init__(self) -> None: ...
+
+    else:
+        __post_init__ = _ext.check_state if _ext is not None else _post_init_python
+
+
+if _ext is not None:
+    _ext.bind_state(EEState)  # protocol.decode's fast path builds EEStates
 
 
 class ObjectSet(msgspec.Struct, tag="object_set", **_STRUCT_OPTIONS):

@@ -1,8 +1,11 @@
 """Link statistics: counts, drops by reason, message age, round trip, rate, per direction.
 
 Recording is O(1) and allocation-free (fixed-resolution histograms allocated at
-construction), because it runs in Zenoh callbacks next to a 1 kHz loop; percentiles are
-computed only by :meth:`LinkStats.snapshot`. Percentiles cover the whole run (for the
+construction, in ``array.array`` buffers), because it runs in Zenoh callbacks next to a
+1 kHz loop; percentiles are computed only by :meth:`LinkStats.snapshot`. A valid state is
+recorded by ``record_state`` of ``protocol/_native.c`` on those buffers when the extension
+is built, else by its Python reference :meth:`DirectionStats._record_state_python` (the
+same figures, ``tests/test_protocol_native.py``). Percentiles cover the whole run (for the
 summary); ``last_*`` fields give the newest values (for live plots).
 
 Definitions (receiver side of a direction):
@@ -26,9 +29,18 @@ import array
 import math
 import threading
 from collections import Counter
+from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 import numpy as np
+
+from protocol.native import ext as _ext
+
+_INT64_MAX = 2**63 - 1
+# Layout of Histogram._ints and DirectionStats._arrival, shared with protocol/_native.c.
+_COUNT, _MIN, _MAX, _LAST, _HAS_LAST = range(5)
+_HAS, _FIRST, _LAST_ARRIVAL = range(3)
 
 
 class Histogram:
@@ -42,37 +54,54 @@ class Histogram:
     def __init__(self, resolution_ns: int = 10_000, max_ns: int = 2_000_000_000) -> None:
         self.resolution_ns = resolution_ns
         self._n_bins = max_ns // resolution_ns + 1
-        # array.array: ~3x cheaper to increment than a numpy array, and numpy reads it
-        # without a copy (np.frombuffer) when percentiles are asked for.
+        # array.array: ~3x cheaper to increment than a numpy array, numpy reads it without
+        # a copy (np.frombuffer) when percentiles are asked for, and the C recorder
+        # (protocol/_native.c) writes the same buffers. _ints: count, min, max, last,
+        # has-last; _total: the sum [ns] as a float (an int64 could overflow on a peer's
+        # absurd stamps, a Python int cannot live in a buffer).
         self._bins = array.array("q", bytes(8 * self._n_bins))
-        self.count = 0
-        self.total_ns = 0
-        self._min = 2**63
-        self._max = -1
-        self.last_ns: int | None = None
+        self._ints = array.array("q", [0, _INT64_MAX, -1, 0, 0])
+        self._total = array.array("d", [0.0])
 
     def add(self, value_ns: int) -> None:
         """Record one duration [ns]; negative values (clock disagreement) count as 0."""
         v = value_ns if value_ns > 0 else 0
         i = v // self.resolution_ns
         self._bins[i if i < self._n_bins else self._n_bins - 1] += 1
-        self.count += 1
-        self.total_ns += v
-        self.last_ns = value_ns
-        if v < self._min:
-            self._min = v
-        if v > self._max:
-            self._max = v
+        s = self._ints
+        s[_COUNT] += 1
+        self._total[0] += v
+        s[_LAST] = value_ns
+        s[_HAS_LAST] = 1
+        if v < s[_MIN]:
+            s[_MIN] = v
+        if v > s[_MAX]:
+            s[_MAX] = v
+
+    @property
+    def count(self) -> int:
+        """Number of recorded values."""
+        return self._ints[_COUNT]
+
+    @property
+    def total_ns(self) -> float:
+        """Sum of the recorded values (negatives as 0) [ns]."""
+        return self._total[0]
+
+    @property
+    def last_ns(self) -> int | None:
+        """The newest recorded value as given (negative ones too) [ns], None when empty."""
+        return self._ints[_LAST] if self._ints[_HAS_LAST] else None
 
     @property
     def min_ns(self) -> int | None:
         """Smallest recorded value [ns] (negatives as 0), None when empty."""
-        return self._min if self.count else None
+        return self._ints[_MIN] if self._ints[_COUNT] else None
 
     @property
     def max_ns(self) -> int | None:
         """Largest recorded value [ns], None when empty."""
-        return self._max if self.count else None
+        return self._ints[_MAX] if self._ints[_COUNT] else None
 
     def percentile_ns(self, q: float) -> float | None:
         """The ``q``-quantile (q in [0, 1]) as the centre of its bin [ns], None when empty.
@@ -128,7 +157,8 @@ class DirectionStats:
     """Statistics of one direction of a link (e.g. ``remote → local`` seen at local).
 
     Attributes:
-        received: Valid messages accepted, by stream (``"state"``, ``"objects"``, ``"cmd"``).
+        received: Valid messages accepted, by stream (``"state"``, ``"objects"``, ``"cmd"``);
+            one Counter for the object's life (the C recorder holds it: never rebind it).
         dropped: Messages refused, by reason (decode reasons, ``"duplicate"``,
             ``"out_of_order"``, ``"wrong_site"``, ``"wrong_type"``, ``"cmd_overflow"``; on
             the sending side
@@ -146,30 +176,53 @@ class DirectionStats:
         self.age = Histogram()
         self.rtt = Histogram()
         self.lateness = Histogram(resolution_ns=1_000, max_ns=1_000_000_000)
-        self._mean_dt_ns: float | None = None
-        self.first_arrival_ns: int | None = None
-        self.last_arrival_ns: int | None = None
+        # Arrivals, for the rate: has-one, first, last [ns]; the EWMA of the inter-arrival
+        # time [ns] (NaN before two arrivals). Buffers, written by the C recorder too.
+        self._arrival = array.array("q", [0, 0, 0])
+        self._mean_dt = array.array("d", [math.nan])
+        self.record_state: Callable[[int, int, int, int], None] = self._record_state_python
+        """Record a valid state message: see :meth:`_record_state_python` (C when built)."""
+        if _ext is not None:
+            ctx = (self.received, *self._hist_ctx(self.age), *self._hist_ctx(self.rtt))
+            self.record_state = partial(_ext.record_state, (*ctx, self._arrival, self._mean_dt))
+
+    @staticmethod
+    def _hist_ctx(h: Histogram) -> tuple[Any, ...]:
+        return (h._bins, h._ints, h._total, h.resolution_ns)
+
+    @property
+    def first_arrival_ns(self) -> int | None:
+        """Arrival time of the first valid state message (monotonic [ns]), or None."""
+        return self._arrival[_FIRST] if self._arrival[_HAS] else None
+
+    @property
+    def last_arrival_ns(self) -> int | None:
+        """Arrival time of the newest valid state message (monotonic [ns]), or None."""
+        return self._arrival[_LAST_ARRIVAL] if self._arrival[_HAS] else None
 
     def arrival(self, now_ns: int) -> None:
         """Record the arrival time of a valid state message, for the rate."""
-        last = self.last_arrival_ns
-        if last is not None:
-            m = self._mean_dt_ns
-            dt = now_ns - last
-            self._mean_dt_ns = float(dt) if m is None else m + 0.02 * (dt - m)
+        a = self._arrival
+        if a[_HAS]:
+            m = self._mean_dt[0]
+            dt = now_ns - a[_LAST_ARRIVAL]
+            self._mean_dt[0] = float(dt) if m != m else m + 0.02 * (dt - m)  # m != m: NaN
         else:
-            self.first_arrival_ns = now_ns
-        self.last_arrival_ns = now_ns
+            a[_FIRST] = now_ns
+            a[_HAS] = 1
+        a[_LAST_ARRIVAL] = now_ns
 
-    def record_state(
+    def _record_state_python(
         self, now_ns: int, stamp_ns: int, echo_stamp_ns: int, echo_age_ns: int
     ) -> None:
         """Record a valid state message received at ``now_ns``, in one call (1 kHz path).
 
         Counts it, adds its age (``now_ns - stamp_ns``) and, when it carries an echo, the
         round trip ``now_ns - echo_stamp_ns - echo_age_ns`` (negative ones are skipped),
-        and records the arrival for the rate. All times monotonic [ns]. One writer only
-        (the state callback), no lock (see the module docstring).
+        and records the arrival for the rate. All times monotonic [ns], each in
+        [0, 2**63 - 1]. One writer only (the state callback), no lock (see the module
+        docstring). This is the reference of ``protocol/_native.c``'s ``record_state``,
+        which :attr:`record_state` calls when the extension is built.
         """
         self.received["state"] += 1
         self.age.add(now_ns - stamp_ns)
@@ -182,8 +235,8 @@ class DirectionStats:
     @property
     def rate_hz(self) -> float:
         """Recent state message rate [Hz] (EWMA over ~50 messages), 0 before two arrivals."""
-        m = self._mean_dt_ns
-        return 1e9 / m if m else 0.0
+        m = self._mean_dt[0]
+        return 1e9 / m if m == m and m else 0.0  # m == m: not NaN
 
     def snapshot(self) -> dict[str, Any]:
         """Plain-data view (JSON-ready)."""

@@ -5,7 +5,8 @@ the TCP-state packing of :meth:`robot.types.CartesianState.from_model` in C. It 
 by ``pip install`` when a C compiler is present and is optional: without it every caller
 falls back to the pure-Python reference, which gives the same numbers (tested in
 ``tests/test_robot_native.py``) at about 20x the cost. Set ``TELEMAP_NATIVE=0`` to force the
-Python path (to compare, or to debug the law with a Python debugger).
+Python path (to compare, or to debug the law with a Python debugger); it applies to
+:mod:`protocol.native` too.
 
 Attributes:
     ext: The extension module, or None when it is not built or disabled.
