@@ -1,6 +1,6 @@
 """Protocol speed: codec cost, one-way latency vs bare Zenoh, injection accuracy.
 
-Run ``python -m benchmarks.bench_protocol`` (about 1.5 minutes; ``--quick`` for ~40 s;
+Run ``python -m benchmarks.bench_protocol`` (about 2 minutes; ``--quick`` for ~40 s;
 ``--only latency_1khz`` for one section, not written). It prints tables and writes
 ``benchmarks/results/bench_protocol.json``.
 
@@ -43,6 +43,7 @@ from protocol import (
     SessionConfig,
     decode,
     encode,
+    native,
     open_session,
 )
 
@@ -469,8 +470,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--rounds",
         type=int,
-        default=3,
-        help="alternating bare/telemap latency rounds (default 3; the median is reported)",
+        default=5,
+        help="alternating bare/telemap latency rounds (default 5; the median is reported)",
     )
     parser.add_argument(
         "--only",
@@ -497,9 +498,13 @@ def main(argv: list[str] | None = None) -> int:
         "injection_50ms": lambda: bench_injection(duration),
     }
     if args.only:
+        print(f"protocol kernels: {native.BACKEND} {native.REASON}".rstrip())
         sections[args.only]()
         return 0
-    write_results("bench_protocol", {name: run() for name, run in sections.items()})
+    print(f"protocol kernels: {native.BACKEND} {native.REASON}".rstrip())
+    results: dict[str, Any] = {"protocol_backend": native.BACKEND}
+    results.update({name: run() for name, run in sections.items()})
+    write_results("bench_protocol", results)
     return 0
 
 

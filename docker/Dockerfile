@@ -7,7 +7,8 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PIP_NO_CACHE_DIR=1
 
 # libgl/libegl: MuJoCo's wheel links them even when nothing is rendered. gcc builds the
-# impedance law's C kernel (robot/_native.c) and is removed again after the install.
+# C kernels of the impedance law (robot/_native.c) and of the state stream
+# (protocol/_native.c), and is removed again after the install.
 RUN apt-get update \
  && apt-get install -y --no-install-recommends libgl1 libegl1 libglib2.0-0 gcc libc6-dev \
  && rm -rf /var/lib/apt/lists/*
@@ -22,6 +23,7 @@ COPY remote_site remote_site
 COPY telemap telemap
 RUN pip install . \
  && python -c "import robot.native as n; assert n.BACKEND == 'c', n.REASON" \
+ && python -c "import protocol.native as n; assert n.BACKEND == 'c', n.REASON" \
  && apt-get purge -y --auto-remove gcc libc6-dev
 
 WORKDIR /runs

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from protocol import Command, CommandKind, EEState, Link, ObjectSet, Site
+from protocol import native as protocol_native
 from robot import CartesianState, CartesianTarget, ControlMode, ImpedanceController, native
 from telemap.mappings import MappingHolder
 from telemap.rate import RateLimiter, tighten_timer_slack
@@ -367,6 +368,7 @@ class SiteCore:
             "max_torque_rate_nm_per_s": self.ctl.max_tau_rate_nm_per_s,
             "max_ee_speed_m_per_s": self.ctl.max_ee_speed_mps,
             "law_backend": native.BACKEND,  # "c", or "python" (robot._native not built)
+            "protocol_backend": protocol_native.BACKEND,  # likewise for protocol._native
             "events": self.events[-200:],
         }
 
