@@ -33,6 +33,7 @@
 /* Bound by bind(): the Chart type, the NO_CHART value and the quaternion tolerance. */
 static PyObject *chart_type = NULL;
 static PyObject *state_type = NULL; /* EEState, once bind_state() has run */
+static PyObject *chart_descr = NULL; /* EEState's member descriptor of "chart" */
 static PyObject *no_chart = NULL;
 static double accept_tolerance = -1.0; /* < 0: not bound yet, nothing is accepted here */
 static long schema_version = -1;
@@ -116,16 +117,28 @@ static int int_in_range(PyObject *x, long long minimum) {
 
 static int exact_bool(PyObject *x) { return x == Py_True || x == Py_False; }
 
+/* 1: a Chart of four valid ints; 2: a plain tuple of four valid ints (to convert). */
 static int valid_chart(PyObject *ch) {
     if (ch == no_chart) return 1;
-    if ((PyObject *)Py_TYPE(ch) != chart_type || PyTuple_GET_SIZE(ch) != 4) return 0;
+    int plain = PyTuple_CheckExact(ch);
+    if ((!plain && (PyObject *)Py_TYPE(ch) != chart_type) || PyTuple_GET_SIZE(ch) != 4) return 0;
     for (Py_ssize_t i = 0; i < 4; i++) {
         if (!int_in_range(PyTuple_GET_ITEM(ch, i), -1)) return 0;
     }
-    return 1;
+    return plain ? 2 : 1;
 }
 
-/* 1 when every field has its exact type and a valid value (the fast path accepts), else 0.
+/* tuple.__new__(Chart, items), as the NamedTuple's __new__ does, without its Python frame. */
+static PyObject *make_chart(PyObject *items) {
+    PyObject *args = PyTuple_Pack(1, items);
+    if (args == NULL) return NULL;
+    PyObject *chart = PyTuple_Type.tp_new((PyTypeObject *)chart_type, args, NULL);
+    Py_DECREF(args);
+    return chart;
+}
+
+/* 1 when every field has its exact type and a valid value (the fast path accepts), 2 when
+ * so but for a chart given as a plain tuple (to be made a Chart), else 0.
  * The quaternion is accepted only well inside the tolerance (by a margin far above
  * rounding), so a norm that Python's math.hypot would judge differently never passes
  * here: the slow path decides it. */
@@ -156,7 +169,8 @@ static int all_valid(const Fields *fs) {
         !finite_float(f[F_ENERGY], -INFINITY)) {
         return 0;
     }
-    if (!valid_chart(f[F_CHART])) return 0;
+    int chart = valid_chart(f[F_CHART]);
+    if (!chart) return 0;
     PyObject *ver = f[F_V];
     if (!PyLong_CheckExact(ver)) return 0;
     int overflow = 0;
@@ -165,7 +179,7 @@ static int all_valid(const Fields *fs) {
         PyErr_Clear();
         return 0;
     }
-    return 1;
+    return chart;
 }
 
 static PyObject *check_state(PyObject *module, PyObject *state) {
@@ -179,8 +193,22 @@ static PyObject *check_state(PyObject *module, PyObject *state) {
     int ok = all_valid(&fs);
     int vectors_are_tuples = PyTuple_CheckExact(fs.f[F_POS]) && PyTuple_CheckExact(fs.f[F_LIN]) &&
                              PyTuple_CheckExact(fs.f[F_QUAT]) && PyTuple_CheckExact(fs.f[F_ANG]);
+    PyObject *plain_chart = fs.f[F_CHART];
+    Py_INCREF(plain_chart);
     release_fields(&fs);
-    if (ok) Py_RETURN_NONE;
+    if (ok == 2 && chart_descr != NULL) {
+        /* a plain (n1, n2, c, d), checked: store it as a Chart, as the reference does
+         * (through the slot's descriptor: what msgspec.structs.force_setattr does) */
+        PyObject *chart = make_chart(plain_chart);
+        Py_DECREF(plain_chart);
+        if (chart == NULL) return NULL;
+        int rc = Py_TYPE(chart_descr)->tp_descr_set(chart_descr, state, chart);
+        Py_DECREF(chart);
+        if (rc != 0) return NULL;
+        Py_RETURN_NONE;
+    }
+    Py_DECREF(plain_chart);
+    if (ok == 1) Py_RETURN_NONE;
     /* The Python slow path converts what it may and raises with the reason. */
     return PyObject_CallMethodNoArgs(state, vectors_are_tuples ? str_normalise : str_from_arrays);
 }
@@ -414,13 +442,8 @@ static PyObject *decode_state(PyObject *module, PyObject *data) {
                     if (ci == NULL) { Py_DECREF(items); err = 1; goto done; }
                     PyTuple_SET_ITEM(items, i, ci);
                 }
-                /* tuple.__new__(Chart, items), as the NamedTuple's __new__ does, without
-                 * its Python frame */
-                PyObject *args = PyTuple_Pack(1, items);
+                x = make_chart(items);
                 Py_DECREF(items);
-                if (args == NULL) { err = 1; goto done; }
-                x = PyTuple_Type.tp_new((PyTypeObject *)chart_type, args, NULL);
-                Py_DECREF(args);
                 if (x != NULL) {
                     Py_INCREF(x);
                     Py_XSETREF(last_chart, x);
@@ -511,6 +534,10 @@ static PyObject *bind_state(PyObject *module, PyObject *state_cls) {
         if (Py_IS_TYPE(d, &PyMemberDescr_Type)) {
             PyMemberDef *m = ((PyMemberDescrObject *)d)->d_member;
             if (m->type == T_OBJECT_EX) offsets[k] = m->offset;
+            if (k == F_CHART && Py_TYPE(d)->tp_descr_set != NULL) {
+                Py_INCREF(d);
+                Py_XSETREF(chart_descr, d);
+            }
         }
         Py_DECREF(d);
     }
