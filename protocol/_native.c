@@ -353,14 +353,25 @@ static PyObject *new_int(long long v, int *err) {
     return x;
 }
 
-static PyObject *decode_state(PyObject *module, PyObject *data) {
-    (void)module;
+/* What receive_state needs of a parsed state besides the object (site: borrowed). */
+typedef struct {
+    PyObject *site;
+    long long seq, stamp, echo_stamp, echo_age;
+} Parsed;
+
+/* The state in `data` (new reference), or NULL: *err == 0 when the payload is not the
+ * canonical valid layout, *err == 1 with an exception set on a real error. */
+static PyObject *parse_state(PyObject *data, Parsed *out, int *err_out) {
     if (state_type == NULL) {
-        PyErr_SetString(PyExc_RuntimeError, "protocol._native.decode_state: bind_state() not called");
+        PyErr_SetString(PyExc_RuntimeError, "protocol._native: bind_state() not called");
+        *err_out = 1;
         return NULL;
     }
     Py_buffer view;
-    if (PyObject_GetBuffer(data, &view, PyBUF_SIMPLE) != 0) return NULL;
+    if (PyObject_GetBuffer(data, &view, PyBUF_SIMPLE) != 0) {
+        *err_out = 1;
+        return NULL;
+    }
     Reader r = {(const unsigned char *)view.buf, (const unsigned char *)view.buf + view.len};
     PyObject *vals[F_COUNT] = {NULL};
     PyObject *result = NULL;
@@ -388,11 +399,16 @@ static PyObject *decode_state(PyObject *module, PyObject *data) {
                 } else {
                     goto done;
                 }
+                out->site = x;
                 Py_INCREF(x);
                 break;
             case F_SEQ: case F_STAMP: case F_ECHO_STAMP: case F_ECHO_AGE:
                 if (!read_int(&r, &iv) || iv < 0) goto done;
                 x = new_int(iv, &err);
+                if (k == F_SEQ) out->seq = iv;
+                else if (k == F_STAMP) out->stamp = iv;
+                else if (k == F_ECHO_STAMP) out->echo_stamp = iv;
+                else out->echo_age = iv;
                 break;
             case F_POS: case F_LIN: case F_ANG:
                 x = read_vector(&r, 3, v, &err);
@@ -473,10 +489,20 @@ done:
     if (err) {
         Py_XDECREF(result);
         if (!PyErr_Occurred()) PyErr_NoMemory();
+        *err_out = 1;
         return NULL;
     }
-    if (result == NULL) Py_RETURN_NONE;
+    *err_out = 0;
     return result;
+}
+
+static PyObject *decode_state(PyObject *module, PyObject *data) {
+    (void)module;
+    Parsed parsed;
+    int err = 0;
+    PyObject *msg = parse_state(data, &parsed, &err);
+    if (msg == NULL && !err) Py_RETURN_NONE;
+    return msg;
 }
 
 static PyObject *bind_state(PyObject *module, PyObject *state_cls) {
@@ -623,36 +649,26 @@ static int as_int64(PyObject *x, long long *out) {
     return (*out == -1 && PyErr_Occurred()) ? -1 : 0;
 }
 
-/* ctx = (received, age_bins, age_ints, age_total, age_resolution,
- *        rtt_bins, rtt_ints, rtt_total, rtt_resolution, arrival_ints, arrival_mean) */
-static PyObject *record_state(PyObject *module, PyObject *const *args, Py_ssize_t nargs) {
-    (void)module;
-    if (nargs != 5 || !PyTuple_CheckExact(args[0]) || PyTuple_GET_SIZE(args[0]) != 11) {
-        PyErr_SetString(PyExc_TypeError,
-                        "record_state(ctx, now_ns, stamp_ns, echo_stamp_ns, echo_age_ns)");
-        return NULL;
+/* DirectionStats.record_state on the buffers of ctx = (received, age_bins, age_ints,
+ * age_total, age_resolution, rtt_bins, rtt_ints, rtt_total, rtt_resolution, arrival_ints,
+ * arrival_mean); times in [0, 2**63 - 1]. 0, or -1 with an exception (nothing written). */
+static int record_into(PyObject *ctx, long long now, long long stamp, long long echo_stamp,
+                       long long echo_age) {
+    if (!PyTuple_CheckExact(ctx) || PyTuple_GET_SIZE(ctx) != 11) {
+        PyErr_SetString(PyExc_TypeError, "record_state: ctx must be the 11-tuple of buffers");
+        return -1;
     }
-    long long now, stamp, echo_stamp, echo_age;
-    if (as_int64(args[1], &now) || as_int64(args[2], &stamp) || as_int64(args[3], &echo_stamp) ||
-        as_int64(args[4], &echo_age)) {
-        return NULL;
-    }
-    if (now < 0 || stamp < 0 || echo_stamp < 0 || echo_age < 0) {
-        PyErr_SetString(PyExc_ValueError, "record_state: times must be >= 0");
-        return NULL;
-    }
-    PyObject *ctx = args[0];
     PyObject *received = PyTuple_GET_ITEM(ctx, 0);
     if (!PyDict_Check(received)) {
         PyErr_SetString(PyExc_TypeError, "record_state: ctx[0] must be a Counter");
-        return NULL;
+        return -1;
     }
     Hist age, rtt;
     Py_buffer arrival, mean;
-    if (get_hist(ctx, 1, &age) != 0) return NULL;
+    if (get_hist(ctx, 1, &age) != 0) return -1;
     if (get_hist(ctx, 5, &rtt) != 0) {
         release_hist(&age);
-        return NULL;
+        return -1;
     }
     if (get_buffer(PyTuple_GET_ITEM(ctx, 9), &arrival, "q", A_SIZE) != 0) goto fail_hists;
     if (get_buffer(PyTuple_GET_ITEM(ctx, 10), &mean, "d", 1) != 0) {
@@ -698,12 +714,88 @@ static PyObject *record_state(PyObject *module, PyObject *const *args, Py_ssize_
     PyBuffer_Release(&mean);
     release_hist(&age);
     release_hist(&rtt);
-    Py_RETURN_NONE;
+    return 0;
 
 fail_hists:
     release_hist(&age);
     release_hist(&rtt);
-    return NULL;
+    return -1;
+}
+
+static PyObject *record_state(PyObject *module, PyObject *const *args, Py_ssize_t nargs) {
+    (void)module;
+    if (nargs != 5) {
+        PyErr_SetString(PyExc_TypeError,
+                        "record_state(ctx, now_ns, stamp_ns, echo_stamp_ns, echo_age_ns)");
+        return NULL;
+    }
+    long long now, stamp, echo_stamp, echo_age;
+    if (as_int64(args[1], &now) || as_int64(args[2], &stamp) || as_int64(args[3], &echo_stamp) ||
+        as_int64(args[4], &echo_age)) {
+        return NULL;
+    }
+    if (now < 0 || stamp < 0 || echo_stamp < 0 || echo_age < 0) {
+        PyErr_SetString(PyExc_ValueError, "record_state: times must be >= 0");
+        return NULL;
+    }
+    if (record_into(args[0], now, stamp, echo_stamp, echo_age) != 0) return NULL;
+    Py_RETURN_NONE;
+}
+
+/* receive_state(ctx, data, now_ns) -> EEState | None: Link._on_state's accepting path in
+ * one call. ctx = (peer_site, last_seq, stats_ctx): the peer's site name, an array('q')
+ * holding the newest accepted state seq, and the record_state ctx of the incoming
+ * direction. Returns the state when the payload is the canonical layout of a valid state
+ * from peer_site with a seq above last_seq, after storing the seq and recording the
+ * statistics; None otherwise, having changed nothing: Link then takes its Python path,
+ * which decodes again and counts the drop with its reason. */
+static PyObject *receive_state(PyObject *module, PyObject *const *args, Py_ssize_t nargs) {
+    (void)module;
+    if (nargs != 3 || !PyTuple_CheckExact(args[0]) || PyTuple_GET_SIZE(args[0]) != 3) {
+        PyErr_SetString(PyExc_TypeError,
+                        "receive_state((peer_site, last_seq, stats_ctx), data, now_ns)");
+        return NULL;
+    }
+    long long now;
+    if (as_int64(args[2], &now) != 0) return NULL;
+    if (now < 0) {
+        PyErr_SetString(PyExc_ValueError, "receive_state: now_ns must be >= 0");
+        return NULL;
+    }
+    PyObject *ctx = args[0];
+    PyObject *peer = PyTuple_GET_ITEM(ctx, 0);
+    Parsed parsed;
+    int err = 0;
+    PyObject *msg = parse_state(args[1], &parsed, &err);
+    if (msg == NULL) {
+        if (err) return NULL;
+        Py_RETURN_NONE;
+    }
+    if (parsed.site != peer && PyUnicode_Compare(parsed.site, peer) != 0) {
+        Py_DECREF(msg);
+        if (PyErr_Occurred()) return NULL;
+        Py_RETURN_NONE;
+    }
+    Py_buffer last;
+    if (get_buffer(PyTuple_GET_ITEM(ctx, 1), &last, "q", 1) != 0) {
+        Py_DECREF(msg);
+        return NULL;
+    }
+    long long *last_seq = (long long *)last.buf;
+    if (parsed.seq <= last_seq[0]) {
+        PyBuffer_Release(&last);
+        Py_DECREF(msg);
+        Py_RETURN_NONE;
+    }
+    if (record_into(PyTuple_GET_ITEM(ctx, 2), now, parsed.stamp, parsed.echo_stamp,
+                    parsed.echo_age) != 0) {
+        PyBuffer_Release(&last);
+        Py_DECREF(msg);
+        return NULL;
+    }
+    last_seq[0] = parsed.seq;
+    PyBuffer_Release(&last);
+    return msg;
 }
 
 static PyMethodDef methods[] = {
@@ -715,6 +807,9 @@ static PyMethodDef methods[] = {
      "bind_state(EEState): set up decode_state (after bind())."},
     {"decode_state", (PyCFunction)decode_state, METH_O,
      "decode_state(data) -> EEState | None: the canonical EEState layout, else None."},
+    {"receive_state", (PyCFunction)(void (*)(void))receive_state, METH_FASTCALL,
+     "receive_state((peer_site, last_seq, stats_ctx), data, now_ns) -> EEState | None: "
+     "Link._on_state's accepting path (see protocol/link.py)."},
     {"record_state", (PyCFunction)(void (*)(void))record_state, METH_FASTCALL,
      "record_state(ctx, now_ns, stamp_ns, echo_stamp_ns, echo_age_ns): "
      "DirectionStats.record_state (see protocol/stats.py)."},

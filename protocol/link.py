@@ -42,11 +42,13 @@ When the peer's liveliness token disappears the trackers reset, so a restarted p
 
 from __future__ import annotations
 
+import array
 import contextlib
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
+from functools import partial
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
@@ -64,6 +66,7 @@ from protocol.keys import (
     validate_session_name,
 )
 from protocol.messages import SITES, Command, EEState, ObjectSet
+from protocol.native import ext as _ext
 from protocol.scheduler import DelayedSender
 from protocol.stats import LinkStats
 
@@ -133,7 +136,13 @@ class Link:
         self._objects_slot: tuple[ObjectSet, int] | None = None
         self._commands: deque[Command] = deque(maxlen=MAX_PENDING_COMMANDS)
         self._last_seq: dict[str, int] = {}  # objects and commands, per sender
-        self._last_state_seq = -1
+        # The newest accepted state seq, in a buffer the C receive path updates too.
+        self._state_seq = array.array("q", [-1])
+        self._receive_state: Callable[[bytes, int], EEState | None] | None = None
+        if _ext is not None and self._incoming.native_ctx is not None:
+            self._receive_state = partial(
+                _ext.receive_state, (peer_site, self._state_seq, self._incoming.native_ctx)
+            )
         self._peer_present = threading.Event()
         self.peer_alive = False
 
@@ -327,7 +336,7 @@ class Link:
         """Forget the peer's sequence numbers (accept a restarted peer from seq 0)."""
         with self.stats.lock:
             self._last_seq.clear()
-            self._last_state_seq = -1
+            self._state_seq[0] = -1
 
     def _accept(self, stream: str, sender: str, seq: int) -> bool:
         """Sequence check under ``stats.lock``: count and refuse duplicates/out-of-order."""
@@ -352,8 +361,22 @@ class Link:
         # The hot callback (1 kHz): decode, check, swap the mailbox, then the statistics.
         now = _monotonic_ns()
         data = sample.payload.to_bytes()
-        # protocol.decode's own fast path, called directly (no wrapper frame, no checks
-        # the C parser does itself); anything it does not take goes through decode.
+        receive = self._receive_state
+        if receive is not None:
+            # The accepting path in one C call (protocol/_native.c receive_state): a valid
+            # state in this package's layout, from the peer, newer than the last, its
+            # statistics recorded. None changes nothing and leaves the case to Python.
+            try:
+                accepted = receive(data, now)
+            except Exception:  # only out of memory: the Python path decides and counts
+                accepted = None
+            if accepted is not None:
+                self._state_slot = (accepted, now)
+                return
+        self._on_state_python(data, now)
+
+    def _on_state_python(self, data: bytes, now: int) -> None:
+        """The state callback's reference path: every case, every drop counted."""
         msg = None
         if _decode_state is not None:
             try:
@@ -378,11 +401,11 @@ class Link:
         # at a time, on that subscriber's own thread), and each of its stores is atomic
         # under the GIL. Drops share a Counter with the other callbacks: under the lock.
         seq = msg.seq
-        last = self._last_state_seq
+        last = self._state_seq[0]
         if seq <= last:
             self._count_incoming_drop("duplicate" if seq == last else "out_of_order")
             return
-        self._last_state_seq = seq
+        self._state_seq[0] = seq
         self._state_slot = (msg, now)
         self._incoming.record_state(now, msg.stamp_ns, msg.echo_stamp_ns, msg.echo_age_ns)
 
@@ -434,7 +457,7 @@ class Link:
             else:
                 self.stats.peer_disappeared += 1
                 self._last_seq.clear()
-                self._last_state_seq = -1
+                self._state_seq[0] = -1
         if alive:
             self._peer_present.set()
         else:

@@ -182,9 +182,12 @@ class DirectionStats:
         self._mean_dt = array.array("d", [math.nan])
         self.record_state: Callable[[int, int, int, int], None] = self._record_state_python
         """Record a valid state message: see :meth:`_record_state_python` (C when built)."""
+        self.native_ctx: tuple[Any, ...] | None = None
+        """The buffers the C recorder writes (for ``protocol._native``), None without it."""
         if _ext is not None:
             ctx = (self.received, *self._hist_ctx(self.age), *self._hist_ctx(self.rtt))
-            self.record_state = partial(_ext.record_state, (*ctx, self._arrival, self._mean_dt))
+            self.native_ctx = (*ctx, self._arrival, self._mean_dt)
+            self.record_state = partial(_ext.record_state, self.native_ctx)
 
     @staticmethod
     def _hist_ctx(h: Histogram) -> tuple[Any, ...]:

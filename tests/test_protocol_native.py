@@ -7,13 +7,16 @@ but the speed:
   ``EEState._post_init_python`` does, with the same reasons and messages;
 - ``decode_state`` (the fast path of :func:`protocol.decode`) returns, for every payload,
   either None or the message msgspec's general decoder gives, and never raises;
-- ``record_state`` writes the same statistics as ``DirectionStats._record_state_python``;
+- ``record_state`` writes the same statistics as ``DirectionStats._record_state_python``,
+  and ``receive_state`` (the state callback's accepting path) leaves a Link exactly as its
+  Python callback does, declining without a trace whatever it does not accept;
 - neither leaks memory, and with ``TELEMAP_NATIVE=0`` the Python paths pass the protocol
   tests on their own.
 """
 
 from __future__ import annotations
 
+import array
 import copy
 import gc
 import math
@@ -36,11 +39,15 @@ from protocol import (
     QUATERNION_TOLERANCE,
     Chart,
     EEState,
+    Link,
+    ObjectSet,
     ProtocolError,
+    SessionConfig,
     codec,
     decode,
     encode,
     native,
+    open_session,
 )
 from protocol.stats import DirectionStats
 
@@ -65,6 +72,9 @@ def test_the_extension_is_built_and_used_on_every_path() -> None:
     assert EEState.__post_init__ is ext.check_state
     assert codec._decode_state is ext.decode_state
     assert DirectionStats().record_state.func is ext.record_state  # type: ignore[attr-defined]
+    with open_session(SessionConfig()) as session, Link(session, "n", "local", "remote") as link:
+        assert link._receive_state is not None
+        assert link._receive_state.func is ext.receive_state  # type: ignore[attr-defined]
 
 
 # ------------------------------------------------------------------ check_state
@@ -454,6 +464,98 @@ def test_record_state_refuses_bad_arguments_with_the_reason() -> None:
     assert d.age.count == 0
 
 
+# ------------------------------------------------------------------ receive_state
+
+
+class _Sample:
+    """What Link._on_state reads of a zenoh.Sample."""
+
+    def __init__(self, data: bytes) -> None:
+        self.payload = self
+        self._data = data
+
+    def to_bytes(self) -> bytes:
+        return self._data
+
+
+def _state_payloads() -> list[bytes]:
+    def s(seq: int, site: str = "local", **kw: Any) -> bytes:
+        return encode(_BASE.replace(site=site, seq=seq, **kw))
+
+    nan = msgpack.unpackb(s(9))
+    nan["position_m"][0] = math.nan
+    return [
+        s(1, echo_stamp_ns=0),
+        s(2),
+        s(2),  # duplicate
+        s(1),  # out of order
+        s(3, site="remote"),  # from the wrong site
+        b"\xc1garbage",
+        msgpack.packb(nan),
+        msgpack.packb(dict(reversed(list(msgpack.unpackb(s(4)).items())))),  # other layout
+        encode(ObjectSet(site="local", seq=5, stamp_ns=0, ids=(), positions_m=())),
+        s(6, stamp_ns=2**63 - 1),  # a stamp in the future: age 0
+        s(7, echo_stamp_ns=2**63 - 1, echo_age_ns=2**63 - 1),  # an absurd echo: no RTT
+        s(8),
+    ]
+
+
+def test_receive_state_is_the_python_callback_on_every_kind_of_input() -> None:
+    """The same mailbox, counts, drops and sequence state through C as through Python."""
+    with (
+        open_session(SessionConfig()) as session,
+        Link(session, "native-a", "remote", "local") as c,
+        Link(session, "native-b", "remote", "local") as py,
+    ):
+        assert c._receive_state is not None
+        py._receive_state = None  # the reference path only
+        for data in _state_payloads():
+            c._on_state(_Sample(data))
+            py._on_state(_Sample(data))
+            got_c, got_py = c.latest_state(), py.latest_state()
+            assert (got_c and got_c[0]) == (got_py and got_py[0])
+            assert c._state_seq == py._state_seq
+        snap_c, snap_py = (link.snapshot()["local_to_remote"] for link in (c, py))
+        for key in ("received", "dropped", "dropped_total"):
+            assert snap_c[key] == snap_py[key]
+        assert snap_c["age_ms"]["count"] == snap_py["age_ms"]["count"] == 6
+        assert snap_c["rtt_ms"]["count"] == snap_py["rtt_ms"]["count"]
+        assert snap_c["dropped"] == {
+            "duplicate": 1,
+            "out_of_order": 1,
+            "wrong_site": 1,
+            "malformed": 1,
+            "non_finite": 1,
+            "wrong_type": 1,
+        }
+
+
+def test_receive_state_changes_nothing_when_it_declines() -> None:
+    ext = _ext()
+    stats = DirectionStats()
+    last = array.array("q", [5])
+    ctx = ("local", last, stats.native_ctx)
+    now = 10**12
+    for data in (
+        encode(_BASE.replace(seq=5)),  # not newer
+        encode(_BASE.replace(site="remote", seq=6)),  # another sender
+        encode(_BASE.replace(seq=6))[:-1],  # truncated
+    ):
+        assert ext.receive_state(ctx, data, now) is None
+    assert last[0] == 5
+    assert stats.received == {}
+    assert stats.age.count == 0
+    accepted = ext.receive_state(ctx, encode(_BASE.replace(seq=6)), now)
+    assert accepted == _BASE.replace(seq=6)
+    assert last[0] == 6
+    assert stats.received["state"] == 1
+    assert stats.age.last_ns == now - _BASE.stamp_ns
+    with pytest.raises(TypeError, match="receive_state"):
+        ext.receive_state(("local", last), b"", now)
+    with pytest.raises(ValueError, match=">= 0"):
+        ext.receive_state(ctx, b"", -1)
+
+
 # ------------------------------------------------------------------ memory, fallback
 
 
@@ -464,8 +566,14 @@ def test_the_kernels_do_not_leak() -> None:
     stats = DirectionStats()
     changes = {"position_m": np.array([1.0, 2.0, 3.0]), "chart": (0, 1, 2, 3)}
 
+    last = array.array("q", [-1])
+    ctx = ("local", last, DirectionStats().native_ctx)
+
     def work(n: int) -> None:
         for k in range(n):
+            last[0] = -1
+            ext.receive_state(ctx, good, 10**12)
+            ext.receive_state(ctx, good, 10**12)  # declined: not newer
             ext.decode_state(good)
             for b in bad:
                 ext.decode_state(b)
@@ -503,9 +611,9 @@ def test_telemap_native_0_selects_python_and_the_protocol_tests_pass_on_it() -> 
         cwd=ROOT,
     )
     assert probe.stdout.split() == ["python", "_post_init_python", "None"]
-    files = ["codec", "messages", "fastpath", "stats"]
+    files = ["codec", "messages", "fastpath", "stats", "link"]
     run = subprocess.run(
-        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider"]
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-m", "not slow"]
         + [f"tests/test_protocol_{f}.py" for f in files],
         env=env,
         capture_output=True,
