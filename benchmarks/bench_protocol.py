@@ -12,9 +12,15 @@ Run ``python -m benchmarks.bench_protocol`` (about 2 minutes; ``--quick`` for ~4
    checks, mailbox and statistics included) next to a bare zenoh-python
    publisher/subscriber (stamp → end of its callback) with a payload of the same size,
    the same QoS, the same default callback handler, the same 1 kHz pacing and the same
-   clock (the host's shared monotonic clock). The two alternate over several rounds and
-   the median per-round ratio is reported, since the machine's load drifts (target:
-   telemap within 20 % of bare Zenoh).
+   clock (the host's shared monotonic clock); target: telemap within 20 % of bare Zenoh.
+   Measured two ways:
+
+   a. A/B (the verdict, ``latency_1khz_interleaved``): both paths in the same two
+      processes, in alternating 0.5 s blocks, so the machine's drift cancels out of each
+      round's ratio; median over fresh process pairs.
+   b. Separate process pairs (``latency_1khz``, for reference): bare and telemap each in
+      their own pair, alternating over rounds. Here the bare p50 alone moves by tens of
+      microseconds from one pair to the next, which the ratio inherits.
 4. Injection accuracy: 1 kHz, 50 ms injected delay, delivery time vs schedule on the
    sender (target: 99 % within 0.5 ms), while the same process also receives the peer's
    1 kHz stream (realistic GIL contention); plus the delay measured at the receiver.
@@ -151,8 +157,10 @@ class _TimedLink(Link):
     control loop, which needs the GIL the callback holds, reads the mailbox no earlier.
     """
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
+    def __init__(self, *args: Any, stamps: bool = False, **kwargs: Any) -> None:
         self.latencies_ns: list[int] = []
+        self.stamps_ns: list[int] = []
+        self._keep_stamps = stamps
         super().__init__(*args, **kwargs)
 
     def _on_state(self, sample: Any) -> None:
@@ -160,7 +168,10 @@ class _TimedLink(Link):
         Link._on_state(self, sample)
         slot = self._state_slot
         if slot is not before and slot is not None:
-            self.latencies_ns.append(time.monotonic_ns() - slot[0].stamp_ns)
+            stamp = slot[0].stamp_ns
+            self.latencies_ns.append(time.monotonic_ns() - stamp)
+            if self._keep_stamps:
+                self.stamps_ns.append(stamp)
 
 
 def _pace(rate_hz: float, duration_s: float, tick: Any) -> int:
@@ -293,11 +304,69 @@ def role_link_tx(args: argparse.Namespace) -> dict[str, Any]:
     return {"sent": n, "snapshot": snap}
 
 
+def role_ab_rx(args: argparse.Namespace) -> dict[str, Any]:
+    """Both receivers in one process: the bare subscriber and a telemap Link."""
+    bare: list[tuple[int, int]] = []  # (sender stamp, latency) [ns]
+
+    def on_sample(sample: Any) -> None:
+        data = sample.payload.to_bytes()
+        stamp = int.from_bytes(data[:8], "little")
+        bare.append((stamp, time.monotonic_ns() - stamp))
+
+    with (
+        open_session(SessionConfig(listen=(args.endpoint,))) as session,
+        _TimedLink(session, SESSION, "remote", "local", stamps=True) as link,
+    ):
+        sub = session.declare_subscriber(BARE_KEY, on_sample)
+        try:
+            print("READY", flush=True)
+            link.wait_for_peer(30)
+            time.sleep(args.duration + 2.0)
+        finally:
+            sub.undeclare()
+        tele = list(zip(link.stamps_ns, link.latencies_ns, strict=True))
+    return {"bare": bare, "telemap": tele}
+
+
+def role_ab_tx(args: argparse.Namespace) -> dict[str, Any]:
+    """Both senders in one process, in alternating blocks of ``--block`` seconds at 1 kHz."""
+    size = len(encode(_link_state(int(args.rate * args.duration), 0, 0)))
+    pad = b"\x00" * (size - 8)
+    with (
+        open_session(SessionConfig(connect=(args.endpoint,))) as session,
+        Link(session, SESSION, "local", "remote") as link,
+    ):
+        pub = session.declare_publisher(BARE_KEY, **STATE_QOS.publisher_options())
+        try:
+            link.wait_for_peer(30)
+            time.sleep(0.5)  # let the subscriptions propagate
+            n_blocks = max(2, round(args.duration / args.block))
+            seq = 0
+
+            def tele_tick(k: int) -> None:
+                nonlocal seq
+                seq += 1
+                stamp, age = link.echo()
+                link.publish_state(_link_state(seq, stamp, age))
+
+            def bare_tick(k: int) -> None:
+                pub.put(time.monotonic_ns().to_bytes(8, "little") + pad)
+
+            ticks = (bare_tick, tele_tick) if not args.telemap_first else (tele_tick, bare_tick)
+            for b in range(n_blocks):
+                _pace(args.rate, args.block, ticks[b % 2])
+        finally:
+            pub.undeclare()
+    return {"blocks": n_blocks}
+
+
 ROLES = {
     "bare-rx": role_bare_rx,
     "bare-tx": role_bare_tx,
     "link-rx": role_link_rx,
     "link-tx": role_link_tx,
+    "ab-rx": role_ab_rx,
+    "ab-tx": role_ab_tx,
 }
 
 
@@ -400,14 +469,107 @@ def bench_latency(duration_s: float, rounds: int) -> dict[str, Any]:
         rows.append([f"{k}: telemap Link", t["count"], t["p50"], t["p90"], t["p99"], t["max"]])
         rows.append([f"{k}: ratio telemap / bare", "", r["ratio_p50"], "", r["ratio_p99"], ""])
     rows.append(
-        ["median ratio over rounds (target <= 1.2)", "", res["ratio_p50"], "", res["ratio_p99"], ""]
+        ["median ratio over rounds (for reference)", "", res["ratio_p50"], "", res["ratio_p99"], ""]
     )
     print_table(
-        f"one-way latency over loopback at 1 kHz, {rounds} rounds of {duration_s:g} s, "
+        f"one-way latency over loopback at 1 kHz, separate process pairs, {rounds} rounds of "
+        f"{duration_s:g} s, "
         "two processes, stamp -> end of the receiving callback [ms]",
         ["path", "count", "p50", "p90", "p99", "max"],
         rows,
     )
+    return res
+
+
+def _blocks_pct_ms(samples: list[list[int]], skip: int = 20) -> dict[str, float]:
+    """Percentiles of one path's latencies, without the first ``skip`` of each block.
+
+    ``samples`` are ``[stamp, latency]`` [ns] in arrival order; a block starts where the
+    stamps jump by more than 100 ms (the other path's block).
+    """
+    kept: list[int] = []
+    last = None
+    run = 0
+    for stamp, lat in samples:
+        run = 0 if last is None or stamp - last > 100_000_000 else run + 1
+        last = stamp
+        if run >= skip:
+            kept.append(lat)
+    a = np.asarray(kept, dtype=np.float64) * 1e-6
+    if a.size == 0:
+        return {"count": 0}
+    return {
+        "count": int(a.size),
+        "p50": float(np.percentile(a, 50)),
+        "p90": float(np.percentile(a, 90)),
+        "p99": float(np.percentile(a, 99)),
+        "max": float(a.max()),
+    }
+
+
+def bench_latency_interleaved(
+    duration_s: float, rounds: int, block_s: float = 0.5
+) -> dict[str, Any]:
+    """Bare Zenoh and telemap in the same two processes, in alternating 0.5 s blocks.
+
+    The A/B form of :func:`bench_latency`: both paths share the processes, the sessions and
+    the minute, so the drift of the machine (which moves the bare p50 by tens of
+    microseconds between process pairs here) cancels out of each round's ratio. Only one
+    path sends at a time, at 1 kHz; the telemap Link is idle during bare blocks (its
+    declarations alone change nothing measurable). The first 20 messages of each block
+    are skipped. Each round is a fresh pair of processes (starting with the other path
+    every other round); the summary is the median ratio over rounds.
+    """
+    per_round: list[dict[str, Any]] = []
+    for r in range(rounds):
+        extra = ["--block", repr(block_s)] + (["--telemap-first"] if r % 2 else [])
+        rx, _ = _pair("ab-rx", "ab-tx", duration_s, extra)
+        bare, tele = _blocks_pct_ms(rx["bare"]), _blocks_pct_ms(rx["telemap"])
+        per_round.append(
+            {
+                "bare_zenoh_ms": bare,
+                "telemap_ms": tele,
+                "ratio_p50": tele["p50"] / bare["p50"],
+                "ratio_p99": tele["p99"] / bare["p99"],
+                "added_p50_us": (tele["p50"] - bare["p50"]) * 1e3,
+            }
+        )
+
+    def median(key: str, sub: str | None = None) -> float:
+        values = [r[key] if sub is None else r[key][sub] for r in per_round]
+        return float(np.median(values))
+
+    res: dict[str, Any] = {
+        "rounds": per_round,
+        "block_s": block_s,
+        "bare_p50_ms": median("bare_zenoh_ms", "p50"),
+        "bare_p99_ms": median("bare_zenoh_ms", "p99"),
+        "telemap_p50_ms": median("telemap_ms", "p50"),
+        "telemap_p99_ms": median("telemap_ms", "p99"),
+        "added_p50_us": median("added_p50_us"),
+        "ratio_p50": median("ratio_p50"),
+        "ratio_p99": median("ratio_p99"),
+        "ratio_p50_best": min(r["ratio_p50"] for r in per_round),
+        "ratio_p50_worst": max(r["ratio_p50"] for r in per_round),
+    }
+    rows: list[list[Any]] = []
+    for k, r in enumerate(per_round, 1):
+        b, t = r["bare_zenoh_ms"], r["telemap_ms"]
+        rows.append(
+            [f"{k}: bare zenoh pub/sub", b["count"], b["p50"], b["p90"], b["p99"], b["max"]]
+        )
+        rows.append([f"{k}: telemap Link", t["count"], t["p50"], t["p90"], t["p99"], t["max"]])
+        rows.append([f"{k}: ratio telemap / bare", "", r["ratio_p50"], "", r["ratio_p99"], ""])
+    rows.append(
+        ["median ratio over rounds (target <= 1.2)", "", res["ratio_p50"], "", res["ratio_p99"], ""]
+    )
+    print_table(
+        f"one-way latency over loopback at 1 kHz, A/B: {rounds} rounds of {duration_s:g} s, "
+        f"bare and telemap in alternating {block_s:g} s blocks in the same two processes [ms]",
+        ["path", "count", "p50", "p90", "p99", "max"],
+        rows,
+    )
+    print(f"telemap adds {res['added_p50_us']:.1f} µs at p50 (median over rounds)")
     return res
 
 
@@ -475,7 +637,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--only",
-        choices=["codec", "zero_delay_cost", "latency_1khz", "injection_50ms"],
+        choices=[
+            "codec",
+            "zero_delay_cost",
+            "latency_1khz_interleaved",
+            "latency_1khz",
+            "injection_50ms",
+        ],
         help="run one section only (results are then not written)",
     )
     parser.add_argument("--role", choices=sorted(ROLES), help=argparse.SUPPRESS)
@@ -486,6 +654,8 @@ def main(argv: list[str] | None = None) -> int:
         "--latency", dest="latency_s", type=float, default=0.0, help=argparse.SUPPRESS
     )
     parser.add_argument("--echo", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--block", type=float, default=0.5, help=argparse.SUPPRESS)
+    parser.add_argument("--telemap-first", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.role:
         print(json.dumps(ROLES[args.role](args)), flush=True)
@@ -494,6 +664,9 @@ def main(argv: list[str] | None = None) -> int:
     sections: dict[str, Any] = {
         "codec": bench_codec,
         "zero_delay_cost": bench_zero_delay_cost,
+        "latency_1khz_interleaved": lambda: bench_latency_interleaved(
+            4.0 if args.quick else 10.0, max(1, args.rounds - 2)
+        ),
         "latency_1khz": lambda: bench_latency(2.0 if args.quick else 5.0, args.rounds),
         "injection_50ms": lambda: bench_injection(duration),
     }
