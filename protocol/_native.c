@@ -1,7 +1,7 @@
 /*
  * protocol._native: the per-message checks and statistics of the 1 kHz state stream in C.
  *
- * Two functions, each a port of a pure-Python reference that stays in the package and is
+ * Each function is a port of a pure-Python reference that stays in the package and is
  * used when this extension is not built (or TELEMAP_NATIVE=0):
  *
  *   check_state(state)   EEState.__post_init__ (protocol/messages.py, _post_init_python):
@@ -11,15 +11,24 @@
  *                        array-likes or raises ProtocolError with the reason. So this
  *                        function only ever accepts a subset of what Python accepts, and
  *                        every refusal and its message come from the Python code.
+ *   decode_state(data)   protocol.decode's fast path for the layout protocol.encode writes
+ *                        for an EEState; None for anything else, which msgspec's general
+ *                        decoder then accepts or refuses with the reason.
  *   record_state(ctx, now, stamp, echo_stamp, echo_age)
  *                        DirectionStats.record_state (protocol/stats.py,
  *                        _record_state_python): count, age and RTT histograms, arrival
  *                        rate, on the array.array buffers that DirectionStats owns.
+ *   receive_state(ctx, data, now)
+ *                        Link._on_state's accepting path (protocol/link.py,
+ *                        _on_state_python): decode_state, sender and sequence checks and
+ *                        record_state in one call; None, with nothing changed, for every
+ *                        case the Python callback must count.
  *
- * Why: every message of the state stream runs both, on a Zenoh callback thread or in the
+ * Why: every message of the state stream runs them, on a Zenoh callback thread or in the
  * control loop, and at 1 kHz each call finds the CPU caches cold, where the Python
- * versions cost some 10-15 us per message against a bare Zenoh delivery of ~130 us.
- * tests/test_protocol_native.py checks that both implementations give the same results.
+ * versions cost some 20 us per message more than these against a bare Zenoh delivery of
+ * ~125 us (the latency target is 20 %). tests/test_protocol_native.py checks that each
+ * gives the results of its reference.
  *
  * Plain C99 and the CPython API, no other dependency.
  */
