@@ -52,7 +52,7 @@ from functools import partial
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
-from protocol.codec import _decode_state, _encode_checked, decode, encode
+from protocol.codec import _encode_checked, decode, encode
 from protocol.errors import ProtocolError
 from protocol.injection import DelayLine, InjectionConfig, TickClock
 from protocol.keys import (
@@ -377,22 +377,14 @@ class Link:
 
     def _on_state_python(self, data: bytes, now: int) -> None:
         """The state callback's reference path: every case, every drop counted."""
-        msg = None
-        if _decode_state is not None:
-            try:
-                msg = _decode_state(data)
-            except Exception:  # only out of memory: decode() decides and reports
-                msg = None
-        if msg is None:
-            try:
-                any_msg = decode(data)
-            except ProtocolError as exc:
-                self._count_incoming_drop(exc.reason)
-                return
-            if type(any_msg) is not EEState:
-                self._count_incoming_drop("wrong_type")
-                return
-            msg = any_msg
+        try:
+            msg = decode(data)
+        except ProtocolError as exc:
+            self._count_incoming_drop(exc.reason)
+            return
+        if type(msg) is not EEState:
+            self._count_incoming_drop("wrong_type")
+            return
         if msg.site != self.peer_site:
             self._count_incoming_drop("wrong_site")
             return
