@@ -20,6 +20,12 @@ from typing import Any
 
 import numpy as np
 
+# np.unique (in the locally linear batch map) imports numpy.ma on its first call, some
+# 30 ms here: pay that at import, not in a tick of the loop.
+import numpy.ma
+
+from mapping import Mapping, MappingError
+from mapping.grid import grid_lines, map_lines
 from protocol import Command, CommandKind, EEState, Link, ObjectSet, Site
 from protocol import native as protocol_native
 from robot import CartesianState, CartesianTarget, ControlMode, ImpedanceController, native
@@ -112,6 +118,14 @@ class SiteCore:
         self._events_lock = threading.Lock()
         self.grid_box_local_m = grid_box_local_m
         self._grid_logged = False
+        # The grid's straight lines at z = 0, built here (a few ms) rather than in a tick,
+        # and the mapping of them in progress: one line per tick (see _grid_step).
+        self._grid_template: FloatArray | None = None
+        self._grid_job: tuple[Mapping, FloatArray, list[FloatArray]] | None = None
+        if recorder is not None and grid_box_local_m is not None:
+            lo, hi = grid_box_local_m
+            lines = grid_lines([lo[0], lo[1], 0.0], [hi[0], hi[1], 1e-3], 0.05, 40)
+            self._grid_template = lines[np.ptp(lines, axis=1).max(axis=1) > 0.01]  # no z stubs
 
     # -- hooks ---------------------------------------------------------------------------
     def inputs(self, ee: CartesianState, now_ns: int) -> None:
@@ -210,6 +224,8 @@ class SiteCore:
         self.robot.step()
         self._publish(ee, now_ns)
         self._statistics(ee)
+        if self._grid_job is not None:
+            self._grid_step()
         self.ticks += 1
 
     def _receive(self, now_ns: int) -> None:
@@ -311,25 +327,40 @@ class SiteCore:
 
     def _log_grid(self) -> None:
         """Log the mapping's grid once (static): straight in the local workspace, and its
-        image under Φ in the remote one — the paper's Figure 3, live."""
+        image under Φ in the remote one — the paper's Figure 3, live.
+
+        The remote's image is computed one line per tick by :meth:`_grid_step` (some
+        0.3 ms each), so that no tick of the loop pays for the whole grid (tens of ms).
+        """
         self._grid_logged = True
         m = self.holder.mapping
-        if self.rec is None or self.grid_box_local_m is None or m is None:
+        template, box = self._grid_template, self.grid_box_local_m
+        if self.rec is None or template is None or box is None or m is None:
             return
-        from mapping import MappingError
-        from mapping.grid import grid_lines, map_lines
-
-        lo, hi = self.grid_box_local_m
         X = self.holder.local_objects
-        z = float(np.mean(X[:, 2])) if X is not None else float(lo[2])
-        lines = grid_lines([lo[0], lo[1], z], [hi[0], hi[1], z + 1e-3], 0.05, 40)
-        lines = lines[np.ptp(lines, axis=1).max(axis=1) > 0.01]  # drop the 1 mm z stubs
+        z = float(np.mean(X[:, 2])) if X is not None else float(box[0][2])
+        lines = template + np.array([0.0, 0.0, z])
+        if self.site == "local":
+            self.rec.static_lines(f"{self.site}/world/grid", list(lines))
+        else:
+            self._grid_job = (m, lines, [])
+
+    def _grid_step(self) -> None:
+        """Map the next line of the grid in progress; log the grid when all are mapped."""
+        job, rec = self._grid_job, self.rec
+        if job is None or rec is None:
+            return
+        m, lines, done = job
+        k = len(done)
         try:
-            strips = lines if self.site == "local" else map_lines(m, lines)
+            done.append(map_lines(m, lines[k : k + 1])[0])
         except MappingError as exc:
+            self._grid_job = None
             self.event(f"grid not drawn: {exc}", "WARN")
             return
-        self.rec.static_lines(f"{self.site}/world/grid", list(strips))
+        if len(done) == len(lines):
+            self._grid_job = None
+            rec.static_lines(f"{self.site}/world/grid", done)
 
     # -- events and summary ----------------------------------------------------------------
     def event(self, text: str, level: str = "INFO") -> None:
