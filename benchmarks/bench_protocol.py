@@ -402,12 +402,10 @@ def _pair(rx: str, tx: str, duration_s: float, extra: list[str]) -> tuple[dict[s
     return tuple(json.loads(o.strip().splitlines()[-1]) for o in outs)
 
 
-def _pct_ms(values_ns: list[int]) -> dict[str, float]:
-    a = np.asarray(values_ns, dtype=np.float64) * 1e-6
+def _percentiles_ms(a: np.ndarray) -> dict[str, float]:
+    """``count``, p50/p90/p99 and max of latencies ``a`` [ms]."""
     if a.size == 0:
         return {"count": 0}
-    # skip the first 5 % (connection warm-up)
-    a = a[a.size // 20 :]
     return {
         "count": int(a.size),
         "p50": float(np.percentile(a, 50)),
@@ -415,6 +413,75 @@ def _pct_ms(values_ns: list[int]) -> dict[str, float]:
         "p99": float(np.percentile(a, 99)),
         "max": float(a.max()),
     }
+
+
+def _pct_ms(values_ns: list[int]) -> dict[str, float]:
+    a = np.asarray(values_ns, dtype=np.float64) * 1e-6
+    return _percentiles_ms(a[a.size // 20 :])  # skip the first 5 % (connection warm-up)
+
+
+def _blocks_pct_ms(samples: list[list[int]], skip: int = 20) -> dict[str, float]:
+    """Percentiles of one path's latencies, without the first ``skip`` of each block.
+
+    ``samples`` are ``[stamp, latency]`` [ns] in arrival order; a block starts where the
+    stamps jump by more than 100 ms (the other path's block).
+    """
+    kept: list[int] = []
+    last = None
+    run = 0
+    for stamp, lat in samples:
+        run = 0 if last is None or stamp - last > 100_000_000 else run + 1
+        last = stamp
+        if run >= skip:
+            kept.append(lat)
+    return _percentiles_ms(np.asarray(kept, dtype=np.float64) * 1e-6)
+
+
+def _round(bare: dict[str, float], tele: dict[str, float]) -> dict[str, Any]:
+    return {
+        "bare_zenoh_ms": bare,
+        "telemap_ms": tele,
+        "ratio_p50": tele["p50"] / bare["p50"],
+        "ratio_p99": tele["p99"] / bare["p99"],
+        "added_p50_us": (tele["p50"] - bare["p50"]) * 1e3,
+    }
+
+
+def _summarise(per_round: list[dict[str, Any]], title: str, verdict: str) -> dict[str, Any]:
+    """Medians over rounds (the figures), and the table of every round."""
+
+    def median(key: str, sub: str | None = None) -> float:
+        values = [r[key] if sub is None else r[key][sub] for r in per_round]
+        return float(np.median(values))
+
+    res: dict[str, Any] = {
+        "rounds": per_round,
+        "bare_p50_ms": median("bare_zenoh_ms", "p50"),
+        "bare_p99_ms": median("bare_zenoh_ms", "p99"),
+        "telemap_p50_ms": median("telemap_ms", "p50"),
+        "telemap_p99_ms": median("telemap_ms", "p99"),
+        "added_p50_us": median("added_p50_us"),
+        "ratio_p50": median("ratio_p50"),
+        "ratio_p99": median("ratio_p99"),
+        "ratio_p50_best": min(r["ratio_p50"] for r in per_round),
+        "ratio_p50_worst": max(r["ratio_p50"] for r in per_round),
+        "ratio_p99_best": min(r["ratio_p99"] for r in per_round),
+        "ratio_p99_worst": max(r["ratio_p99"] for r in per_round),
+    }
+    rows: list[list[Any]] = []
+    for k, r in enumerate(per_round, 1):
+        b, t = r["bare_zenoh_ms"], r["telemap_ms"]
+        rows.append(
+            [f"{k}: bare zenoh pub/sub", b["count"], b["p50"], b["p90"], b["p99"], b["max"]]
+        )
+        rows.append([f"{k}: telemap Link", t["count"], t["p50"], t["p90"], t["p99"], t["max"]])
+        rows.append([f"{k}: ratio telemap / bare", "", r["ratio_p50"], "", r["ratio_p99"], ""])
+    rows.append(
+        [f"median ratio over rounds ({verdict})", "", res["ratio_p50"], "", res["ratio_p99"], ""]
+    )
+    print_table(title, ["path", "count", "p50", "p90", "p99", "max"], rows)
+    print(f"telemap adds {res['added_p50_us']:.1f} µs at p50 (median over rounds)")
+    return res
 
 
 def bench_latency(duration_s: float, rounds: int) -> dict[str, Any]:
@@ -433,78 +500,13 @@ def bench_latency(duration_s: float, rounds: int) -> dict[str, Any]:
             else:
                 rx, _ = _pair("link-rx", "link-tx", duration_s, ["--latency", "0"])
             got[path] = _pct_ms(rx["latency_ns"])
-        bare, tele = got["bare"], got["telemap"]
-        per_round.append(
-            {
-                "bare_zenoh_ms": bare,
-                "telemap_ms": tele,
-                "ratio_p50": tele["p50"] / bare["p50"],
-                "ratio_p99": tele["p99"] / bare["p99"],
-            }
-        )
-
-    def median(key: str, sub: str | None = None) -> float:
-        values = [r[key] if sub is None else r[key][sub] for r in per_round]
-        return float(np.median(values))
-
-    res: dict[str, Any] = {
-        "rounds": per_round,
-        "bare_p50_ms": median("bare_zenoh_ms", "p50"),
-        "bare_p99_ms": median("bare_zenoh_ms", "p99"),
-        "telemap_p50_ms": median("telemap_ms", "p50"),
-        "telemap_p99_ms": median("telemap_ms", "p99"),
-        "ratio_p50": median("ratio_p50"),
-        "ratio_p99": median("ratio_p99"),
-        "ratio_p50_best": min(r["ratio_p50"] for r in per_round),
-        "ratio_p50_worst": max(r["ratio_p50"] for r in per_round),
-        "ratio_p99_best": min(r["ratio_p99"] for r in per_round),
-        "ratio_p99_worst": max(r["ratio_p99"] for r in per_round),
-    }
-    rows: list[list[Any]] = []
-    for k, r in enumerate(per_round, 1):
-        b, t = r["bare_zenoh_ms"], r["telemap_ms"]
-        rows.append(
-            [f"{k}: bare zenoh pub/sub", b["count"], b["p50"], b["p90"], b["p99"], b["max"]]
-        )
-        rows.append([f"{k}: telemap Link", t["count"], t["p50"], t["p90"], t["p99"], t["max"]])
-        rows.append([f"{k}: ratio telemap / bare", "", r["ratio_p50"], "", r["ratio_p99"], ""])
-    rows.append(
-        ["median ratio over rounds (for reference)", "", res["ratio_p50"], "", res["ratio_p99"], ""]
-    )
-    print_table(
+        per_round.append(_round(got["bare"], got["telemap"]))
+    return _summarise(
+        per_round,
         f"one-way latency over loopback at 1 kHz, separate process pairs, {rounds} rounds of "
-        f"{duration_s:g} s, "
-        "two processes, stamp -> end of the receiving callback [ms]",
-        ["path", "count", "p50", "p90", "p99", "max"],
-        rows,
+        f"{duration_s:g} s, stamp -> end of the receiving callback [ms]",
+        "for reference",
     )
-    return res
-
-
-def _blocks_pct_ms(samples: list[list[int]], skip: int = 20) -> dict[str, float]:
-    """Percentiles of one path's latencies, without the first ``skip`` of each block.
-
-    ``samples`` are ``[stamp, latency]`` [ns] in arrival order; a block starts where the
-    stamps jump by more than 100 ms (the other path's block).
-    """
-    kept: list[int] = []
-    last = None
-    run = 0
-    for stamp, lat in samples:
-        run = 0 if last is None or stamp - last > 100_000_000 else run + 1
-        last = stamp
-        if run >= skip:
-            kept.append(lat)
-    a = np.asarray(kept, dtype=np.float64) * 1e-6
-    if a.size == 0:
-        return {"count": 0}
-    return {
-        "count": int(a.size),
-        "p50": float(np.percentile(a, 50)),
-        "p90": float(np.percentile(a, 90)),
-        "p99": float(np.percentile(a, 99)),
-        "max": float(a.max()),
-    }
 
 
 def bench_latency_interleaved(
@@ -524,52 +526,14 @@ def bench_latency_interleaved(
     for r in range(rounds):
         extra = ["--block", repr(block_s)] + (["--telemap-first"] if r % 2 else [])
         rx, _ = _pair("ab-rx", "ab-tx", duration_s, extra)
-        bare, tele = _blocks_pct_ms(rx["bare"]), _blocks_pct_ms(rx["telemap"])
-        per_round.append(
-            {
-                "bare_zenoh_ms": bare,
-                "telemap_ms": tele,
-                "ratio_p50": tele["p50"] / bare["p50"],
-                "ratio_p99": tele["p99"] / bare["p99"],
-                "added_p50_us": (tele["p50"] - bare["p50"]) * 1e3,
-            }
-        )
-
-    def median(key: str, sub: str | None = None) -> float:
-        values = [r[key] if sub is None else r[key][sub] for r in per_round]
-        return float(np.median(values))
-
-    res: dict[str, Any] = {
-        "rounds": per_round,
-        "block_s": block_s,
-        "bare_p50_ms": median("bare_zenoh_ms", "p50"),
-        "bare_p99_ms": median("bare_zenoh_ms", "p99"),
-        "telemap_p50_ms": median("telemap_ms", "p50"),
-        "telemap_p99_ms": median("telemap_ms", "p99"),
-        "added_p50_us": median("added_p50_us"),
-        "ratio_p50": median("ratio_p50"),
-        "ratio_p99": median("ratio_p99"),
-        "ratio_p50_best": min(r["ratio_p50"] for r in per_round),
-        "ratio_p50_worst": max(r["ratio_p50"] for r in per_round),
-    }
-    rows: list[list[Any]] = []
-    for k, r in enumerate(per_round, 1):
-        b, t = r["bare_zenoh_ms"], r["telemap_ms"]
-        rows.append(
-            [f"{k}: bare zenoh pub/sub", b["count"], b["p50"], b["p90"], b["p99"], b["max"]]
-        )
-        rows.append([f"{k}: telemap Link", t["count"], t["p50"], t["p90"], t["p99"], t["max"]])
-        rows.append([f"{k}: ratio telemap / bare", "", r["ratio_p50"], "", r["ratio_p99"], ""])
-    rows.append(
-        ["median ratio over rounds (target <= 1.2)", "", res["ratio_p50"], "", res["ratio_p99"], ""]
-    )
-    print_table(
+        per_round.append(_round(_blocks_pct_ms(rx["bare"]), _blocks_pct_ms(rx["telemap"])))
+    res = _summarise(
+        per_round,
         f"one-way latency over loopback at 1 kHz, A/B: {rounds} rounds of {duration_s:g} s, "
         f"bare and telemap in alternating {block_s:g} s blocks in the same two processes [ms]",
-        ["path", "count", "p50", "p90", "p99", "max"],
-        rows,
+        "target <= 1.2",
     )
-    print(f"telemap adds {res['added_p50_us']:.1f} µs at p50 (median over rounds)")
+    res["block_s"] = block_s
     return res
 
 
