@@ -427,7 +427,9 @@ class LocallyLinearMapping(Mapping):
             if m and (centers.min() < 0 or centers.max() >= s.n):
                 raise MappingError(f"center values must be in [0, {s.n}), got {centers}")
         out = np.empty_like(pts)
-        for n1 in np.unique(centers).tolist():
+        # The centres present, in order. Not np.unique: its first call imports numpy.ma
+        # (some 30 ms), which a control loop mapping its first batch would pay in one tick.
+        for n1 in np.flatnonzero(np.bincount(centers, minlength=s.n)).tolist():
             sel = centers == n1
             th, vth, rsec, fx, fy, A, Ainv, ox, oy = s.get(n1).arrays()
             if remote:

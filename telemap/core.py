@@ -20,10 +20,6 @@ from typing import Any
 
 import numpy as np
 
-# np.unique (in the locally linear batch map) imports numpy.ma on its first call, some
-# 30 ms here: pay that at import, not in a tick of the loop.
-import numpy.ma
-
 from mapping import Mapping, MappingError
 from mapping.grid import grid_lines, map_lines
 from protocol import Command, CommandKind, EEState, Link, ObjectSet, Site
