@@ -21,9 +21,15 @@ from typing import Any
 import numpy as np
 
 from benchmarks._common import print_table, time_per_call_s, write_results
-from mapping import DiffeomorphicMapping, DirectMapping, LocallyLinearMapping, Mapping, MappingError
-from mapping.base import FloatArray
-from mapping.examples import paper_objects, random_objects
+from telemap.mapping import (
+    DiffeomorphicMapping,
+    DirectMapping,
+    LocallyLinearMapping,
+    Mapping,
+    MappingError,
+)
+from telemap.mapping.base import FloatArray
+from telemap.mapping.examples import paper_objects, random_objects
 
 US = 1e6
 

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks._common import print_table, time_per_call_s, write_results
-from protocol import (
+from telemap.protocol import (
     STATE_QOS,
     Chart,
     EEState,

@@ -15,15 +15,17 @@ RUN apt-get update \
 
 WORKDIR /opt/telemap
 COPY pyproject.toml README.md ./
+COPY base base
 COPY mapping mapping
 COPY protocol protocol
 COPY robot robot
+COPY core core
 COPY local_site local_site
 COPY remote_site remote_site
-COPY telemap telemap
+COPY cli cli
 RUN pip install . \
- && python -c "import robot.native as n; assert n.BACKEND == 'c', n.REASON" \
- && python -c "import protocol.native as n; assert n.BACKEND == 'c', n.REASON" \
+ && python -c "import telemap.robot.native as n; assert n.BACKEND == 'c', n.REASON" \
+ && python -c "import telemap.protocol.native as n; assert n.BACKEND == 'c', n.REASON" \
  && apt-get purge -y --auto-remove gcc libc6-dev
 
 WORKDIR /runs

@@ -1,1 +1,1 @@
-"""The local site: the operator's robot (see :mod:`local_site.site`)."""
+"""The local site: the operator's robot (see :mod:`telemap.local_site.site`)."""

@@ -24,11 +24,11 @@ from typing import Any
 
 import numpy as np
 
-from mapping import DirectMapping, LocallyLinearMapping
-from protocol import NO_CHART, Chart, Command, CommandKind, EEState
-from robot import CartesianState, CartesianTarget, ControlMode
-from telemap.core import SiteCore
-from telemap.safety import Phase
+from telemap.core.safety import Phase
+from telemap.core.tick import SiteCore
+from telemap.mapping import DirectMapping, LocallyLinearMapping
+from telemap.protocol import NO_CHART, Chart, Command, CommandKind, EEState
+from telemap.robot import CartesianState, CartesianTarget, ControlMode
 
 
 class LocalSite(SiteCore):
@@ -38,7 +38,7 @@ class LocalSite(SiteCore):
         operator_factory: Builds the virtual operator given the time [s] it starts at
             (the first engagement), or None when a person or nobody moves the arm.
         object_positions_m: The local objects (N,3) [m], static, in the local world frame.
-        kwargs: Passed to :class:`telemap.core.SiteCore`.
+        kwargs: Passed to :class:`telemap.core.tick.SiteCore`.
     """
 
     def __init__(

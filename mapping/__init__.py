@@ -8,11 +8,11 @@
 All implement :class:`Mapping`; every error is a :class:`MappingError`.
 """
 
-from mapping.base import Chart, Mapping
-from mapping.diffeomorphic import DiffeomorphicMapping
-from mapping.direct import DirectMapping
-from mapping.errors import MappingError
-from mapping.locally_linear import LocallyLinearMapping
+from telemap.mapping.base import Chart, Mapping
+from telemap.mapping.diffeomorphic import DiffeomorphicMapping
+from telemap.mapping.direct import DirectMapping
+from telemap.mapping.errors import MappingError
+from telemap.mapping.locally_linear import LocallyLinearMapping
 
 __all__ = [
     "Chart",

@@ -46,8 +46,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from mapping.base import Chart, FloatArray
-from mapping.errors import MappingError
+from telemap.mapping.base import Chart, FloatArray
+from telemap.mapping.errors import MappingError
 
 AXIS_TOL = 1e-3
 """A projected object closer to the axis than this fraction of its distance to x_n1 is on it."""

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from mapping.errors import MappingError
+from telemap.mapping.errors import MappingError
 
 FloatArray = NDArray[np.float64]
 Vec3 = tuple[float, float, float]

@@ -32,8 +32,8 @@ import time
 import numpy as np
 from numpy.typing import ArrayLike
 
-from mapping.base import FloatArray, Mapping, object_pair, points, read_only_copy, vec3
-from mapping.errors import MappingError
+from telemap.mapping.base import FloatArray, Mapping, object_pair, points, read_only_copy, vec3
+from telemap.mapping.errors import MappingError
 
 _RHO_FACTOR = math.sqrt(math.e / 2.0)
 _SKIP = 50.0  # kernels with ρ²‖x − c‖² above this contribute < 2e-22 ‖v‖: skipped

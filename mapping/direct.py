@@ -22,8 +22,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from mapping.base import FloatArray, Mapping, object_pair, points, read_only_copy, vec3
-from mapping.errors import MappingError
+from telemap.mapping.base import FloatArray, Mapping, object_pair, points, read_only_copy, vec3
+from telemap.mapping.errors import MappingError
 
 _EMPTY = np.empty((0, 3))
 _EMPTY.setflags(write=False)

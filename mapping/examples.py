@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mapping.base import FloatArray
-from mapping.errors import MappingError
+from telemap.mapping.base import FloatArray
+from telemap.mapping.errors import MappingError
 
 
 def paper_objects() -> tuple[FloatArray, FloatArray]:

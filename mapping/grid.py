@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from mapping.base import FloatArray, Mapping, vec3
-from mapping.errors import MappingError
+from telemap.mapping.base import FloatArray, Mapping, vec3
+from telemap.mapping.errors import MappingError
 
 MAX_LINES = 20_000
 

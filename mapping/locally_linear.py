@@ -41,7 +41,7 @@ The paper leaves some choices open. This implementation fixes them as follows.
    the reason. A failed ``update`` leaves the previous mapping in place.
 7. **Caching.** Charts depend only on the objects, so they are cached, and a rebuild
    (constructor or ``update``) redoes only what the moved objects affect (see
-   ``mapping._charts``): projections are memoized per workspace, a workspace whose objects
+   ``telemap.mapping._charts``): projections are memoized per workspace, a workspace whose objects
    did not move is shared with the previous snapshot, and a moved object's angle is
    recomputed in the charts whose axis it does not belong to. Every centre is validated on
    every rebuild, trying its previous axis first and stopping at the first valid one; a
@@ -76,8 +76,8 @@ from bisect import bisect_right
 import numpy as np
 from numpy.typing import ArrayLike
 
-from mapping._charts import P3, CentreChart, ChartSet
-from mapping.base import (
+from telemap.mapping._charts import P3, CentreChart, ChartSet
+from telemap.mapping.base import (
     Chart,
     FloatArray,
     Mapping,
@@ -88,7 +88,7 @@ from mapping.base import (
     read_only_copy,
     vec3,
 )
-from mapping.errors import MappingError
+from telemap.mapping.errors import MappingError
 
 
 class LocallyLinearMapping(Mapping):

@@ -2,7 +2,7 @@
 
 Public API (everything a site, the demo or an experiment needs)::
 
-    from protocol import (
+    from telemap.protocol import (
         EEState, ObjectSet, Command, CommandKind, Chart,   # messages (frozen, validated)
         encode, decode, ProtocolError,                      # codec
         SessionConfig, open_session,                        # Zenoh session
@@ -15,13 +15,13 @@ Public API (everything a site, the demo or an experiment needs)::
 Modules: :mod:`~protocol.messages`, :mod:`~protocol.codec`, :mod:`~protocol.keys`
 (key expressions and their QoS), :mod:`~protocol.session`, :mod:`~protocol.injection`,
 :mod:`~protocol.scheduler` (real-time delivery thread), :mod:`~protocol.stats`,
-:mod:`~protocol.link`, :mod:`~protocol.router` (the ``telemap router`` subcommand).
+:mod:`~protocol.link`, :mod:`~telemap.cli.router` (the ``telemap router`` subcommand).
 Zenoh itself is imported only when a session or link is used.
 """
 
-from protocol.codec import DECODE_REASONS, MAX_MESSAGE_BYTES, decode, encode
-from protocol.errors import ProtocolError
-from protocol.injection import (
+from telemap.protocol.codec import DECODE_REASONS, MAX_MESSAGE_BYTES, decode, encode
+from telemap.protocol.errors import ProtocolError
+from telemap.protocol.injection import (
     DelayLine,
     InjectionConfig,
     Injector,
@@ -30,7 +30,7 @@ from protocol.injection import (
     injection_config_from_args,
     parse_outage,
 )
-from protocol.keys import (
+from telemap.protocol.keys import (
     COMMAND_QOS,
     OBJECTS_QOS,
     STATE_QOS,
@@ -39,8 +39,8 @@ from protocol.keys import (
     objects_key,
     state_key,
 )
-from protocol.link import MAX_PENDING_COMMANDS, Link, publish_command
-from protocol.messages import (
+from telemap.protocol.link import MAX_PENDING_COMMANDS, Link, publish_command
+from telemap.protocol.messages import (
     MAX_OBJECTS,
     NO_CHART,
     QUATERNION_TOLERANCE,
@@ -54,14 +54,14 @@ from protocol.messages import (
     ObjectSet,
     Site,
 )
-from protocol.scheduler import DelayedSender
-from protocol.session import (
+from telemap.protocol.scheduler import DelayedSender
+from telemap.protocol.session import (
     SessionConfig,
     add_session_arguments,
     open_session,
     session_config_from_args,
 )
-from protocol.stats import LinkStats
+from telemap.protocol.stats import LinkStats
 
 __all__ = [
     "COMMAND_QOS",

@@ -11,11 +11,11 @@ field's type and every tuple's length, refuses unknown fields, and then runs the
 own ``__post_init__`` (finite numbers, unit quaternions, ranges, schema version), the same
 validation as the constructor. For :class:`EEState`, the 1 kHz message, the finiteness,
 ranges and version are ``msgspec.Meta`` constraints checked in C during that pass and
-``__post_init__`` is left with the quaternion (see :mod:`protocol.messages`); when a
+``__post_init__`` is left with the quaternion (see :mod:`telemap.protocol.messages`); when a
 constraint fails, :func:`decode` rebuilds the state through its constructor (error path
 only) to report ``non_finite`` or ``range`` rather than ``schema``.
 
-The state fast path: when ``protocol/_native.c`` is built (:mod:`protocol.native`),
+The state fast path: when ``protocol/_native.c`` is built (:mod:`telemap.protocol.native`),
 :func:`decode` first hands the payload to its ``decode_state``, which parses the one layout
 :func:`encode` writes for an :class:`EEState` (the tag, then every field in declaration
 order, floats as float64), checks every value as the constraints above would and builds
@@ -45,8 +45,8 @@ from typing import Any
 
 import msgspec
 
-from protocol.errors import ProtocolError
-from protocol.messages import (
+from telemap.protocol.errors import ProtocolError
+from telemap.protocol.messages import (
     _DECODING,
     MESSAGE_TYPES,
     SCHEMA_VERSION,
@@ -55,7 +55,7 @@ from protocol.messages import (
     Message,
     ObjectSet,
 )
-from protocol.native import ext as _ext
+from telemap.protocol.native import ext as _ext
 
 MAX_MESSAGE_BYTES = 64 * 1024
 """Largest accepted payload [bytes]: a full :class:`ObjectSet` is ~25 KiB, a state ~400 B."""

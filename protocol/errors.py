@@ -15,7 +15,7 @@ class ProtocolError(TelemapError, ValueError):
 
     Attributes:
         reason: Short snake_case category of the problem, used as a counter key by
-            :class:`protocol.stats.LinkStats` (e.g. ``"non_finite"``, ``"schema"``).
+            :class:`telemap.protocol.stats.LinkStats` (e.g. ``"non_finite"``, ``"schema"``).
     """
 
     def __init__(self, reason: str, message: str) -> None:

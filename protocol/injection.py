@@ -18,7 +18,7 @@ Two clocks, one model: :class:`Injector` and :class:`DelayLine` are pure (no thr
 clock reads); times are integers in units of ``unit_ns`` nanoseconds — ``1`` for real
 ``time.monotonic_ns()`` stamps, the control period in [ns] for simulated ticks (delays are
 then rounded to whole ticks). Same seed, same sends, same decisions, in either clock.
-:class:`protocol.scheduler.DelayedSender` delivers a real-time :class:`DelayLine` from a
+:class:`telemap.protocol.scheduler.DelayedSender` delivers a real-time :class:`DelayLine` from a
 thread; a zero-delay, lossless config bypasses all of it (:attr:`InjectionConfig.is_identity`).
 """
 
@@ -32,7 +32,7 @@ import re
 from dataclasses import dataclass
 from typing import Generic, Literal, TypeVar
 
-from protocol.errors import ProtocolError
+from telemap.protocol.errors import ProtocolError
 
 JitterDist = Literal["uniform", "normal"]
 JITTER_DISTS: tuple[JitterDist, ...] = ("uniform", "normal")
@@ -390,7 +390,7 @@ class DelayLine(Generic[_T]):
 
     Pure and single-threaded: the caller supplies ``now`` (monotonic ns or tick count, in
     units of ``unit_ns``). Used directly in simulated-tick experiments and, in real time,
-    by :class:`protocol.scheduler.DelayedSender`.
+    by :class:`telemap.protocol.scheduler.DelayedSender`.
 
     Example (simulated time, 1 kHz ticks, 20 ms delay = 20 ticks)::
 
@@ -446,7 +446,7 @@ class DelayLine(Generic[_T]):
 class TickClock:
     """Simulated time counted in control ticks, for deterministic experiments.
 
-    The loop advances it once per tick; a :class:`protocol.Link` built with it delays
+    The loop advances it once per tick; a :class:`telemap.protocol.Link` built with it delays
     messages by whole ticks (delay / period, rounded) instead of real time.
 
     Args:

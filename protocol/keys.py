@@ -28,8 +28,8 @@ import re
 from dataclasses import dataclass
 from typing import Any
 
-from protocol.errors import ProtocolError
-from protocol.messages import SITES
+from telemap.protocol.errors import ProtocolError
+from telemap.protocol.messages import SITES
 
 _SESSION_NAME = re.compile(r"^[A-Za-z0-9_\-.]{1,64}$")
 

@@ -52,10 +52,10 @@ from functools import partial
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
-from protocol.codec import _encode_checked, decode, encode
-from protocol.errors import ProtocolError
-from protocol.injection import DelayLine, InjectionConfig, TickClock
-from protocol.keys import (
+from telemap.protocol.codec import _encode_checked, decode, encode
+from telemap.protocol.errors import ProtocolError
+from telemap.protocol.injection import DelayLine, InjectionConfig, TickClock
+from telemap.protocol.keys import (
     COMMAND_QOS,
     OBJECTS_QOS,
     STATE_QOS,
@@ -65,10 +65,10 @@ from protocol.keys import (
     state_key,
     validate_session_name,
 )
-from protocol.messages import SITES, Command, EEState, ObjectSet
-from protocol.native import ext as _ext
-from protocol.scheduler import DelayedSender
-from protocol.stats import LinkStats
+from telemap.protocol.messages import SITES, Command, EEState, ObjectSet
+from telemap.protocol.native import ext as _ext
+from telemap.protocol.scheduler import DelayedSender
+from telemap.protocol.stats import LinkStats
 
 if TYPE_CHECKING:
     import zenoh

@@ -1,7 +1,7 @@
 """The messages exchanged by the two sites: end-effector state, object set, command.
 
 Every message is a small immutable value, validated when it is built, whichever way it is
-built (keyword constructor, :func:`msgspec.structs.replace`, or :func:`protocol.decode`):
+built (keyword constructor, :func:`msgspec.structs.replace`, or :func:`telemap.protocol.decode`):
 a message that exists is a message a controller may use.
 
 Why :class:`msgspec.Struct` and tuples rather than frozen dataclasses holding numpy arrays:
@@ -49,17 +49,17 @@ import msgspec
 import numpy as np
 from msgspec.structs import force_setattr
 
-from protocol.errors import ProtocolError
-from protocol.native import ext as _ext
+from telemap.protocol.errors import ProtocolError
+from telemap.protocol.native import ext as _ext
 
 _isfinite = math.isfinite
 _hypot = math.hypot
 
 
 _DECODING: list[int] = [0]
-"""``[ident]`` of a thread inside :func:`protocol.decode`'s typed decoder, else ``[0]``.
+"""``[ident]`` of a thread inside :func:`telemap.protocol.decode`'s typed decoder, else ``[0]``.
 
-Set by :func:`protocol.decode` before the typed decoder runs and reset after it;
+Set by :func:`telemap.protocol.decode` before the typed decoder runs and reset after it;
 :meth:`EEState.__post_init__` trusts msgspec's checks only when the value is its own
 thread's ident. Two threads decoding at once may overwrite each other's ident: a decode
 that then sees another ident (or 0) runs the constructor's full checks, which its values
@@ -236,7 +236,7 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
     Round trip without synchronised clocks: the sender copies the ``stamp_ns`` of the last
     peer state it received into ``echo_stamp_ns`` and how long it held it into
     ``echo_age_ns``; the peer then measures, on its own clock,
-    RTT = now − echo_stamp_ns − echo_age_ns [ns]. :meth:`protocol.Link.echo` fills both.
+    RTT = now − echo_stamp_ns − echo_age_ns [ns]. :meth:`telemap.protocol.Link.echo` fills both.
 
     Attributes:
         site: The sender, ``"local"`` or ``"remote"``.

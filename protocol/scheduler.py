@@ -18,8 +18,8 @@ import threading
 import time
 from collections.abc import Callable
 
-from protocol.injection import DelayLine, InjectionConfig
-from protocol.stats import Histogram
+from telemap.protocol.injection import DelayLine, InjectionConfig
+from telemap.protocol.stats import Histogram
 
 SPIN_NS = 1_000_000
 """How long before a delivery the thread stops waiting and starts short sleeps [ns]."""

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
-from protocol.errors import ProtocolError
-from protocol.keys import validate_session_name
+from telemap.protocol.errors import ProtocolError
+from telemap.protocol.keys import validate_session_name
 
 if TYPE_CHECKING:
     import zenoh

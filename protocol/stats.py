@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from protocol.native import ext as _ext
+from telemap.protocol.native import ext as _ext
 
 _INT64_MAX = 2**63 - 1
 # Layout of Histogram._ints and DirectionStats._arrival, shared with protocol/_native.c.
@@ -183,7 +183,7 @@ class DirectionStats:
         self.record_state: Callable[[int, int, int, int], None] = self._record_state_python
         """Record a valid state message: see :meth:`_record_state_python` (C when built)."""
         self.native_ctx: tuple[Any, ...] | None = None
-        """The buffers the C recorder writes (for ``protocol._native``), None without it."""
+        """The buffers the C recorder writes (for ``telemap.protocol._native``), None without it."""
         if _ext is not None:
             ctx = (self.received, *self._hist_ctx(self.age), *self._hist_ctx(self.rtt))
             self.native_ctx = (*ctx, self._arrival, self._mean_dt)

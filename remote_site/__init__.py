@@ -1,1 +1,1 @@
-"""The remote site: the robot in the remote workspace (see :mod:`remote_site.site`)."""
+"""The remote site: the robot in the remote workspace (see :mod:`telemap.remote_site.site`)."""

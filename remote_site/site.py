@@ -21,10 +21,10 @@ from typing import Any
 
 import numpy as np
 
-from mapping import DirectMapping
-from protocol import EEState
-from robot import CartesianState, CartesianTarget, ControlMode
-from telemap.core import SiteCore
+from telemap.core.tick import SiteCore
+from telemap.mapping import DirectMapping
+from telemap.protocol import EEState
+from telemap.robot import CartesianState, CartesianTarget, ControlMode
 
 HOLD_MASS_KG = 5.0
 """Effective end-effector mass used to size the holding damping [kg]."""
@@ -45,7 +45,7 @@ class RemoteSite(SiteCore):
         perception: Object source with ``perceive() -> (ids, positions) | None``.
         monitor: Task monitor with ``update()`` and ``summary()``, or None.
         initial_objects_m: Object positions (N,3) [m] known at start (first perception).
-        kwargs: Passed to :class:`telemap.core.SiteCore`.
+        kwargs: Passed to :class:`telemap.core.tick.SiteCore`.
     """
 
     def __init__(

@@ -1,12 +1,12 @@
 """Simulated (MuJoCo) and modelled (Pinocchio) Franka Panda arms, the impedance controller
 of paper eq. 1-2, the scenes of the paper's three scenarios, a virtual operator and a task
 monitor. Both sites import this package; frames and units are described in
-:mod:`robot.types` (every Cartesian quantity is in the world frame of its workspace).
+:mod:`telemap.robot.types` (every Cartesian quantity is in the world frame of its workspace).
 
 Names are loaded lazily (``import robot`` stays cheap; MuJoCo and Pinocchio load on first
 use). The public API::
 
-    from robot import (
+    from telemap.robot import (
         RobotError, SceneError,                               # errors (TelemapError tree)
         Pose, JointState, CartesianState, CartesianTarget, ControlMode,   # values
         PandaModel, KinematicTerms, Q_HOME, TORQUE_LIMITS_NM, EE_FRAME,   # Pinocchio model
@@ -43,92 +43,92 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from robot.backend import (
+    from telemap.robot.backend import (
         RobotBackend as RobotBackend,
     )
-    from robot.controller import (
+    from telemap.robot.controller import (
         ImpedanceController as ImpedanceController,
     )
-    from robot.errors import RobotError as RobotError
-    from robot.errors import SceneError as SceneError
-    from robot.law import ImpedanceGains as ImpedanceGains
-    from robot.law import SafetyLimits as SafetyLimits
-    from robot.law import impedance_law as impedance_law
-    from robot.law import limit_torque as limit_torque
-    from robot.model import EE_FRAME as EE_FRAME
-    from robot.model import Q_HOME as Q_HOME
-    from robot.model import TORQUE_LIMITS_NM as TORQUE_LIMITS_NM
-    from robot.model import KinematicTerms as KinematicTerms
-    from robot.model import PandaModel as PandaModel
-    from robot.monitor import TaskMonitor as TaskMonitor
-    from robot.monitor import TaskStatus as TaskStatus
-    from robot.operator import MAPPING_KINDS as MAPPING_KINDS
-    from robot.operator import HandParameters as HandParameters
-    from robot.operator import OperatorAction as OperatorAction
-    from robot.operator import VirtualOperator as VirtualOperator
-    from robot.operator import min_jerk as min_jerk
-    from robot.scene import SCENARIOS as SCENARIOS
-    from robot.scene import MotionSpec as MotionSpec
-    from robot.scene import Scenario as Scenario
-    from robot.scene import SceneObject as SceneObject
-    from robot.scene import Table as Table
-    from robot.scene import TaskSpec as TaskSpec
-    from robot.scene import Workspace as Workspace
-    from robot.scene import load_scenario as load_scenario
-    from robot.sim import MujocoBackend as MujocoBackend
-    from robot.sim import SimulatedArm as SimulatedArm
-    from robot.types import CartesianState as CartesianState
-    from robot.types import CartesianTarget as CartesianTarget
-    from robot.types import ControlMode as ControlMode
-    from robot.types import JointState as JointState
-    from robot.types import Pose as Pose
-    from robot.viewer import ViewerWindow as ViewerWindow
-    from robot.viewer import display_available as display_available
-    from robot.viewer import run_interactive as run_interactive
-    from robot.world import GRASP_RADIUS_M as GRASP_RADIUS_M
-    from robot.world import SimulatedWorkspace as SimulatedWorkspace
+    from telemap.robot.errors import RobotError as RobotError
+    from telemap.robot.errors import SceneError as SceneError
+    from telemap.robot.law import ImpedanceGains as ImpedanceGains
+    from telemap.robot.law import SafetyLimits as SafetyLimits
+    from telemap.robot.law import impedance_law as impedance_law
+    from telemap.robot.law import limit_torque as limit_torque
+    from telemap.robot.model import EE_FRAME as EE_FRAME
+    from telemap.robot.model import Q_HOME as Q_HOME
+    from telemap.robot.model import TORQUE_LIMITS_NM as TORQUE_LIMITS_NM
+    from telemap.robot.model import KinematicTerms as KinematicTerms
+    from telemap.robot.model import PandaModel as PandaModel
+    from telemap.robot.monitor import TaskMonitor as TaskMonitor
+    from telemap.robot.monitor import TaskStatus as TaskStatus
+    from telemap.robot.operator import MAPPING_KINDS as MAPPING_KINDS
+    from telemap.robot.operator import HandParameters as HandParameters
+    from telemap.robot.operator import OperatorAction as OperatorAction
+    from telemap.robot.operator import VirtualOperator as VirtualOperator
+    from telemap.robot.operator import min_jerk as min_jerk
+    from telemap.robot.scene import SCENARIOS as SCENARIOS
+    from telemap.robot.scene import MotionSpec as MotionSpec
+    from telemap.robot.scene import Scenario as Scenario
+    from telemap.robot.scene import SceneObject as SceneObject
+    from telemap.robot.scene import Table as Table
+    from telemap.robot.scene import TaskSpec as TaskSpec
+    from telemap.robot.scene import Workspace as Workspace
+    from telemap.robot.scene import load_scenario as load_scenario
+    from telemap.robot.sim import MujocoBackend as MujocoBackend
+    from telemap.robot.sim import SimulatedArm as SimulatedArm
+    from telemap.robot.types import CartesianState as CartesianState
+    from telemap.robot.types import CartesianTarget as CartesianTarget
+    from telemap.robot.types import ControlMode as ControlMode
+    from telemap.robot.types import JointState as JointState
+    from telemap.robot.types import Pose as Pose
+    from telemap.robot.viewer import ViewerWindow as ViewerWindow
+    from telemap.robot.viewer import display_available as display_available
+    from telemap.robot.viewer import run_interactive as run_interactive
+    from telemap.robot.world import GRASP_RADIUS_M as GRASP_RADIUS_M
+    from telemap.robot.world import SimulatedWorkspace as SimulatedWorkspace
 
 _WHERE = {
-    "RobotError": "robot.errors",
-    "SceneError": "robot.errors",
-    "Pose": "robot.types",
-    "JointState": "robot.types",
-    "CartesianState": "robot.types",
-    "CartesianTarget": "robot.types",
-    "ControlMode": "robot.types",
-    "PandaModel": "robot.model",
-    "KinematicTerms": "robot.model",
-    "EE_FRAME": "robot.model",
-    "Q_HOME": "robot.model",
-    "TORQUE_LIMITS_NM": "robot.model",
-    "ImpedanceGains": "robot.law",
-    "SafetyLimits": "robot.law",
-    "impedance_law": "robot.law",
-    "limit_torque": "robot.law",
-    "ImpedanceController": "robot.controller",
-    "RobotBackend": "robot.backend",
-    "MujocoBackend": "robot.sim",
-    "SimulatedArm": "robot.sim",
-    "SCENARIOS": "robot.scene",
-    "Scenario": "robot.scene",
-    "Workspace": "robot.scene",
-    "SceneObject": "robot.scene",
-    "TaskSpec": "robot.scene",
-    "Table": "robot.scene",
-    "MotionSpec": "robot.scene",
-    "load_scenario": "robot.scene",
-    "SimulatedWorkspace": "robot.world",
-    "GRASP_RADIUS_M": "robot.world",
-    "TaskMonitor": "robot.monitor",
-    "TaskStatus": "robot.monitor",
-    "VirtualOperator": "robot.operator",
-    "OperatorAction": "robot.operator",
-    "HandParameters": "robot.operator",
-    "MAPPING_KINDS": "robot.operator",
-    "min_jerk": "robot.operator",
-    "display_available": "robot.viewer",
-    "ViewerWindow": "robot.viewer",
-    "run_interactive": "robot.viewer",
+    "RobotError": "telemap.robot.errors",
+    "SceneError": "telemap.robot.errors",
+    "Pose": "telemap.robot.types",
+    "JointState": "telemap.robot.types",
+    "CartesianState": "telemap.robot.types",
+    "CartesianTarget": "telemap.robot.types",
+    "ControlMode": "telemap.robot.types",
+    "PandaModel": "telemap.robot.model",
+    "KinematicTerms": "telemap.robot.model",
+    "EE_FRAME": "telemap.robot.model",
+    "Q_HOME": "telemap.robot.model",
+    "TORQUE_LIMITS_NM": "telemap.robot.model",
+    "ImpedanceGains": "telemap.robot.law",
+    "SafetyLimits": "telemap.robot.law",
+    "impedance_law": "telemap.robot.law",
+    "limit_torque": "telemap.robot.law",
+    "ImpedanceController": "telemap.robot.controller",
+    "RobotBackend": "telemap.robot.backend",
+    "MujocoBackend": "telemap.robot.sim",
+    "SimulatedArm": "telemap.robot.sim",
+    "SCENARIOS": "telemap.robot.scene",
+    "Scenario": "telemap.robot.scene",
+    "Workspace": "telemap.robot.scene",
+    "SceneObject": "telemap.robot.scene",
+    "TaskSpec": "telemap.robot.scene",
+    "Table": "telemap.robot.scene",
+    "MotionSpec": "telemap.robot.scene",
+    "load_scenario": "telemap.robot.scene",
+    "SimulatedWorkspace": "telemap.robot.world",
+    "GRASP_RADIUS_M": "telemap.robot.world",
+    "TaskMonitor": "telemap.robot.monitor",
+    "TaskStatus": "telemap.robot.monitor",
+    "VirtualOperator": "telemap.robot.operator",
+    "OperatorAction": "telemap.robot.operator",
+    "HandParameters": "telemap.robot.operator",
+    "MAPPING_KINDS": "telemap.robot.operator",
+    "min_jerk": "telemap.robot.operator",
+    "display_available": "telemap.robot.viewer",
+    "ViewerWindow": "telemap.robot.viewer",
+    "run_interactive": "telemap.robot.viewer",
 }
 
 __all__ = sorted(_WHERE)
@@ -137,7 +137,7 @@ __all__ = sorted(_WHERE)
 def __getattr__(name: str) -> Any:
     module = _WHERE.get(name)
     if module is None:
-        raise AttributeError(f"module 'robot' has no attribute {name!r}")
+        raise AttributeError(f"module 'telemap.robot' has no attribute {name!r}")
     value = getattr(importlib.import_module(module), name)
     globals()[name] = value
     return value

@@ -14,7 +14,7 @@ import sys
 import sysconfig
 from pathlib import Path
 
-from robot.errors import RobotError
+from telemap.robot.errors import RobotError
 
 __all__ = ["panda_package_root", "panda_urdf_path"]
 

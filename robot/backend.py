@@ -12,7 +12,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
-from robot.types import JointState
+from telemap.robot.types import JointState
 
 __all__ = ["RobotBackend"]
 

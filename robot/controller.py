@@ -19,11 +19,11 @@ import operator
 import numpy as np
 from numpy.typing import NDArray
 
-from robot import native
-from robot.errors import RobotError
-from robot.law import ImpedanceGains, SafetyLimits, impedance_law_python, limit_torque
-from robot.model import KinematicTerms, PandaModel
-from robot.types import (
+from telemap.robot import native
+from telemap.robot.errors import RobotError
+from telemap.robot.law import ImpedanceGains, SafetyLimits, impedance_law_python, limit_torque
+from telemap.robot.model import KinematicTerms, PandaModel
+from telemap.robot.types import (
     N_JOINTS,
     CartesianState,
     CartesianTarget,

@@ -1,10 +1,10 @@
 """The Cartesian impedance law of paper eq. 1-2, as a pure function, with its safety limits.
 
 Nothing here touches a simulator or a robot: the caller passes the model terms (from
-:meth:`robot.model.PandaModel.compute` or a real robot's library) and gets torques back.
+:meth:`telemap.robot.model.PandaModel.compute` or a real robot's library) and gets torques back.
 
 :func:`impedance_law_python` is the reference implementation, written out in numpy and
-scalar Python. :func:`impedance_law` runs the same arithmetic in C (:mod:`robot.native`)
+scalar Python. :func:`impedance_law` runs the same arithmetic in C (:mod:`telemap.robot.native`)
 when the extension is built: some thirty small numpy operations cost about a microsecond
 each in CPython, too much for a 1 kHz tick on a slow machine, while the C port costs two.
 Both give the same torques to rounding (``tests/test_robot_native.py``).
@@ -19,11 +19,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from robot import native
-from robot.errors import RobotError
-from robot.model import TORQUE_LIMITS_NM
-from robot.rotations import log_so3_tuple
-from robot.types import N_JOINTS
+from telemap.robot import native
+from telemap.robot.errors import RobotError
+from telemap.robot.model import TORQUE_LIMITS_NM
+from telemap.robot.rotations import log_so3_tuple
+from telemap.robot.types import N_JOINTS
 
 __all__ = [
     "ImpedanceGains",
@@ -79,7 +79,7 @@ class ImpedanceGains:
 
 @dataclass(frozen=True)
 class SafetyLimits:
-    """Limits applied by :func:`impedance_law` and :class:`robot.ImpedanceController`.
+    """Limits applied by :func:`impedance_law` and :class:`telemap.robot.ImpedanceController`.
 
     Attributes:
         torque_max_nm: Per-joint torque saturation |τ_i| <= τ_max,i [N m] (Panda: 87/12).

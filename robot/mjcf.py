@@ -1,4 +1,4 @@
-"""MuJoCo model of the Panda built from the same URDF as :class:`robot.model.PandaModel`.
+"""MuJoCo model of the Panda built from the same URDF as :class:`telemap.robot.model.PandaModel`.
 
 ``mujoco.MjSpec`` reads the URDF once the ``package://`` prefixes are replaced by absolute
 paths; it drops the ``.dae`` visual meshes (MuJoCo cannot read COLLADA) and keeps the
@@ -6,10 +6,10 @@ paths; it drops the ``.dae`` visual meshes (MuJoCo cannot read COLLADA) and keep
 ``panda_hand_tcp`` body survives and its pose matches Pinocchio's frame exactly.
 
 Added on top of the URDF: torque motors with the Panda's limits (87 N m joints 1-4, 12 N m
-joints 5-7), joint damping and armature (:data:`robot.model.JOINT_DAMPING_NMS`,
-:data:`robot.model.ARMATURE_KGM2`), a position servo per finger, a ``tcp`` site. The arm's
+joints 5-7), joint damping and armature (:data:`telemap.robot.model.JOINT_DAMPING_NMS`,
+:data:`telemap.robot.model.ARMATURE_KGM2`), a position servo per finger, a ``tcp`` site. The arm's
 geoms do not collide (the virtual operator and the mapping keep the arm above the table;
-grasping uses weld constraints, see :mod:`robot.sim`).
+grasping uses weld constraints, see :mod:`telemap.robot.sim`).
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ import functools
 
 import mujoco
 
-from robot.assets import panda_package_root, panda_urdf_path
-from robot.model import (
+from telemap.robot.assets import panda_package_root, panda_urdf_path
+from telemap.robot.model import (
     ARMATURE_KGM2,
     EE_FRAME,
     FINGER_JOINT_NAMES,
@@ -27,7 +27,7 @@ from robot.model import (
     PANDA_JOINT_NAMES,
     TORQUE_LIMITS_NM,
 )
-from robot.types import Pose
+from telemap.robot.types import Pose
 
 __all__ = ["ARM_ACTUATORS", "FINGER_ACTUATORS", "TCP_SITE", "panda_spec"]
 

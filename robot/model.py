@@ -3,7 +3,7 @@
 Built from the ``example-robot-data`` URDF. The two finger joints are locked at
 ``finger_m`` in a reduced model, so the arm's dynamics include the hand and fingers as one
 rigid body. The base pose is folded into the first joint placement, so every quantity the
-model returns is in the workspace frame (see :mod:`robot.types`). The end-effector frame is
+model returns is in the workspace frame (see :mod:`telemap.robot.types`). The end-effector frame is
 ``panda_hand_tcp`` (10.34 cm beyond the hand flange, between the fingertips).
 """
 
@@ -13,9 +13,9 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from robot.assets import panda_urdf_path
-from robot.errors import RobotError
-from robot.types import N_JOINTS, Pose
+from telemap.robot.assets import panda_urdf_path
+from telemap.robot.errors import RobotError
+from telemap.robot.types import N_JOINTS, Pose
 
 __all__ = [
     "ARMATURE_KGM2",
@@ -219,7 +219,7 @@ class PandaModel:
         q = np.array(Q_HOME if q0 is None else q0, dtype=float)
         target_p = np.asarray(position_m, dtype=float)
         rows = slice(0, 6) if rotation is not None else slice(0, 3)
-        from robot.rotations import log_so3  # local import: keep module import light
+        from telemap.robot.rotations import log_so3  # local import: keep module import light
 
         err = np.zeros(6)
         for _ in range(iterations):

@@ -15,9 +15,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from robot.errors import RobotError
-from robot.scene import Scenario
-from robot.world import SimulatedWorkspace
+from telemap.robot.errors import RobotError
+from telemap.robot.scene import Scenario
+from telemap.robot.world import SimulatedWorkspace
 
 __all__ = ["VISIT_HEIGHT_M", "VISIT_RADIUS_M", "TaskMonitor", "TaskStatus"]
 

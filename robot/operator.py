@@ -7,7 +7,7 @@ human arm's stiffness) attached to a moving reference, the hand's intended motio
     m_hand = K_hr log(R_plan(t) Rᵀ) + D_hr (ω_plan(t) − ω),
 
 clipped to what a person comfortably exerts. The wrench is *applied to the local arm* (in
-simulation: :meth:`robot.sim.MujocoBackend.apply_external_wrench`), it does not override
+simulation: :meth:`telemap.robot.sim.MujocoBackend.apply_external_wrench`), it does not override
 the arm's position, so the operator feels the coupling force of the teleoperation: when the
 remote robot lags, the local arm resists and the hand falls behind its plan.
 
@@ -41,10 +41,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from robot.errors import RobotError
-from robot.rotations import log_so3_rows
-from robot.scene import Scenario
-from robot.types import CartesianState
+from telemap.robot.errors import RobotError
+from telemap.robot.rotations import log_so3_rows
+from telemap.robot.scene import Scenario
+from telemap.robot.types import CartesianState
 
 __all__ = ["MAPPING_KINDS", "HandParameters", "OperatorAction", "VirtualOperator", "min_jerk"]
 

@@ -19,7 +19,7 @@ Kinds of task:
 - ``valves``: turn every valve of ``task.valves`` in order by ``task.angle_deg``.
   Landmarks: the valves.
 
-Every error is a :class:`robot.errors.SceneError` naming the file, the key and the value.
+Every error is a :class:`telemap.robot.errors.SceneError` naming the file, the key and the value.
 """
 
 from __future__ import annotations
@@ -34,9 +34,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from robot.errors import SceneError
-from robot.model import Q_HOME, Q_MAX, Q_MIN
-from robot.types import Pose
+from telemap.robot.errors import SceneError
+from telemap.robot.model import Q_HOME, Q_MAX, Q_MIN
+from telemap.robot.types import Pose
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -327,7 +327,7 @@ def _scene_path(name_or_path: str | Path) -> Path:
         raise SceneError(
             f"unknown scenario {text!r}: use one of {', '.join(SCENARIOS)} or a path to a .toml"
         )
-    return Path(str(resources.files("robot") / "scenes" / f"{name}.toml"))
+    return Path(str(resources.files("telemap.robot") / "scenes" / f"{name}.toml"))
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:

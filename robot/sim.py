@@ -1,6 +1,6 @@
 """MuJoCo backends: a bare arm (:class:`SimulatedArm`) and a full workspace scene.
 
-Both implement :class:`robot.backend.RobotBackend`. The control period ``dt_s`` is split
+Both implement :class:`telemap.robot.backend.RobotBackend`. The control period ``dt_s`` is split
 into ``substeps`` MuJoCo steps (``dt_s`` must be a multiple of the physics step, 1 ms by
 default). Simulation-only extras: :meth:`MujocoBackend.apply_external_wrench` (a hand
 pushing the TCP), :meth:`MujocoBackend.set_state`.
@@ -14,10 +14,10 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from robot.errors import RobotError
-from robot.mjcf import ARM_ACTUATORS, FINGER_ACTUATORS, TCP_SITE, panda_spec
-from robot.model import FINGER_JOINT_NAMES, PANDA_JOINT_NAMES, Q_HOME
-from robot.types import N_JOINTS, JointState, Pose
+from telemap.robot.errors import RobotError
+from telemap.robot.mjcf import ARM_ACTUATORS, FINGER_ACTUATORS, TCP_SITE, panda_spec
+from telemap.robot.model import FINGER_JOINT_NAMES, PANDA_JOINT_NAMES, Q_HOME
+from telemap.robot.types import N_JOINTS, JointState, Pose
 
 __all__ = ["MujocoBackend", "SimulatedArm"]
 
@@ -37,9 +37,9 @@ class MujocoBackend:
     """A Panda inside a compiled MuJoCo model, driven by joint torques.
 
     Args:
-        model: Compiled model containing the Panda of :func:`robot.mjcf.panda_spec`.
+        model: Compiled model containing the Panda of :func:`telemap.robot.mjcf.panda_spec`.
         dt_s: Control period [s], a multiple of ``model.opt.timestep``.
-        q0: Initial arm posture [rad] (default :data:`robot.model.Q_HOME`).
+        q0: Initial arm posture [rad] (default :data:`telemap.robot.model.Q_HOME`).
         gripper_closed: Initial gripper state.
     """
 

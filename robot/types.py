@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from robot import native
-from robot.errors import RobotError
-from robot.rotations import matrix_from_quat, quat_from_matrix
+from telemap.robot import native
+from telemap.robot.errors import RobotError
+from telemap.robot.rotations import matrix_from_quat, quat_from_matrix
 
 __all__ = [
     "N_JOINTS",

@@ -15,11 +15,11 @@ import time
 from types import TracebackType
 from typing import Any
 
-from robot.controller import ImpedanceController
-from robot.errors import RobotError
-from robot.model import PandaModel
-from robot.types import ControlMode
-from robot.world import SimulatedWorkspace
+from telemap.robot.controller import ImpedanceController
+from telemap.robot.errors import RobotError
+from telemap.robot.model import PandaModel
+from telemap.robot.types import ControlMode
+from telemap.robot.world import SimulatedWorkspace
 
 __all__ = ["ViewerWindow", "display_available", "run_interactive"]
 

@@ -1,6 +1,6 @@
 """A simulated workspace: the Panda, its table and the scenario's objects in MuJoCo.
 
-:class:`SimulatedWorkspace` implements :class:`robot.backend.RobotBackend` and adds what a
+:class:`SimulatedWorkspace` implements :class:`telemap.robot.backend.RobotBackend` and adds what a
 real site gets from its cameras and the world: a perception source for the landmark
 positions and, on the remote side, objects that move.
 
@@ -19,7 +19,7 @@ object that is held or has been released by the gripper keeps the last position 
 it was seen free, so the mapping's landmarks do not ride along with the gripper.
 
 **Moving objects** (``Workspace.motion``): each listed ball follows the seeded smooth random
-path of :class:`robot.scene.MotionSpec` (kinematically, as if a person moved its board)
+path of :class:`telemap.robot.scene.MotionSpec` (kinematically, as if a person moved its board)
 until it is grasped.
 """
 
@@ -31,11 +31,11 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from robot.errors import RobotError
-from robot.mjcf import panda_spec
-from robot.rotations import quat_from_matrix
-from robot.scene import SceneObject, Workspace
-from robot.sim import MujocoBackend
+from telemap.robot.errors import RobotError
+from telemap.robot.mjcf import panda_spec
+from telemap.robot.rotations import quat_from_matrix
+from telemap.robot.scene import SceneObject, Workspace
+from telemap.robot.sim import MujocoBackend
 
 __all__ = ["GRASP_RADIUS_M", "GRASP_WINDOW_S", "SimulatedWorkspace"]
 
@@ -173,7 +173,7 @@ class SimulatedWorkspace(MujocoBackend):
     """One workspace of a scenario simulated in MuJoCo (a :class:`RobotBackend`).
 
     Args:
-        ws: The workspace (from :func:`robot.scene.load_scenario`).
+        ws: The workspace (from :func:`telemap.robot.scene.load_scenario`).
         dt_s: Control period [s].
         seed: Seed of the perception noise and of the objects' scripted motion.
         perception_rate_hz: Frame rate of :meth:`perceive` [Hz].

@@ -21,7 +21,7 @@ import threading
 import time
 from types import FrameType
 
-from protocol import (
+from telemap.protocol import (
     EEState,
     Link,
     add_injection_arguments,

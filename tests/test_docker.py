@@ -55,12 +55,10 @@ def _compose_commands() -> dict[str, list[str]]:
 
 def test_the_image_copies_every_package_of_the_distribution() -> None:
     pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text())
-    packages = [
-        p.rstrip("*") for p in pyproject["tool"]["setuptools"]["packages"]["find"]["include"]
-    ]
+    folders = pyproject["tool"]["setuptools"]["package-dir"].values()
     dockerfile = (ROOT / "docker" / "Dockerfile").read_text()
-    for package in packages:
-        assert f"COPY {package} {package}" in dockerfile, package
+    for folder in folders:
+        assert f"COPY {folder} {folder}" in dockerfile, folder
 
 
 @pytest.mark.parametrize("service", ["router", "local", "remote"])

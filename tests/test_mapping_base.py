@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mapping import Chart, MappingError
-from mapping.base import MIN_SEPARATION_M, object_pair, object_set, points, vec3
+from telemap.mapping import Chart, MappingError
+from telemap.mapping.base import MIN_SEPARATION_M, object_pair, object_set, points, vec3
 
 
 def test_vec3_reads_any_sequence_of_three_numbers() -> None:

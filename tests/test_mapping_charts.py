@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mapping._charts import ChartSet, Side, _evaluate, _neighbourhoods
-from mapping.base import object_set
+from telemap.mapping._charts import ChartSet, Side, _evaluate, _neighbourhoods
+from telemap.mapping.base import object_set
 
 
 def _ring(angles_deg: list[float], height: float = 0.3) -> list[tuple[float, float, float]]:

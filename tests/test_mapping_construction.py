@@ -1,6 +1,6 @@
 """The fast chart construction equals a straightforward one, on many random configurations.
 
-The rebuild (``mapping._charts``) checks charts with memoized local sectors, one pass over
+The rebuild (``telemap.mapping._charts``) checks charts with memoized local sectors, one pass over
 the remote angles, incremental reprojection and safe-radius certificates. Here it is
 compared with an independent, plain numpy implementation of conventions 2 and 4 (written
 from the issue's wording, not from the module), with the module's own reference path
@@ -16,8 +16,8 @@ import math
 import numpy as np
 import pytest
 
-from mapping import LocallyLinearMapping, MappingError
-from mapping._charts import (
+from telemap.mapping import LocallyLinearMapping, MappingError
+from telemap.mapping._charts import (
     ChartSet,
     Side,
     _certificate,
@@ -25,7 +25,7 @@ from mapping._charts import (
     _evaluate,
     _safe_radius2,
 )
-from mapping.base import object_set
+from telemap.mapping.base import object_set
 
 TOL = 1e-3  # AXIS_TOL and ANGLE_TOL_RAD of the module, as the issue's conventions use them
 NEAR = 1e-9  # quantities this close to a threshold are not compared (rounding may differ)

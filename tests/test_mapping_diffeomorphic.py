@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mapping import DiffeomorphicMapping, Mapping, MappingError
-from mapping.diffeomorphic import training_set
-from mapping.examples import paper_objects
+from telemap.mapping import DiffeomorphicMapping, Mapping, MappingError
+from telemap.mapping.diffeomorphic import training_set
+from telemap.mapping.examples import paper_objects
 
 
 @pytest.fixture(scope="module")

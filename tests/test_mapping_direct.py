@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mapping import DirectMapping, Mapping, MappingError
-from mapping.examples import paper_objects
+from telemap.mapping import DirectMapping, Mapping, MappingError
+from telemap.mapping.examples import paper_objects
 
 
 def test_translation_and_its_inverse() -> None:

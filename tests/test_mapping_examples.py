@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mapping import LocallyLinearMapping, MappingError
-from mapping.examples import paper_objects, random_objects
+from telemap.mapping import LocallyLinearMapping, MappingError
+from telemap.mapping.examples import paper_objects, random_objects
 
 
 def test_paper_objects_are_five_distinct_valid_pairs() -> None:

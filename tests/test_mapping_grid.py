@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mapping import LocallyLinearMapping, MappingError
-from mapping.examples import paper_objects
-from mapping.grid import grid_lines, map_lines
+from telemap.mapping import LocallyLinearMapping, MappingError
+from telemap.mapping.examples import paper_objects
+from telemap.mapping.grid import grid_lines, map_lines
 
 
 def test_grid_lines_are_axis_parallel_and_span_the_box() -> None:

@@ -1,4 +1,4 @@
-"""Importing ``mapping`` loads numpy only: no zenoh, mujoco, pinocchio, rerun, matplotlib."""
+"""Importing ``telemap.mapping`` loads numpy only: no zenoh, mujoco, pinocchio, rerun, ..."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ def test_importing_mapping_loads_no_heavy_dependency() -> None:
     # a fresh interpreter, so that modules imported by other tests cannot mask a leak
     code = (
         "import json, sys\n"
-        "import mapping, mapping.examples\n"
-        "from mapping import LocallyLinearMapping, DiffeomorphicMapping, DirectMapping\n"
+        "import telemap.mapping, telemap.mapping.examples\n"
+        "from telemap.mapping import LocallyLinearMapping, DiffeomorphicMapping, DirectMapping\n"
         "print(json.dumps(sorted(sys.modules)))\n"
     )
     out = subprocess.run(
@@ -27,7 +27,7 @@ def test_importing_mapping_loads_no_heavy_dependency() -> None:
 
 
 def test_public_names() -> None:
-    import mapping
+    from telemap import mapping
 
     assert set(mapping.__all__) == {
         "Chart",

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mapping import Chart, LocallyLinearMapping, MappingError
+from telemap.mapping import Chart, LocallyLinearMapping, MappingError
 
 
 def random_pair(seed: int, n: int = 5, noise_m: float = 0.03) -> tuple[np.ndarray, np.ndarray]:

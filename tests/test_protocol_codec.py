@@ -11,7 +11,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from protocol import (
+from telemap.protocol import (
     DECODE_REASONS,
     MAX_MESSAGE_BYTES,
     NO_CHART,

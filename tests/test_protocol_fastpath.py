@@ -17,7 +17,7 @@ import msgpack
 import numpy as np
 import pytest
 
-from protocol import NO_CHART, Chart, EEState, ProtocolError, decode, encode
+from telemap.protocol import NO_CHART, Chart, EEState, ProtocolError, decode, encode
 
 _GOOD: dict[str, Any] = {
     "site": "local",

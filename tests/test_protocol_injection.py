@@ -9,7 +9,7 @@ import statistics
 
 import pytest
 
-from protocol import (
+from telemap.protocol import (
     DelayLine,
     InjectionConfig,
     Injector,

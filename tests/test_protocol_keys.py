@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import zenoh
 
-from protocol import (
+from telemap.protocol import (
     COMMAND_QOS,
     OBJECTS_QOS,
     STATE_QOS,

@@ -22,7 +22,7 @@ import pytest
 import zenoh
 from protocol_peer import free_port
 
-from protocol import (
+from telemap.protocol import (
     Command,
     CommandKind,
     EEState,
@@ -38,7 +38,7 @@ from protocol import (
     publish_command,
     state_key,
 )
-from protocol.link import MAX_PENDING_COMMANDS
+from telemap.protocol.link import MAX_PENDING_COMMANDS
 
 PEER = Path(__file__).with_name("protocol_peer.py")
 ROOT = Path(__file__).resolve().parents[1]

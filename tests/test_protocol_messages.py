@@ -9,7 +9,8 @@ import msgspec
 import numpy as np
 import pytest
 
-from protocol import (
+from telemap.errors import TelemapError
+from telemap.protocol import (
     NO_CHART,
     QUATERNION_TOLERANCE,
     SCHEMA_VERSION,
@@ -20,7 +21,6 @@ from protocol import (
     ObjectSet,
     ProtocolError,
 )
-from telemap.errors import TelemapError
 
 
 def _state(**overrides: Any) -> EEState:

@@ -5,7 +5,7 @@ but the speed:
 
 - ``check_state`` (EEState's ``__post_init__``) accepts, converts and refuses exactly what
   ``EEState._post_init_python`` does, with the same reasons and messages;
-- ``decode_state`` (the fast path of :func:`protocol.decode`) returns, for every payload,
+- ``decode_state`` (the fast path of :func:`telemap.protocol.decode`) returns, for every payload,
   either None or the message msgspec's general decoder gives, and never raises;
 - ``record_state`` writes the same statistics as ``DirectionStats._record_state_python``,
   and ``receive_state`` (the state callback's accepting path) leaves a Link exactly as its
@@ -34,7 +34,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from msgspec.structs import force_setattr
 
-from protocol import (
+from telemap.protocol import (
     NO_CHART,
     QUATERNION_TOLERANCE,
     Chart,
@@ -49,7 +49,7 @@ from protocol import (
     native,
     open_session,
 )
-from protocol.stats import DirectionStats
+from telemap.protocol.stats import DirectionStats
 
 ROOT = Path(__file__).resolve().parents[1]
 MANY = settings(
@@ -601,7 +601,7 @@ def test_telemap_native_0_selects_python_and_the_protocol_tests_pass_on_it() -> 
         [
             sys.executable,
             "-c",
-            "import protocol.native as n, protocol; from protocol import EEState, codec; "
+            "import telemap.protocol.native as n; from telemap.protocol import EEState, codec; "
             "print(n.BACKEND, EEState.__post_init__.__name__, codec._decode_state)",
         ],
         env=env,

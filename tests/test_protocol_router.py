@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from protocol_peer import free_port
 
-from protocol import EEState, Link, SessionConfig, open_session
+from telemap.protocol import EEState, Link, SessionConfig, open_session
 
 ROOT = Path(__file__).resolve().parents[1]
 

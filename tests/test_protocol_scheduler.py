@@ -6,9 +6,9 @@ import statistics
 import threading
 import time
 
-from protocol import InjectionConfig
-from protocol.scheduler import DelayedSender
-from protocol.stats import Histogram
+from telemap.protocol import InjectionConfig
+from telemap.protocol.scheduler import DelayedSender
+from telemap.protocol.stats import Histogram
 
 
 def test_payloads_arrive_in_order_not_before_their_schedule_and_near_it() -> None:

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from protocol_peer import free_port
 
-from protocol import (
+from telemap.protocol import (
     ProtocolError,
     SessionConfig,
     add_session_arguments,
@@ -129,6 +129,6 @@ def test_a_taken_port_is_a_protocol_error() -> None:
 
 
 def test_importing_protocol_does_not_load_zenoh() -> None:
-    code = "import sys, protocol; print('zenoh' in sys.modules)"
+    code = "import sys, telemap.protocol; print('zenoh' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

@@ -8,8 +8,8 @@ import random
 import numpy as np
 import pytest
 
-from protocol import LinkStats
-from protocol.stats import DirectionStats, Histogram
+from telemap.protocol import LinkStats
+from telemap.protocol.stats import DirectionStats, Histogram
 
 
 def test_histogram_percentiles_match_numpy_within_one_bin() -> None:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from telemap import ConfigError
-from telemap.recording import Recorder, RecordingConfig, read_entities, read_scalars
+from telemap.core.recording import Recorder, RecordingConfig, read_entities, read_scalars
 
 
 def test_samples_events_and_objects_are_read_back(tmp_path: Path) -> None:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from robot.assets import panda_package_root, panda_urdf_path
+from telemap.robot.assets import panda_package_root, panda_urdf_path
 
 
 def test_urdf_is_found_and_its_meshes_resolve() -> None:

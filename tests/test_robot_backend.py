@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from robot.backend import RobotBackend
-from robot.types import JointState
+from telemap.robot.backend import RobotBackend
+from telemap.robot.types import JointState
 
 
 class _Recorder:

@@ -7,12 +7,12 @@ import itertools
 import numpy as np
 import pytest
 
-from robot.controller import ImpedanceController
-from robot.errors import RobotError
-from robot.law import ImpedanceGains, SafetyLimits
-from robot.model import TORQUE_LIMITS_NM, PandaModel
-from robot.sim import SimulatedArm
-from robot.types import CartesianTarget, ControlMode, Pose
+from telemap.robot.controller import ImpedanceController
+from telemap.robot.errors import RobotError
+from telemap.robot.law import ImpedanceGains, SafetyLimits
+from telemap.robot.model import TORQUE_LIMITS_NM, PandaModel
+from telemap.robot.sim import SimulatedArm
+from telemap.robot.types import CartesianTarget, ControlMode, Pose
 
 BASE = Pose.from_xyz_yaw([0.2, -0.1, 0.75], 0.4)
 

@@ -7,10 +7,10 @@ import sys
 
 import pytest
 
-import robot
-
 
 def test_every_public_name_resolves() -> None:
+    from telemap import robot
+
     for name in robot.__all__:
         assert getattr(robot, name) is not None
     with pytest.raises(AttributeError, match="no attribute 'Nope'"):
@@ -18,6 +18,6 @@ def test_every_public_name_resolves() -> None:
 
 
 def test_import_is_lazy() -> None:
-    code = "import robot, sys; print('mujoco' in sys.modules, 'pinocchio' in sys.modules)"
+    code = "import telemap.robot, sys; print('mujoco' in sys.modules, 'pinocchio' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]

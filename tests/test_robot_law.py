@@ -9,16 +9,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from robot.errors import RobotError
-from robot.law import (
+from telemap.robot.errors import RobotError
+from telemap.robot.law import (
     ImpedanceGains,
     SafetyLimits,
     impedance_law,
     impedance_law_python,
     limit_torque,
 )
-from robot.model import Q_HOME, Q_MAX, Q_MIN, TORQUE_LIMITS_NM, PandaModel
-from robot.rotations import matrix_from_quat
+from telemap.robot.model import Q_HOME, Q_MAX, Q_MIN, TORQUE_LIMITS_NM, PandaModel
+from telemap.robot.rotations import matrix_from_quat
 
 MODEL = PandaModel()
 GAINS = ImpedanceGains()

@@ -6,9 +6,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from robot.mjcf import ARM_ACTUATORS, TCP_SITE, panda_spec
-from robot.model import Q_HOME, Q_MAX, Q_MIN, TORQUE_LIMITS_NM, PandaModel
-from robot.types import Pose
+from telemap.robot.mjcf import ARM_ACTUATORS, TCP_SITE, panda_spec
+from telemap.robot.model import Q_HOME, Q_MAX, Q_MIN, TORQUE_LIMITS_NM, PandaModel
+from telemap.robot.types import Pose
 
 BASES = [Pose(), Pose.from_xyz_yaw([0.4, -0.3, 0.75], 0.9)]
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from robot.errors import RobotError
-from robot.model import Q_HOME, Q_MAX, Q_MIN, PandaModel
-from robot.rotations import log_so3
-from robot.types import Pose
+from telemap.robot.errors import RobotError
+from telemap.robot.model import Q_HOME, Q_MAX, Q_MIN, PandaModel
+from telemap.robot.rotations import log_so3
+from telemap.robot.types import Pose
 
 
 def test_jacobian_matches_finite_differences() -> None:

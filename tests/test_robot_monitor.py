@@ -6,13 +6,13 @@ import math
 
 import numpy as np
 
-from robot.controller import ImpedanceController
-from robot.model import PandaModel
-from robot.monitor import TaskMonitor
-from robot.rotations import rotation_about_z
-from robot.scene import load_scenario
-from robot.types import CartesianTarget, ControlMode
-from robot.world import SimulatedWorkspace
+from telemap.robot.controller import ImpedanceController
+from telemap.robot.model import PandaModel
+from telemap.robot.monitor import TaskMonitor
+from telemap.robot.rotations import rotation_about_z
+from telemap.robot.scene import load_scenario
+from telemap.robot.types import CartesianTarget, ControlMode
+from telemap.robot.world import SimulatedWorkspace
 
 
 class _Driver:

@@ -14,15 +14,15 @@ import sys
 import numpy as np
 import pytest
 
-from robot import controller as controller_module
-from robot import native
-from robot import types as types_module
-from robot.controller import ImpedanceController
-from robot.law import ImpedanceGains, SafetyLimits, impedance_law_python
-from robot.model import Q_HOME, Q_MAX, Q_MIN, PandaModel
-from robot.rotations import matrix_from_quat, quat_from_matrix
-from robot.sim import SimulatedArm
-from robot.types import CartesianState, CartesianTarget, ControlMode
+from telemap.robot import controller as controller_module
+from telemap.robot import native
+from telemap.robot import types as types_module
+from telemap.robot.controller import ImpedanceController
+from telemap.robot.law import ImpedanceGains, SafetyLimits, impedance_law_python
+from telemap.robot.model import Q_HOME, Q_MAX, Q_MIN, PandaModel
+from telemap.robot.rotations import matrix_from_quat, quat_from_matrix
+from telemap.robot.sim import SimulatedArm
+from telemap.robot.types import CartesianState, CartesianTarget, ControlMode
 
 MODEL = PandaModel()
 
@@ -162,7 +162,7 @@ def test_c_law_equals_the_python_reference_on_random_inputs() -> None:
 
 
 def test_the_dispatching_law_uses_c_and_keeps_its_contract() -> None:
-    from robot.law import impedance_law
+    from telemap.robot.law import impedance_law
 
     # twist=None: the dispatcher computes J q̇ itself
     a = _case(np.random.default_rng(1), 4)
@@ -298,7 +298,7 @@ def test_controller_runs_the_same_trajectory_with_c_and_with_python(
 def test_telemap_native_0_selects_the_python_law() -> None:
     env = {**os.environ, "TELEMAP_NATIVE": "0"}
     out = subprocess.run(
-        [sys.executable, "-c", "import robot.native as n; print(n.BACKEND, '|', n.REASON)"],
+        [sys.executable, "-c", "import telemap.robot.native as n; print(n.BACKEND, '|', n.REASON)"],
         env=env,
         capture_output=True,
         text=True,

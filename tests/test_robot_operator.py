@@ -6,15 +6,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mapping import LocallyLinearMapping
-from robot.controller import ImpedanceController
-from robot.errors import RobotError
-from robot.model import PandaModel
-from robot.monitor import TaskMonitor
-from robot.operator import HandParameters, OperatorAction, VirtualOperator, min_jerk
-from robot.scene import load_scenario
-from robot.types import CartesianTarget, ControlMode
-from robot.world import SimulatedWorkspace
+from telemap.mapping import LocallyLinearMapping
+from telemap.robot.controller import ImpedanceController
+from telemap.robot.errors import RobotError
+from telemap.robot.model import PandaModel
+from telemap.robot.monitor import TaskMonitor
+from telemap.robot.operator import HandParameters, OperatorAction, VirtualOperator, min_jerk
+from telemap.robot.scene import load_scenario
+from telemap.robot.types import CartesianTarget, ControlMode
+from telemap.robot.world import SimulatedWorkspace
 
 SCENARIO = load_scenario("pick-and-place")
 
@@ -193,8 +193,8 @@ def test_operator_completes_pick_and_place_through_the_locally_linear_mapping() 
 
 def test_hand_wrench_is_the_bounded_spring_damper_to_the_plan() -> None:
     """The scalar-maths wrench equals the formula written in numpy, bounded or not."""
-    from robot.rotations import log_so3, matrix_from_quat, rotation_about_z
-    from robot.types import CartesianState
+    from telemap.robot.rotations import log_so3, matrix_from_quat, rotation_about_z
+    from telemap.robot.types import CartesianState
 
     rng = np.random.default_rng(12)
     op = VirtualOperator(SCENARIO, seed=0)

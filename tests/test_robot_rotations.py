@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from robot.rotations import log_so3, matrix_from_quat, quat_from_matrix, rotation_about_z
+from telemap.robot.rotations import log_so3, matrix_from_quat, quat_from_matrix, rotation_about_z
 
 
 def _exp(w: np.ndarray) -> np.ndarray:

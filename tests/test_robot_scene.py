@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mapping import LocallyLinearMapping
-from robot.errors import SceneError
-from robot.model import PandaModel
-from robot.scene import SCENARIOS, load_scenario
+from telemap.mapping import LocallyLinearMapping
+from telemap.robot.errors import SceneError
+from telemap.robot.model import PandaModel
+from telemap.robot.scene import SCENARIOS, load_scenario
 
 
 @pytest.mark.parametrize("name", SCENARIOS)

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from robot.backend import RobotBackend
-from robot.errors import RobotError
-from robot.model import Q_HOME, PandaModel
-from robot.sim import SimulatedArm
+from telemap.robot.backend import RobotBackend
+from telemap.robot.errors import RobotError
+from telemap.robot.model import Q_HOME, PandaModel
+from telemap.robot.sim import SimulatedArm
 
 
 def test_simulated_arm_is_a_robot_backend() -> None:

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from robot.errors import RobotError
-from robot.rotations import rotation_about_z
-from robot.types import CartesianState, CartesianTarget, JointState, Pose
+from telemap.robot.errors import RobotError
+from telemap.robot.rotations import rotation_about_z
+from telemap.robot.types import CartesianState, CartesianTarget, JointState, Pose
 
 
 def test_joint_state_copies_and_freezes() -> None:
@@ -81,7 +81,7 @@ def test_target_fast_path_equals_validated_path_and_rejects_nan() -> None:
 def test_build_is_the_constructor_at_1khz_cost(
     use_c: bool, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from robot import types as types_module
+    from telemap.robot import types as types_module
 
     if not use_c:
         monkeypatch.setattr(types_module, "_EXT", None)
@@ -118,7 +118,7 @@ def test_build_is_the_constructor_at_1khz_cost(
 def test_build_refuses_bad_targets_with_the_reason(
     use_c: bool, args: tuple[object, ...], match: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from robot import types as types_module
+    from telemap.robot import types as types_module
 
     if not use_c:
         monkeypatch.setattr(types_module, "_EXT", None)

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from robot.errors import RobotError
-from robot.scene import load_scenario
-from robot.viewer import ViewerWindow, display_available, run_interactive
-from robot.world import SimulatedWorkspace
+from telemap.robot.errors import RobotError
+from telemap.robot.scene import load_scenario
+from telemap.robot.viewer import ViewerWindow, display_available, run_interactive
+from telemap.robot.world import SimulatedWorkspace
 
 
 def test_display_detection(monkeypatch: pytest.MonkeyPatch) -> None:

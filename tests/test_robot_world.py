@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from robot.backend import RobotBackend
-from robot.controller import ImpedanceController
-from robot.errors import RobotError
-from robot.model import PandaModel
-from robot.scene import load_scenario
-from robot.types import CartesianTarget, ControlMode
-from robot.world import SimulatedWorkspace
+from telemap.robot.backend import RobotBackend
+from telemap.robot.controller import ImpedanceController
+from telemap.robot.errors import RobotError
+from telemap.robot.model import PandaModel
+from telemap.robot.scene import load_scenario
+from telemap.robot.types import CartesianTarget, ControlMode
+from telemap.robot.world import SimulatedWorkspace
 
 MODEL = PandaModel()  # base at the origin in every shipped scene
 

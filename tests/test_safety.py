@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from telemap import ConfigError
-from telemap.safety import Engagement, EngagementConfig, PeerWatchdog, Phase, min_jerk
+from telemap.core.safety import Engagement, EngagementConfig, PeerWatchdog, Phase, min_jerk
 
 MS = 1_000_000
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from telemap import ConfigError
-from telemap.mappings import MappingHolder
+from telemap.core.mappings import MappingHolder
 
 X = np.array(
     [[0.40, 0.00, 0.00], [0.50, 0.20, 0.00], [0.60, -0.10, 0.05], [0.45, -0.20, 0.10],

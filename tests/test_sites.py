@@ -19,9 +19,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from mapping import LocallyLinearMapping
-from robot.scene import load_scenario
-from telemap.recording import read_entities, read_series
+from telemap.core.recording import read_entities, read_series
+from telemap.mapping import LocallyLinearMapping
+from telemap.robot.scene import load_scenario
 from tests.site_procs import Router, env, run_demo, start_site, stop, telemap, wait_for_line
 
 pytestmark = pytest.mark.slow
@@ -306,7 +306,7 @@ def test_demo_children_import_the_telemap_the_demo_runs(tmp_path: Path) -> None:
     import sys
 
     import telemap
-    from telemap.demo import child_env
+    from telemap.cli.demo import child_env
 
     fake = tmp_path / "telemap"
     fake.mkdir()

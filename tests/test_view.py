@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from telemap.cli import main
-from telemap.demo import free_port
-from telemap.recording import Recorder, RecordingConfig
+from telemap.cli.demo import free_port
+from telemap.core.recording import Recorder, RecordingConfig
 
 
 def test_a_run_without_recordings_is_refused(

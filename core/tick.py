@@ -8,7 +8,7 @@
 - :meth:`SiteCore.state_extras`: the fields of the own state message that differ.
 
 Nothing in the tick builds models, looks up names or opens files: all of that happens in
-``__init__``. Recording is a few array stores (:class:`telemap.recording.Recorder`).
+``__init__``. Recording is a few array stores (:class:`telemap.core.recording.Recorder`).
 """
 
 from __future__ import annotations
@@ -20,17 +20,17 @@ from typing import Any
 
 import numpy as np
 
-from mapping import Mapping, MappingError
-from mapping.grid import grid_lines, map_lines
-from protocol import Command, CommandKind, EEState, Link, ObjectSet, Site
-from protocol import native as protocol_native
-from robot import CartesianState, CartesianTarget, ControlMode, ImpedanceController, native
-from telemap.mappings import MappingHolder
+from telemap.core.mappings import MappingHolder
+from telemap.core.options import SCALARS, Percentiles, SiteOptions, log, monotonic_ns
+from telemap.core.recording import Recorder
+from telemap.core.safety import Engagement, PeerWatchdog, Phase
+from telemap.mapping import Mapping, MappingError
+from telemap.mapping.grid import grid_lines, map_lines
+from telemap.protocol import Command, CommandKind, EEState, Link, ObjectSet, Site
+from telemap.protocol import native as protocol_native
 from telemap.rate import RateLimiter, tighten_timer_slack
-from telemap.recording import Recorder
-from telemap.safety import Engagement, PeerWatchdog, Phase
+from telemap.robot import CartesianState, CartesianTarget, ControlMode, ImpedanceController, native
 from telemap.signals import StopFlag
-from telemap.site import SCALARS, Percentiles, SiteOptions, log, monotonic_ns
 
 FloatArray = np.ndarray
 

@@ -19,9 +19,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from telemap.core.options import SiteOptions, log, options_from_args, write_summary
 from telemap.errors import TelemapError
 from telemap.signals import stop_on_signals
-from telemap.site import SiteOptions, log, options_from_args, write_summary
 
 TARGET_SPEED_MAX_MPS = 1.0
 """Fastest a site's target may move [m/s]; faster target motion is slewed."""
@@ -30,13 +30,13 @@ TARGET_SPEED_MAX_MPS = 1.0
 def build_robot(opts: SiteOptions) -> tuple[Any, Any, Any, Any]:
     """Scenario, workspace, simulated robot and controller of the site.
 
-    A real robot replaces :class:`robot.world.SimulatedWorkspace` here: anything that
-    implements :class:`robot.RobotBackend` (and, on the remote side, a perception source
+    A real robot replaces :class:`telemap.robot.world.SimulatedWorkspace` here: anything that
+    implements :class:`telemap.robot.RobotBackend` (and, on the remote side, a perception source
     with ``perceive()``) works with the sites unchanged.
     """
-    from robot import ImpedanceController, PandaModel, SafetyLimits
-    from robot.scene import load_scenario
-    from robot.world import SimulatedWorkspace
+    from telemap.robot import ImpedanceController, PandaModel, SafetyLimits
+    from telemap.robot.scene import load_scenario
+    from telemap.robot.world import SimulatedWorkspace
 
     scenario = load_scenario(opts.scenario)
     ws = scenario.workspace(opts.site)
@@ -56,7 +56,7 @@ def operator_factory(opts: SiteOptions, scenario: Any) -> Any:
     """Builds the operator of the local arm at its start time: the virtual one, or None."""
     if opts.operator != "virtual":
         return None
-    from robot.operator import VirtualOperator
+    from telemap.robot.operator import VirtualOperator
 
     def make(start_s: float) -> Any:
         return VirtualOperator(scenario, seed=opts.seed, mapping_kind=opts.mapping, start_s=start_s)
@@ -66,13 +66,13 @@ def operator_factory(opts: SiteOptions, scenario: Any) -> Any:
 
 def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
     """Run one site until ``--duration`` is over or a signal arrives; returns 0 on a clean stop."""
-    from local_site.site import LocalSite
-    from protocol import Link, open_session
-    from remote_site.site import RemoteSite
-    from robot.monitor import TaskMonitor
-    from telemap.core import run_loop
-    from telemap.recording import Recorder, RecordingConfig, log_static_setup
-    from telemap.site import SCALARS, VECTORS
+    from telemap.core.options import SCALARS, VECTORS
+    from telemap.core.recording import Recorder, RecordingConfig, log_static_setup
+    from telemap.core.tick import run_loop
+    from telemap.local_site.site import LocalSite
+    from telemap.protocol import Link, open_session
+    from telemap.remote_site.site import RemoteSite
+    from telemap.robot.monitor import TaskMonitor
 
     # A 1 kHz loop shares the GIL with Zenoh's callbacks and the recorder thread: hand the
     # GIL over often, so no other Python thread can hold the loop up for the default 5 ms.
@@ -85,7 +85,7 @@ def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
         on_tick = None
         if opts.site == "local" and opts.operator == "viewer":
             try:
-                from robot.viewer import ViewerWindow
+                from telemap.robot.viewer import ViewerWindow
 
                 viewer = ViewerWindow(sim)  # refuses at once without a display
             except BaseException:
@@ -180,23 +180,19 @@ def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
     return 0
 
 
-def add_arguments_for(site: str) -> Any:
-    """``add_arguments`` of ``telemap <site>``."""
-    from telemap.site import add_site_arguments
+def command(site: str) -> Any:
+    """``telemap local`` / ``telemap remote``: their ``add_arguments`` and ``run``."""
+    from types import SimpleNamespace
+
+    from telemap.core.options import add_site_arguments
 
     def add_arguments(parser: argparse.ArgumentParser) -> None:
         add_site_arguments(parser, site)
 
-    return add_arguments
-
-
-def run_for(site: str) -> Any:
-    """``run`` of ``telemap <site>``: build options from the command line and run."""
-
     def run(args: argparse.Namespace) -> int:
-        from protocol import injection_config_from_args, session_config_from_args
+        from telemap.protocol import injection_config_from_args, session_config_from_args
 
         opts = options_from_args(args, site)
         return run_site(opts, session_config_from_args(args), injection_config_from_args(args))
 
-    return run
+    return SimpleNamespace(add_arguments=add_arguments, run=run)

@@ -167,12 +167,12 @@ class Recorder:
         if config.path is not None:
             Path(config.path).parent.mkdir(parents=True, exist_ok=True)
         # The writer is a fresh interpreter (no Zenoh threads, no copy of the site) started
-        # with `python -m telemap.recording`, talking over two pipes of its own: not
+        # with `python -m telemap.core.recording`, talking over two pipes of its own: not
         # multiprocessing, which re-imports the caller's main module in the child.
         to_child_r, to_child_w = os.pipe()
         from_child_r, from_child_w = os.pipe()
         self._proc = subprocess.Popen(
-            [sys.executable, "-m", "telemap.recording", str(to_child_r), str(from_child_w)],
+            [sys.executable, "-m", "telemap.core.recording", str(to_child_r), str(from_child_w)],
             pass_fds=(to_child_r, from_child_w),
             stdin=subprocess.DEVNULL,
         )
@@ -561,6 +561,6 @@ def read_scalars(path: str | Path, entity: str) -> tuple[np.ndarray, np.ndarray]
     return read_series(path, entity, "Scalars:scalars")
 
 
-if __name__ == "__main__":  # the writer process: python -m telemap.recording FD_IN FD_OUT
+if __name__ == "__main__":  # the writer process: python -m telemap.core.recording FD_IN FD_OUT
     _pipe = FramedPipe(int(sys.argv[1]), int(sys.argv[2]))
     _writer_main(_pipe, *_pipe.recv())

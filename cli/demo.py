@@ -23,8 +23,8 @@ import uuid
 from pathlib import Path
 from typing import Any
 
+from telemap.core.recording import has_display
 from telemap.errors import ConfigError
-from telemap.recording import has_display
 from telemap.signals import stop_on_signals
 from telemap.units import parse_duration_s, parse_fraction
 
@@ -35,7 +35,7 @@ STARTUP_TIMEOUT_S = 60.0
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``telemap demo``."""
-    from robot import SCENARIOS
+    from telemap.robot import SCENARIOS
 
     parser.add_argument(
         "--scenario", default="pick-and-place", choices=sorted(SCENARIOS), help="the task"
@@ -105,20 +105,13 @@ def _check(args: argparse.Namespace) -> None:
 def child_env() -> dict[str, str]:
     """Environment for the router and site processes: they import the telemap we run.
 
-    ``python -m`` puts the working directory first on ``sys.path``, so a child started from
-    a source checkout after ``pip install .`` would import the checkout's packages, which
-    lack the compiled controller kernel (``robot/_native.c``), instead of the installed
-    ones. ``PYTHONSAFEPATH`` (Python >= 3.11) keeps the working directory off the path and
-    ``PYTHONPATH`` points at the directory this process imported ``telemap`` from.
+    ``python -m`` puts the working directory first on ``sys.path``, so a child started in a
+    directory holding a ``telemap`` folder (or any module named like one of our
+    dependencies) would import that instead of the installed namespace. ``PYTHONSAFEPATH``
+    (Python >= 3.11) keeps the working directory off the path; the installed ``telemap``
+    (editable or not) is found through site-packages like in this process.
     """
-    root = str(Path(__file__).resolve().parent.parent)
-    path = os.environ.get("PYTHONPATH")
-    return dict(
-        os.environ,
-        PYTHONUNBUFFERED="1",
-        PYTHONSAFEPATH="1",
-        PYTHONPATH=root if not path else os.pathsep.join((root, path)),
-    )
+    return dict(os.environ, PYTHONUNBUFFERED="1", PYTHONSAFEPATH="1")
 
 
 def free_port() -> int:

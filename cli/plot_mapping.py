@@ -63,8 +63,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _objects(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
-    from mapping import LocallyLinearMapping, MappingError
-    from mapping.examples import paper_objects, random_objects
+    from telemap.mapping import LocallyLinearMapping, MappingError
+    from telemap.mapping.examples import paper_objects, random_objects
 
     if args.points is not None:
         text = str(args.points)
@@ -104,8 +104,8 @@ def run(args: argparse.Namespace) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from mapping import DiffeomorphicMapping, LocallyLinearMapping
-    from mapping.grid import grid_lines, map_lines
+    from telemap.mapping import DiffeomorphicMapping, LocallyLinearMapping
+    from telemap.mapping.grid import grid_lines, map_lines
 
     if not (np.isfinite(args.grid) and args.grid > 0):
         raise ConfigError(f"--grid must be a positive spacing in [m], got {args.grid}")

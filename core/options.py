@@ -6,8 +6,8 @@ A site process is, every tick (paper eq. 3, one side of it)::
     → publish own state → buffer a recording sample
 
 :class:`SiteCore` holds that skeleton and everything both sides need (robot, controller,
-link, watchdog, engagement, mapping, recorder, statistics); :class:`local_site.LocalSite`
-and :class:`remote_site.RemoteSite` add what differs: which way the mapping is applied,
+link, watchdog, engagement, mapping, recorder, statistics); :class:`telemap.local_site.LocalSite`
+and :class:`telemap.remote_site.RemoteSite` add what differs: which way the mapping is applied,
 who owns the chart centre, the operator on one side and the perceived, moving objects and
 the task on the other. :func:`run_site` builds one from the command line, paces it at
 1 kHz on the monotonic clock, stops it on SIGINT/SIGTERM or after ``--duration``, closes
@@ -32,9 +32,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from telemap.core.mappings import MAPPINGS
+from telemap.core.recording import has_display
 from telemap.errors import ConfigError
-from telemap.mappings import MAPPINGS
-from telemap.recording import has_display
 from telemap.units import parse_duration_s
 
 FloatArray = npt.NDArray[np.float64]
@@ -60,7 +60,7 @@ class SiteOptions:
     Attributes:
         site: ``"local"`` or ``"remote"``.
         scenario: Scenario name or path of a scene file.
-        mapping: One of :data:`telemap.mappings.MAPPINGS`.
+        mapping: One of :data:`telemap.core.mappings.MAPPINGS`.
         duration_s: Loop run time [s], or None to run until stopped.
         seed: Seed of everything random (operator, perception noise, injected link faults).
         rate_hz: Control rate [Hz].
@@ -133,8 +133,8 @@ class SiteOptions:
 
 def add_site_arguments(parser: argparse.ArgumentParser, site: str) -> None:
     """The command-line options of ``telemap local`` / ``telemap remote``."""
-    from protocol import add_injection_arguments, add_session_arguments
-    from robot import SCENARIOS
+    from telemap.protocol import add_injection_arguments, add_session_arguments
+    from telemap.robot import SCENARIOS
 
     g = parser.add_argument_group("task")
     g.add_argument(

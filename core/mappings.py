@@ -1,6 +1,6 @@
 """The mapping a site applies, built from the two object sets and rebuilt as objects move.
 
-:class:`MappingHolder` owns the site's current :class:`mapping.Mapping`. It is built the
+:class:`MappingHolder` owns the site's current :class:`telemap.mapping.Mapping`. It is built the
 first time both object sets are known, and updated from every newer valid set: an invalid
 set is refused with its reason (counted, and returned to the caller for the log) and the
 previous mapping is kept. The locally linear and direct mappings update in microseconds,
@@ -17,8 +17,14 @@ from collections.abc import Callable
 import numpy as np
 import numpy.typing as npt
 
-from mapping import DiffeomorphicMapping, DirectMapping, LocallyLinearMapping, Mapping, MappingError
 from telemap.errors import ConfigError
+from telemap.mapping import (
+    DiffeomorphicMapping,
+    DirectMapping,
+    LocallyLinearMapping,
+    Mapping,
+    MappingError,
+)
 
 MAPPINGS = ("locally-linear", "diffeomorphic", "direct")
 

@@ -10,11 +10,10 @@ from __future__ import annotations
 
 import argparse
 import signal
-import sys
 import threading
 from types import FrameType
 
-from protocol.session import DEFAULT_ROUTER_ENDPOINT
+from telemap.protocol.session import DEFAULT_ROUTER_ENDPOINT
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -62,9 +61,9 @@ def run(args: argparse.Namespace) -> int:
     """
     from pathlib import Path
 
-    from protocol.errors import ProtocolError
-    from protocol.session import SessionConfig, open_session
     from telemap.errors import ConfigError
+    from telemap.protocol.errors import ProtocolError
+    from telemap.protocol.session import SessionConfig, open_session
     from telemap.units import parse_duration_s
 
     try:
@@ -98,14 +97,3 @@ def run(args: argparse.Namespace) -> int:
         for s, handler in previous.items():
             signal.signal(s, handler)
     return 0
-
-
-def main() -> int:
-    """``python -m protocol.router`` (same options as ``telemap router``)."""
-    parser = argparse.ArgumentParser(prog="python -m protocol.router")
-    add_arguments(parser)
-    return run(parser.parse_args())
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -16,8 +16,8 @@ import sys
 import time
 from pathlib import Path
 
+from telemap.core.recording import has_display
 from telemap.errors import ConfigError
-from telemap.recording import has_display
 from telemap.signals import stop_on_signals
 
 

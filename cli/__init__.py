@@ -12,22 +12,28 @@ import importlib
 import sys
 from collections.abc import Sequence
 from types import ModuleType
+from typing import Any
 
 from telemap.errors import TelemapError
 
 # name -> (module implementing add_arguments/run, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("telemap.demo", "run a router and both sites on loopback with a virtual operator"),
-    "local": ("local_site.main", "run the local site (the operator's robot)"),
-    "remote": ("remote_site.main", "run the remote site (the robot in the remote workspace)"),
-    "router": ("protocol.router", "run a Zenoh router from Python"),
-    "view": ("telemap.view", "open a run's Rerun recording in a viewer"),
-    "plot-mapping": ("telemap.plot_mapping", "draw the paper's Figure 3: grids under each mapping"),
+    "demo": ("telemap.cli.demo", "run a router and both sites on loopback with a virtual operator"),
+    "local": ("telemap.cli.runner", "run the local site (the operator's robot)"),
+    "remote": ("telemap.cli.runner", "run the remote site (the robot in the remote workspace)"),
+    "router": ("telemap.cli.router", "run a Zenoh router from Python"),
+    "view": ("telemap.cli.view", "open a run's Rerun recording in a viewer"),
+    "plot-mapping": (
+        "telemap.cli.plot_mapping",
+        "draw the paper's Figure 3: grids under each mapping",
+    ),
 }
 
 
-def _load(name: str) -> ModuleType:
-    return importlib.import_module(COMMANDS[name][0])
+def _load(name: str) -> Any:
+    """The subcommand's ``add_arguments``/``run`` pair (the two sites share one runner)."""
+    module: ModuleType = importlib.import_module(COMMANDS[name][0])
+    return module.command(name) if hasattr(module, "command") else module
 
 
 def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:

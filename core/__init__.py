@@ -1,0 +1,1 @@
+"""The site core: what both site processes share (tick, loop, safety, mapping holder, recording)."""
