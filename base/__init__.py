@@ -5,7 +5,7 @@ test checks the import graph, ``tests/test_layers.py``)::
 
     4  telemap.cli                       the command line: demo, local, remote, router, view, ...
     3  telemap.local_site, .remote_site  what differs between the two site processes
-    2  telemap.core                      the site core: tick, loop, safety, mapping holder, recording
+    2  telemap.core                      the site core: tick, loop, safety, mappings, recording
     1  telemap.mapping, .protocol, .robot  the maths (numpy only), the wire, the robot
     0  telemap (errors, units, rate, signals)  no telemap imports at all
 
