@@ -57,3 +57,32 @@ def parse_fraction(text: str | float, *, name: str = "fraction") -> float:
     if not (0.0 <= value <= 1.0):
         raise ConfigError(f"{name}: {text!r} is outside [0, 1] (examples: 0.1, 10%)")
     return value
+
+
+_LENGTH_SCALE_M = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
+
+
+def parse_length_m(text: str, *, name: str = "length") -> float:
+    """Parse a length such as ``5cm``, ``50mm``, ``0.05`` (a bare number is in metres) into [m].
+
+    Args:
+        text: The value.
+        name: What the value is, for the error message.
+
+    Returns:
+        The length in [m], finite.
+    """
+    raw = text.strip()
+    for unit in ("mm", "cm", "m"):
+        if raw.endswith(unit):
+            number, scale = raw[: -len(unit)], _LENGTH_SCALE_M[unit]
+            break
+    else:
+        number, scale = raw, 1.0
+    try:
+        value = float(number) * scale
+    except ValueError:
+        raise ConfigError(f"{name}: cannot read {text!r} as a length (e.g. 5cm, 0.05)") from None
+    if not math.isfinite(value):
+        raise ConfigError(f"{name}: {text!r} is not finite")
+    return value

@@ -35,7 +35,7 @@ import numpy.typing as npt
 from telemap.core.mappings import MAPPINGS
 from telemap.core.recording import has_display
 from telemap.errors import ConfigError
-from telemap.units import parse_duration_s
+from telemap.units import parse_duration_s, parse_length_m
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -178,27 +178,6 @@ def add_site_arguments(parser: argparse.ArgumentParser, site: str) -> None:
     g.add_argument("--sample-every", type=int, default=5, help="record every N-th tick")
     add_session_arguments(parser)
     add_injection_arguments(parser)
-
-
-_LENGTH_UNITS = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
-
-
-def parse_length_m(text: str, *, name: str) -> float:
-    """Parse ``5cm``, ``50mm``, ``0.05`` (metres) into [m]."""
-    raw = text.strip()
-    for unit in ("mm", "cm", "m"):
-        if raw.endswith(unit):
-            number, scale = raw[: -len(unit)], _LENGTH_UNITS[unit]
-            break
-    else:
-        number, scale = raw, 1.0
-    try:
-        value = float(number) * scale
-    except ValueError:
-        raise ConfigError(f"{name}: cannot read {text!r} as a length (e.g. 5cm, 0.05)") from None
-    if not math.isfinite(value):
-        raise ConfigError(f"{name}: {text!r} is not finite")
-    return value
 
 
 def options_from_args(args: argparse.Namespace, site: str) -> SiteOptions:

@@ -4,7 +4,7 @@ import pytest
 
 from telemap import ConfigError, TelemapError
 from telemap.cli import COMMANDS, main
-from telemap.units import parse_duration_s, parse_fraction
+from telemap.units import parse_duration_s, parse_fraction, parse_length_m
 
 
 def test_help_lists_every_subcommand(capsys: pytest.CaptureFixture[str]) -> None:
@@ -50,6 +50,19 @@ def test_fractions_accept_percent_and_reject_out_of_range() -> None:
     for bad in ("110%", "-0.1", "lots"):
         with pytest.raises(ConfigError, match="loss"):
             parse_fraction(bad, name="loss")
+
+
+@pytest.mark.parametrize(
+    ("text", "metres"), [("5cm", 0.05), ("50mm", 0.05), ("0.05", 0.05), (" 1m ", 1.0)]
+)
+def test_lengths_parse_to_metres(text: str, metres: float) -> None:
+    assert parse_length_m(text) == pytest.approx(metres)
+
+
+@pytest.mark.parametrize("text", ["", "wide", "5 parsecs", "infcm"])
+def test_bad_lengths_name_the_value(text: str) -> None:
+    with pytest.raises(ConfigError, match="--threshold"):
+        parse_length_m(text, name="--threshold")
 
 
 def test_config_error_is_a_telemap_error() -> None:
