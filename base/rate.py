@@ -11,6 +11,15 @@ spin on ``time.perf_counter_ns``. Linux sleeps overshoot by the thread's timer s
 (50 µs by default); :func:`tighten_timer_slack` brings that down to 1 µs, so the spin
 can stay short — a spin holds a core and the GIL, which the other site and the Zenoh
 callbacks need on a 2-core machine.
+
+Why not the *loop-rate-limiters* package itself (1.2.0): its ``sleep()`` re-anchors the
+next tick from the clock *after* every sleep (``next_tick = perf_counter() + period``),
+not only when late, so each sleep's overshoot is added to the period, and it sleeps with
+``time.sleep`` alone (no spin finish). Measured on the 2-core development machine, a bare
+loop paced by it at 1000 Hz ran 867 ticks in one second (894 with the timer slack
+tightened), against 979–984 with this class. It also keeps no overrun count nor the
+measured period, and its schedule is private (name-mangled), so neither can be added
+around it without reaching into it.
 """
 
 from __future__ import annotations
