@@ -3,7 +3,7 @@
 :func:`lab` makes three namespaces joined by two veth pairs, as two machines joined to a
 router machine by their own links::
 
-    <p>-local  veth 198.18.1.1/24 ── 198.18.1.2/24  <p>-router  198.18.2.2/24 ── 198.18.2.1/24  <p>-remote
+    <p>-local 198.18.1.1 ── 198.18.1.2 <p>-router 198.18.2.2 ── 198.18.2.1 <p>-remote
 
 The addresses are from 198.18.0.0/15, the range set aside for network testing (RFC 2544),
 and exist only inside these namespaces: no packet leaves them. Each namespace has its own
