@@ -23,7 +23,7 @@ import uuid
 from pathlib import Path
 from typing import Any
 
-from telemap.core.recording import has_display
+from telemap.core.recording.config import require_viewer_display
 from telemap.errors import ConfigError
 from telemap.signals import stop_on_signals
 from telemap.units import parse_duration_s, parse_fraction
@@ -91,11 +91,8 @@ def _check(args: argparse.Namespace) -> None:
         loss = _direction_value(args, "loss", direction)
         if loss is not None:
             parse_fraction(loss, name="--loss")
-    if args.spawn_viewer and not has_display():
-        raise ConfigError(
-            "--spawn-viewer needs a display; stream to a viewer elsewhere with --connect URL, "
-            "or open the run later with telemap view"
-        )
+    if args.spawn_viewer:
+        require_viewer_display("--connect URL")
     if args.name is not None and (not args.name or "/" in args.name or args.name.startswith(".")):
         raise ConfigError(f"--name {args.name!r}: use a plain directory name")
     if args.session is not None and not args.session.replace("-", "").replace("_", "").isalnum():

@@ -16,7 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-from telemap.core.recording import has_display
+from telemap.core.recording.config import has_display
 from telemap.errors import ConfigError
 from telemap.signals import stop_on_signals
 

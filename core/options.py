@@ -33,7 +33,7 @@ import numpy as np
 import numpy.typing as npt
 
 from telemap.core.mappings import MAPPINGS
-from telemap.core.recording import has_display
+from telemap.core.recording.config import require_viewer_display
 from telemap.errors import ConfigError
 from telemap.units import parse_duration_s, parse_length_m
 
@@ -119,11 +119,8 @@ class SiteOptions:
             raise ConfigError(f"--sample-every must be at least 1, got {self.sample_every}")
         if self.operator not in ("virtual", "viewer", "none"):
             raise ConfigError(f"--operator {self.operator!r}: choose virtual, viewer or none")
-        if self.spawn_viewer and not has_display():
-            raise ConfigError(
-                "--spawn-viewer needs a display; stream to a viewer elsewhere with "
-                "--connect-viewer URL, or open the .rrd later with telemap view"
-            )
+        if self.spawn_viewer:
+            require_viewer_display("--connect-viewer URL")
 
     @property
     def dt_s(self) -> float:

@@ -73,7 +73,12 @@ def _imports(module: str, path: Path) -> set[str]:
 
 
 def test_every_folder_is_a_known_layer() -> None:
-    assert set(_package_dirs()) == set(LAYERS)
+    """Every layer has its folder; any other package is a sub-folder of a layer's package."""
+    dirs = _package_dirs()
+    assert set(LAYERS) <= set(dirs)
+    for pkg, folder in dirs.items():
+        parent = pkg.rsplit(".", 1)[0]
+        assert pkg in LAYERS or (parent in dirs and folder.parent == dirs[parent]), pkg
     assert len(_modules()) > 40  # the walk found the sources
 
 

@@ -1,0 +1,200 @@
+"""The recording's writer process: it owns the Rerun stream and logs what the site pipes to it.
+
+Started by :class:`telemap.core.recording.recorder.Recorder` as
+``python -m telemap.core.recording.writer FD`` (FD: its end of the duplex pipe), it runs at
+nice +10 so that the scheduler favours the control loop. It reads the configuration
+first, opens the sinks, answers ``"ready"``, then turns every item (columns of samples,
+events, object sets, static lines and axes) into Rerun calls until the site sends None
+or goes away; last it flushes the sinks (the file sink writes its footer) and sends back
+its tally (rows sent, errors). The entity layout is in :mod:`telemap.core.recording`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+from multiprocessing.connection import Connection
+from typing import Any
+
+import numpy as np
+
+from telemap.core.recording.config import RecordingConfig
+from telemap.protocol import SITES
+
+WRITER_NICE = 10
+"""Nice increment of the writer process: the scheduler favours the control loop."""
+SITE_COLORS = {"local": (66, 135, 245), "remote": (245, 120, 66)}
+
+
+def _writer_main(
+    conn: Connection,
+    config: RecordingConfig,
+    site: str,
+    scalar_names: tuple[str, ...],
+    vector_names: tuple[str, ...],
+    wall_anchor_ns: int,
+) -> None:
+    """The writer process: owns the Rerun stream, logs what the pipe brings, then flushes."""
+    with contextlib.suppress(OSError):
+        os.nice(WRITER_NICE)
+    import rerun as rr
+
+    stream = rr.RecordingStream("telemap", recording_id=config.run_id)
+    sinks: list[Any] = []
+    if config.path is not None:
+        sinks.append(rr.FileSink(str(config.path)))
+    if config.spawn_viewer:
+        rr.spawn(connect=False)
+    if config.connect_url is not None or config.spawn_viewer:
+        sinks.append(rr.GrpcSink(config.connect_url or "rerun+http://127.0.0.1:9876/proxy"))
+    if sinks:
+        stream.set_sinks(*sinks, default_blueprint=blueprint())
+    writer = _Writer(rr, stream, site, scalar_names, vector_names, wall_anchor_ns)
+    conn.send("ready")
+    while True:
+        try:
+            item = conn.recv()
+        except (EOFError, OSError):  # the site process is gone: flush what we have
+            item = None
+        if item is None:
+            break
+        try:
+            writer.handle(item)
+        except Exception:  # one bad item must not lose the rest of the recording
+            writer.errors += 1
+    stream.flush()
+    stream.disconnect()  # closes the file sink, which writes the footer
+    with contextlib.suppress(OSError):
+        conn.send((writer.rows_sent, writer.errors))
+    conn.close()
+
+
+class _Writer:
+    """Turns the pipe's items into Rerun calls (in the writer process)."""
+
+    def __init__(
+        self,
+        rr: Any,
+        stream: Any,
+        site: str,
+        scalar_names: tuple[str, ...],
+        vector_names: tuple[str, ...],
+        wall_anchor_ns: int,
+    ) -> None:
+        self.rr, self.stream, self.site = rr, stream, site
+        self.scalar_names, self.vector_names = scalar_names, vector_names
+        self.ee = vector_names.index("ee")
+        self.wall_anchor_ns = wall_anchor_ns
+        self.last_point: np.ndarray | None = None
+        self.rows_sent = 0
+        self.errors = 0
+
+    def handle(self, item: tuple[Any, ...]) -> None:
+        rr, stream, kind = self.rr, self.stream, item[0]
+        if kind == "columns":
+            self.columns(*item[1:])
+        elif kind == "event":
+            _, t, text, level = item
+            stream.set_time("sim_time", duration=t)
+            stream.log(f"events/{self.site}", rr.TextLog(text, level=level))
+        elif kind == "objects":
+            _, t, pos, labels, ws = item
+            stream.set_time("sim_time", duration=t)
+            stream.log(
+                f"{ws}/world/objects",
+                rr.Points3D(pos, labels=labels, radii=0.02, colors=(40, 180, 90)),
+            )
+        elif kind == "lines":
+            _, path, strips = item
+            color = SITE_COLORS[self.site]
+            stream.log(path, rr.LineStrips3D(strips, radii=0.001, colors=color), static=True)
+        elif kind == "axes":
+            stream.log(f"{self.site}/world/ee/pose", rr.TransformAxes3D(item[1]), static=True)
+        else:
+            self.errors += 1
+
+    def columns(
+        self,
+        sim_s: np.ndarray,
+        wall_ns: np.ndarray,
+        scalars: np.ndarray,
+        vectors: np.ndarray,
+        quat_xyzw: np.ndarray,
+    ) -> None:
+        rr, stream, site = self.rr, self.stream, self.site
+        n = len(sim_s)
+        times = [
+            rr.TimeColumn("sim_time", duration=sim_s),
+            rr.TimeColumn(
+                "wall_time", timestamp=(wall_ns + self.wall_anchor_ns).astype("datetime64[ns]")
+            ),
+        ]
+        for k, name in enumerate(self.scalar_names):
+            stream.send_columns(
+                f"plots/{name}/{site}", indexes=times,
+                columns=rr.Scalars.columns(scalars=scalars[:, k].copy()), strict=True,
+            )  # fmt: skip
+        ee = vectors[:, self.ee].copy()
+        stream.send_columns(
+            f"{site}/world/ee/pose", indexes=times,
+            columns=rr.Transform3D.columns(translation=ee, quaternion=quat_xyzw), strict=True,
+        )  # fmt: skip
+        for k, name in enumerate(self.vector_names):
+            if k != self.ee:
+                stream.send_columns(
+                    f"{site}/world/{name}", indexes=times,
+                    columns=rr.Points3D.columns(positions=vectors[:, k].copy()), strict=True,
+                )  # fmt: skip
+        # One strip segment per flush, joined to the previous one: a growing line.
+        seg = ee if self.last_point is None else np.vstack([self.last_point, ee])
+        self.last_point = ee[-1].copy()
+        stream.set_time("sim_time", duration=float(sim_s[n - 1]))
+        stream.log(
+            f"{site}/world/ee/trajectory",
+            rr.LineStrips3D([seg], radii=0.002, colors=SITE_COLORS[site]),
+        )
+        self.rows_sent += n
+
+
+PLOTS: tuple[tuple[str, str], ...] = (
+    ("tracking_error_m", "tracking error [m]"),
+    ("coupling_force_n", "coupling force [N]"),
+    ("latency_ms", "one-way latency [ms]"),
+    ("rtt_ms", "round trip [ms]"),
+    ("age_ms", "message age [ms]"),
+    ("drops", "dropped messages"),
+    ("slack_ms", "loop slack [ms]"),
+)
+
+
+def blueprint() -> Any:
+    """The layout: both workspaces side by side in 3D, time series below, events last."""
+    import rerun.blueprint as rrb
+
+    trail = rrb.VisibleTimeRange(
+        "sim_time",
+        start=rrb.TimeRangeBoundary.infinite(),
+        end=rrb.TimeRangeBoundary.cursor_relative(),
+    )
+    views_3d = [
+        rrb.Spatial3DView(origin=f"/{site}/world", name=f"{site} workspace", time_ranges=[trail])
+        for site in SITES
+    ]
+    plots = [rrb.TimeSeriesView(origin=f"/plots/{name}", name=title) for name, title in PLOTS]
+    return rrb.Blueprint(
+        rrb.Vertical(
+            rrb.Horizontal(*views_3d),
+            rrb.Grid(*plots),
+            rrb.Horizontal(
+                rrb.TextLogView(origin="/events", name="events"),
+            ),
+            row_shares=[3, 2, 1],
+        ),
+        collapse_panels=True,
+    )
+
+
+if __name__ == "__main__":  # python -m telemap.core.recording.writer FD
+    _conn = Connection(int(sys.argv[1]))
+    _writer_main(_conn, *_conn.recv())
