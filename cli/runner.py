@@ -19,7 +19,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from telemap.core.options import SiteOptions, log, options_from_args, write_summary
+from telemap.core.options import SiteOptions, log, options_from_args
+from telemap.core.summary import write_summary
 from telemap.errors import TelemapError
 from telemap.signals import stop_on_signals
 
@@ -66,9 +67,9 @@ def operator_factory(opts: SiteOptions, scenario: Any) -> Any:
 
 def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
     """Run one site until ``--duration`` is over or a signal arrives; returns 0 on a clean stop."""
-    from telemap.core.options import SCALARS, VECTORS
+    from telemap.core.loop import run_loop
     from telemap.core.recording import Recorder, RecordingConfig, log_static_setup
-    from telemap.core.tick import run_loop
+    from telemap.core.tick import SCALARS, VECTORS
     from telemap.local_site.site import LocalSite
     from telemap.protocol import Link, open_session
     from telemap.remote_site.site import RemoteSite

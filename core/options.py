@@ -1,56 +1,18 @@
-"""What both site processes share: options, the paced loop, the tick skeleton, the summary.
-
-A site process is, every tick (paper eq. 3, one side of it)::
-
-    read robot state → freshest valid peer state → map it → impedance law → torques
-    → publish own state → buffer a recording sample
-
-:class:`SiteCore` holds that skeleton and everything both sides need (robot, controller,
-link, watchdog, engagement, mapping, recorder, statistics); :class:`telemap.local_site.LocalSite`
-and :class:`telemap.remote_site.RemoteSite` add what differs: which way the mapping is applied,
-who owns the chart centre, the operator on one side and the perceived, moving objects and
-the task on the other. :func:`run_site` builds one from the command line, paces it at
-1 kHz on the monotonic clock, stops it on SIGINT/SIGTERM or after ``--duration``, closes
-the Zenoh session, flushes the recording and writes ``<run-dir>/<site>.json``.
-
-Frames: every position of a site lives in the world frame of its own workspace; the
-mapping is the only thing that moves a quantity from one workspace to the other.
-"""
+"""A site's options, validated once before the loop, its command line, log line and clock."""
 
 from __future__ import annotations
 
 import argparse
-import json
-import math
 import sys
 import time
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
-
-import numpy as np
-import numpy.typing as npt
 
 from telemap.core.mappings import MAPPINGS
 from telemap.core.recording.config import require_viewer_display
 from telemap.errors import ConfigError
 from telemap.units import parse_duration_s, parse_length_m
-
-FloatArray = npt.NDArray[np.float64]
-
-SCALARS = (
-    "tracking_error_m",
-    "coupling_force_n",
-    "latency_ms",
-    "rtt_ms",
-    "age_ms",
-    "drops",
-    "slack_ms",
-    "gripper_closed",
-    "chart_n1",
-)
-VECTORS = ("ee", "target")
 
 
 @dataclass(frozen=True)
@@ -205,51 +167,6 @@ def options_from_args(args: argparse.Namespace, site: str) -> SiteOptions:
         sample_every=args.sample_every,
         operator=getattr(args, "operator", "none"),
     )
-
-
-class Percentiles:
-    """A bounded sample of values for p50/p99 (keeps every value up to ``capacity``)."""
-
-    def __init__(self, capacity: int = 1 << 20) -> None:
-        self._values = np.empty(capacity)
-        self._n = 0
-
-    def add(self, value: float) -> None:
-        if self._n < len(self._values):
-            self._values[self._n] = value
-            self._n += 1
-
-    def summary(self, scale: float = 1.0, *, start: int = 0) -> dict[str, float]:
-        """p50, p99, max and count of the values from index ``start`` on ({} if none)."""
-        if self._n <= start:
-            return {}
-        v = self._values[start : self._n] * scale
-        return {
-            "p50": float(np.percentile(v, 50)),
-            "p99": float(np.percentile(v, 99)),
-            "max": float(v.max()),
-            "n": int(self._n),
-        }
-
-
-def write_summary(path: Path | None, summary: dict[str, Any]) -> None:
-    """Write a site's summary as JSON (NaN written as null)."""
-    if path is None:
-        return
-    path.parent.mkdir(parents=True, exist_ok=True)
-
-    def clean(v: Any) -> Any:
-        if isinstance(v, float) and not math.isfinite(v):
-            return None
-        if isinstance(v, dict):
-            return {k: clean(x) for k, x in v.items()}
-        if isinstance(v, (list, tuple)):
-            return [clean(x) for x in v]
-        if isinstance(v, np.generic):
-            return clean(v.item())
-        return v
-
-    path.write_text(json.dumps(clean(summary), indent=2) + "\n")
 
 
 def log(site: str, text: str) -> None:

@@ -1,4 +1,4 @@
-"""The tick skeleton both sites share, and the paced loop that runs a site.
+"""The tick skeleton both sites share (the loop that paces it is :mod:`telemap.core.loop`).
 
 :class:`SiteCore.tick` is the whole control step; subclasses fill in three hooks:
 
@@ -8,31 +8,45 @@
 - :meth:`SiteCore.state_extras`: the fields of the own state message that differ.
 
 Nothing in the tick builds models, looks up names or opens files: all of that happens in
-``__init__``. Recording is a few array stores (:class:`telemap.core.recording.Recorder`).
+``__init__``. Recording is a few array stores (:class:`telemap.core.recording.Recorder`)
+of the columns :data:`SCALARS` and :data:`VECTORS`.
 """
 
 from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
+from telemap.core.grid_job import LiveGrid
 from telemap.core.mappings import MappingHolder
-from telemap.core.options import SCALARS, Percentiles, SiteOptions, log, monotonic_ns
+from telemap.core.options import SiteOptions, log, monotonic_ns
 from telemap.core.recording import Recorder
 from telemap.core.safety import Engagement, PeerWatchdog, Phase
-from telemap.mapping import Mapping, MappingError
-from telemap.mapping.grid import grid_lines, map_lines
+from telemap.core.summary import TrackingError, dropped_both_ways
+from telemap.mapping import MappingError
 from telemap.protocol import Command, CommandKind, EEState, Link, ObjectSet, Site
 from telemap.protocol import native as protocol_native
-from telemap.rate import RateLimiter, tighten_timer_slack
 from telemap.robot import CartesianState, CartesianTarget, ControlMode, ImpedanceController, native
-from telemap.signals import StopFlag
 
 FloatArray = np.ndarray
+
+SCALARS = (
+    "tracking_error_m",
+    "coupling_force_n",
+    "latency_ms",
+    "rtt_ms",
+    "age_ms",
+    "drops",
+    "slack_ms",
+    "gripper_closed",
+    "chart_n1",
+)
+"""The time series a site records, in the order :meth:`SiteCore._statistics` fills them."""
+VECTORS = ("ee", "target")
+"""The 3-vectors a site records: its end effector and its controller's target [m]."""
 
 
 def _vec3(a: FloatArray) -> tuple[float, float, float]:
@@ -100,9 +114,7 @@ class SiteCore:
         self.target_position = np.zeros(3)
         self.mapped_position = np.full(3, math.nan)
         self.gripper_closed = False
-        self._err_sq_sum = 0.0
-        self._err_n = 0
-        self._err_max = 0.0
+        self.tracking = TrackingError()
         self._next_objects_ns = 0
         self._peer_objects_seq = -1
         self._prev_gap_ns = 0
@@ -114,14 +126,11 @@ class SiteCore:
         self._events_lock = threading.Lock()
         self.grid_box_local_m = grid_box_local_m
         self._grid_logged = False
-        # The grid's straight lines at z = 0, built here (a few ms) rather than in a tick,
-        # and the mapping of them in progress: one line per tick (see _grid_step).
-        self._grid_template: FloatArray | None = None
-        self._grid_job: tuple[Mapping, FloatArray, list[FloatArray]] | None = None
+        # The grid's lines are built here (a few ms) rather than in a tick; their image
+        # under Φ is mapped one line per tick (see _grid_step).
+        self._grid: LiveGrid | None = None
         if recorder is not None and grid_box_local_m is not None:
-            lo, hi = grid_box_local_m
-            lines = grid_lines([lo[0], lo[1], 0.0], [hi[0], hi[1], 1e-3], 0.05, 40)
-            self._grid_template = lines[np.ptp(lines, axis=1).max(axis=1) > 0.01]  # no z stubs
+            self._grid = LiveGrid(grid_box_local_m)
 
     # -- hooks ---------------------------------------------------------------------------
     def inputs(self, ee: CartesianState, now_ns: int) -> None:
@@ -220,7 +229,7 @@ class SiteCore:
         self.robot.step()
         self._publish(ee, now_ns)
         self._statistics(ee)
-        if self._grid_job is not None:
+        if self._grid is not None and self._grid.busy:
             self._grid_step()
         self.ticks += 1
 
@@ -297,9 +306,7 @@ class SiteCore:
         if self.engagement.phase is Phase.ENGAGED and not math.isnan(self.mapped_position[0]):
             ex, ey, ez = (ee.position_m - self.mapped_position).tolist()
             err = math.sqrt(ex * ex + ey * ey + ez * ez)
-            self._err_sq_sum += err * err
-            self._err_n += 1
-            self._err_max = max(self._err_max, err)
+            self.tracking.add(err)
         else:
             err = math.nan
         if self.rec is not None and self.ticks % self.opts.sample_every == 0:
@@ -323,40 +330,30 @@ class SiteCore:
 
     def _log_grid(self) -> None:
         """Log the mapping's grid once (static): straight in the local workspace, and its
-        image under Φ in the remote one — the paper's Figure 3, live.
-
-        The remote's image is computed one line per tick by :meth:`_grid_step` (some
-        0.3 ms each), so that no tick of the loop pays for the whole grid (tens of ms).
+        image under Φ in the remote one — the paper's Figure 3, live (see
+        :mod:`telemap.core.grid_job`: the image is mapped one line per tick).
         """
         self._grid_logged = True
-        m = self.holder.mapping
-        template, box = self._grid_template, self.grid_box_local_m
-        if self.rec is None or template is None or box is None or m is None:
+        m, grid = self.holder.mapping, self._grid
+        if self.rec is None or grid is None or m is None:
             return
         X = self.holder.local_objects
-        z = float(np.mean(X[:, 2])) if X is not None else float(box[0][2])
-        lines = template + np.array([0.0, 0.0, z])
-        if self.site == "local":
-            self.rec.static_lines(f"{self.site}/world/grid", list(lines))
-        else:
-            self._grid_job = (m, lines, [])
+        z = float(np.mean(X[:, 2])) if X is not None else grid.floor_z_m
+        lines = grid.begin(m, z, mapped=self.site == "remote")
+        if lines is not None:
+            self.rec.static_lines(f"{self.site}/world/grid", lines)
 
     def _grid_step(self) -> None:
         """Map the next line of the grid in progress; log the grid when all are mapped."""
-        job, rec = self._grid_job, self.rec
-        if job is None or rec is None:
+        if self._grid is None or self.rec is None:
             return
-        m, lines, done = job
-        k = len(done)
         try:
-            done.append(map_lines(m, lines[k : k + 1])[0])
+            image = self._grid.step()
         except MappingError as exc:
-            self._grid_job = None
             self.event(f"grid not drawn: {exc}", "WARN")
             return
-        if len(done) == len(lines):
-            self._grid_job = None
-            rec.static_lines(f"{self.site}/world/grid", done)
+        if image is not None:
+            self.rec.static_lines(f"{self.site}/world/grid", image)
 
     # -- events and summary ----------------------------------------------------------------
     def event(self, text: str, level: str = "INFO") -> None:
@@ -370,24 +367,20 @@ class SiteCore:
 
     def summary(self) -> dict[str, Any]:
         """The site's figures for ``<site>.json``."""
-        n = self._err_n
         stats = self.link.stats.snapshot()
         incoming = stats[f"{self.peer}_to_{self.site}"]
         outgoing = stats[f"{self.site}_to_{self.peer}"]
-        dropped = dict(incoming["dropped"])
-        for reason, k in outgoing["dropped"].items():
-            dropped[reason] = dropped.get(reason, 0) + k
         return {
             "site": self.site,
             "scenario": self.opts.scenario,
             "mapping": self.opts.mapping,
             "duration_s": self.time_s,
             "ticks": self.ticks,
-            "tracking_error_rms_m": math.sqrt(self._err_sq_sum / n) if n else math.nan,
-            "tracking_error_max_m": self._err_max if n else math.nan,
+            "tracking_error_rms_m": self.tracking.rms_m,
+            "tracking_error_max_m": self.tracking.max_m,
             "latency_from_peer_ms": incoming["age_ms"],
             "round_trip_ms": incoming["rtt_ms"],
-            "dropped": dropped,
+            "dropped": dropped_both_ways(incoming["dropped"], outgoing["dropped"]),
             "holds": self.engagement.holds,
             "objects_refused": self.holder.refused,
             "mapping_rebuilds": self.holder.rebuilds,
@@ -398,62 +391,3 @@ class SiteCore:
             "protocol_backend": protocol_native.BACKEND,  # likewise for protocol._native
             "events": self.events[-200:],
         }
-
-
-WARMUP_S = 3.0
-"""Start of the steady-state timing figures [s of loop time]."""
-
-
-def run_loop(
-    core: SiteCore, stop: StopFlag, on_tick: Callable[[int], bool] | None = None
-) -> dict[str, Any]:
-    """Pace ``core.tick`` at the configured rate until stopped or the duration is over.
-
-    Args:
-        core: The site.
-        stop: Set by a signal handler.
-        on_tick: Called after every tick with the tick count (e.g. to draw a viewer);
-            returning False stops the loop.
-    """
-    opts = core.opts
-    tighten_timer_slack()
-    rate = RateLimiter(opts.rate_hz)
-    max_ticks = None if opts.duration_s is None else round(opts.duration_s * opts.rate_hz)
-    capacity = (1 << 20) if max_ticks is None else min(max_ticks + 1, 1 << 20)
-    work = Percentiles(capacity)
-    jitter = Percentiles(capacity)
-    periods = Percentiles(capacity)
-    late_after_warmup = 0
-    nominal_ms = 1e3 / opts.rate_hz
-    warmup = round(WARMUP_S * opts.rate_hz)
-    streak = longest = 0
-    while not stop.stop and (max_ticks is None or core.ticks < max_ticks):
-        t0 = monotonic_ns()
-        core.tick(t0)
-        work.add((monotonic_ns() - t0) * 1e-6)
-        if on_tick is not None and not on_tick(core.ticks):
-            break
-        timing = rate.sleep()
-        core.slack_ms = timing.slack_ns * 1e-6
-        period_ms = timing.period_ns * 1e-6
-        periods.add(period_ms)
-        jitter.add(abs(period_ms - nominal_ms))
-        if timing.slack_ns < 0 and core.ticks > warmup:
-            late_after_warmup += 1
-        streak = streak + 1 if timing.slack_ns < 0 else 0
-        longest = max(longest, streak)
-    timing_summary = {
-        "rate_hz": opts.rate_hz,
-        "period_ms": periods.summary(),
-        "work_ms": work.summary(),
-        "jitter_ms": jitter.summary(),
-        # Steady state: without the first seconds, while the peer process starts up
-        # (on a shared 2-core machine its imports take the CPU from this loop).
-        "warmup_s": WARMUP_S,
-        "jitter_ms_after_warmup": jitter.summary(start=warmup),
-        "overruns_after_warmup": late_after_warmup,
-        "longest_overrun_streak": longest,
-        "overruns": rate.overruns,
-        "stopped_by": "signal" if stop.stop else "duration",
-    }
-    return timing_summary

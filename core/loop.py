@@ -1,0 +1,70 @@
+"""The paced loop that runs a site: ticks at the configured rate, and its timing figures."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from telemap.core.options import monotonic_ns
+from telemap.core.summary import Percentiles
+from telemap.core.tick import SiteCore
+from telemap.rate import RateLimiter, tighten_timer_slack
+from telemap.signals import StopFlag
+
+WARMUP_S = 3.0
+"""Start of the steady-state timing figures [s of loop time]."""
+
+
+def run_loop(
+    core: SiteCore, stop: StopFlag, on_tick: Callable[[int], bool] | None = None
+) -> dict[str, Any]:
+    """Pace ``core.tick`` at the configured rate until stopped or the duration is over.
+
+    Args:
+        core: The site.
+        stop: Set by a signal handler.
+        on_tick: Called after every tick with the tick count (e.g. to draw a viewer);
+            returning False stops the loop.
+    """
+    opts = core.opts
+    tighten_timer_slack()
+    rate = RateLimiter(opts.rate_hz)
+    max_ticks = None if opts.duration_s is None else round(opts.duration_s * opts.rate_hz)
+    capacity = (1 << 20) if max_ticks is None else min(max_ticks + 1, 1 << 20)
+    work = Percentiles(capacity)
+    jitter = Percentiles(capacity)
+    periods = Percentiles(capacity)
+    late_after_warmup = 0
+    nominal_ms = 1e3 / opts.rate_hz
+    warmup = round(WARMUP_S * opts.rate_hz)
+    streak = longest = 0
+    while not stop.stop and (max_ticks is None or core.ticks < max_ticks):
+        t0 = monotonic_ns()
+        core.tick(t0)
+        work.add((monotonic_ns() - t0) * 1e-6)
+        if on_tick is not None and not on_tick(core.ticks):
+            break
+        timing = rate.sleep()
+        core.slack_ms = timing.slack_ns * 1e-6
+        period_ms = timing.period_ns * 1e-6
+        periods.add(period_ms)
+        jitter.add(abs(period_ms - nominal_ms))
+        if timing.slack_ns < 0 and core.ticks > warmup:
+            late_after_warmup += 1
+        streak = streak + 1 if timing.slack_ns < 0 else 0
+        longest = max(longest, streak)
+    timing_summary = {
+        "rate_hz": opts.rate_hz,
+        "period_ms": periods.summary(),
+        "work_ms": work.summary(),
+        "jitter_ms": jitter.summary(),
+        # Steady state: without the first seconds, while the peer process starts up
+        # (on a shared 2-core machine its imports take the CPU from this loop).
+        "warmup_s": WARMUP_S,
+        "jitter_ms_after_warmup": jitter.summary(start=warmup),
+        "overruns_after_warmup": late_after_warmup,
+        "longest_overrun_streak": longest,
+        "overruns": rate.overruns,
+        "stopped_by": "signal" if stop.stop else "duration",
+    }
+    return timing_summary
