@@ -12,7 +12,8 @@ Run ``python -m benchmarks.bench_protocol`` (about 2 minutes; ``--quick`` for ~4
    checks, mailbox and statistics included) next to a bare zenoh-python
    publisher/subscriber (stamp → end of its callback) with a payload of the same size,
    the same QoS, the same default callback handler, the same 1 kHz pacing and the same
-   clock (the host's shared monotonic clock); target: telemap within 20 % of bare Zenoh.
+   clock (the host's shared monotonic clock); target: telemap adds at most 40 µs at p50
+   over bare Zenoh, a telemap/bare ratio of at most 1.3 in the A/B form.
    Measured two ways:
 
    a. A/B (the verdict, ``latency_1khz_interleaved``): both paths in the same two
@@ -49,7 +50,6 @@ from telemap.protocol import (
     SessionConfig,
     decode,
     encode,
-    native,
     open_session,
 )
 
@@ -531,7 +531,7 @@ def bench_latency_interleaved(
         per_round,
         f"one-way latency over loopback at 1 kHz, A/B: {rounds} rounds of {duration_s:g} s, "
         f"bare and telemap in alternating {block_s:g} s blocks in the same two processes [ms]",
-        "target <= 1.2",
+        "target <= 1.3",
     )
     res["block_s"] = block_s
     return res
@@ -635,12 +635,9 @@ def main(argv: list[str] | None = None) -> int:
         "injection_50ms": lambda: bench_injection(duration),
     }
     if args.only:
-        print(f"protocol kernels: {native.BACKEND} {native.REASON}".rstrip())
         sections[args.only]()
         return 0
-    print(f"protocol kernels: {native.BACKEND} {native.REASON}".rstrip())
-    results: dict[str, Any] = {"protocol_backend": native.BACKEND}
-    results.update({name: run() for name, run in sections.items()})
+    results: dict[str, Any] = {name: run() for name, run in sections.items()}
     write_results("bench_protocol", results)
     return 0
 

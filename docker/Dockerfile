@@ -7,8 +7,7 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PIP_NO_CACHE_DIR=1
 
 # libgl/libegl: MuJoCo's wheel links them even when nothing is rendered. gcc builds the
-# C kernels of the impedance law (robot/_native.c) and of the state stream
-# (protocol/_native.c), and is removed again after the install.
+# C kernel of the impedance law (robot/_native.c), and is removed again after the install.
 RUN apt-get update \
  && apt-get install -y --no-install-recommends libgl1 libegl1 libglib2.0-0 gcc libc6-dev \
  && rm -rf /var/lib/apt/lists/*
@@ -25,7 +24,6 @@ COPY remote_site remote_site
 COPY cli cli
 RUN pip install . \
  && python -c "import telemap.robot.native as n; assert n.BACKEND == 'c', n.REASON" \
- && python -c "import telemap.protocol.native as n; assert n.BACKEND == 'c', n.REASON" \
  && apt-get purge -y --auto-remove gcc libc6-dev
 
 WORKDIR /runs

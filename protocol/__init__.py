@@ -5,6 +5,7 @@ Public API (everything a site, the demo or an experiment needs)::
     from telemap.protocol import (
         EEState, ObjectSet, Command, CommandKind, Chart,   # messages (frozen, validated)
         encode, decode, ProtocolError,                      # codec
+        decode_state, decode_objects, decode_command,       # one typed decoder per stream
         SessionConfig, open_session,                        # Zenoh session
         add_session_arguments, session_config_from_args,    # --mode/--connect/--listen/...
         InjectionConfig, add_injection_arguments,           # --latency/--jitter/--loss/...
@@ -19,7 +20,15 @@ Modules: :mod:`~protocol.messages`, :mod:`~protocol.codec`, :mod:`~protocol.keys
 Zenoh itself is imported only when a session or link is used.
 """
 
-from telemap.protocol.codec import DECODE_REASONS, MAX_MESSAGE_BYTES, decode, encode
+from telemap.protocol.codec import (
+    DECODE_REASONS,
+    MAX_MESSAGE_BYTES,
+    decode,
+    decode_command,
+    decode_objects,
+    decode_state,
+    encode,
+)
 from telemap.protocol.errors import ProtocolError
 from telemap.protocol.injection import (
     DelayLine,
@@ -95,6 +104,9 @@ __all__ = [
     "add_session_arguments",
     "command_key",
     "decode",
+    "decode_command",
+    "decode_objects",
+    "decode_state",
     "encode",
     "injection_config_from_args",
     "liveliness_key",

@@ -8,23 +8,15 @@ gives a ``dict``.
 
 Why msgspec does the work: its typed decoder checks, in C and in one pass, the tag, every
 field's type and every tuple's length, refuses unknown fields, and then runs the message's
-own ``__post_init__`` (finite numbers, unit quaternions, ranges, schema version), the same
-validation as the constructor. For :class:`EEState`, the 1 kHz message, the finiteness,
-ranges and version are ``msgspec.Meta`` constraints checked in C during that pass and
-``__post_init__`` is left with the quaternion (see :mod:`telemap.protocol.messages`); when a
-constraint fails, :func:`decode` rebuilds the state through its constructor (error path
-only) to report ``non_finite`` or ``range`` rather than ``schema``.
+own ``__post_init__`` (finite numbers, unit quaternions, ranges, schema version): the one
+validation of that message, the same that every constructor runs (see
+:mod:`telemap.protocol.messages`).
 
-The state fast path: when ``protocol/_native.c`` is built (:mod:`telemap.protocol.native`),
-:func:`decode` first hands the payload to its ``decode_state``, which parses the one layout
-:func:`encode` writes for an :class:`EEState` (the tag, then every field in declaration
-order, floats as float64), checks every value as the constraints above would and builds
-the state through its constructor. Anything else (another writer's key order, float32,
-omitted defaults, any invalid value, trailing bytes) makes it return None, and the general
-decoder then accepts the payload or refuses it with its reason: the fast path decides
-nothing on its own (``tests/test_protocol_native.py`` checks it against msgspec on valid,
-mutated and foreign payloads). It halves the cost of the 1 kHz message, most of which is
-building the Python objects.
+One typed decoder per stream: :func:`decode_state`, :func:`decode_objects` and
+:func:`decode_command` each accept their own message only (a valid message of another
+type is refused with reason ``wrong_type``), so the 1 kHz state callback pays for one
+type; :func:`decode` accepts any of the three (for tools and tests). On a refusal they all
+give the same reason, decided in one place (:func:`_refusal`, error path only).
 
 A state message round-trips in a few microseconds, and
 :func:`decode` has a single, closed set of outcomes: a valid message or a
@@ -34,20 +26,18 @@ A state message round-trips in a few microseconds, and
 - ``malformed``: not msgpack, truncated, trailing bytes, nesting too deep;
 - ``version``: a schema version this build does not speak;
 - ``schema``: wrong type, missing or unknown field, wrong array length, unknown tag;
-- the reasons of the message validation (``non_finite``, ``quaternion``, ``range``, ...).
+- the reasons of the message validation (``non_finite``, ``quaternion``, ``range``, ...);
+- ``wrong_type`` (the per-stream decoders only): a valid message of another type.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from threading import get_ident
 from typing import Any
 
 import msgspec
 
 from telemap.protocol.errors import ProtocolError
 from telemap.protocol.messages import (
-    _DECODING,
     MESSAGE_TYPES,
     SCHEMA_VERSION,
     Command,
@@ -55,7 +45,6 @@ from telemap.protocol.messages import (
     Message,
     ObjectSet,
 )
-from telemap.protocol.native import ext as _ext
 
 MAX_MESSAGE_BYTES = 64 * 1024
 """Largest accepted payload [bytes]: a full :class:`ObjectSet` is ~25 KiB, a state ~400 B."""
@@ -71,16 +60,17 @@ DECODE_REASONS: tuple[str, ...] = (
     "shape",
     "type",
     "value",
+    "wrong_type",
 )
-"""Every ``reason`` a :class:`ProtocolError` from :func:`decode` can carry."""
+"""Every ``reason`` a :class:`ProtocolError` from the decoders can carry."""
 
 _ENCODER = msgspec.msgpack.Encoder()
 _encode_checked = _ENCODER.encode
 """:func:`encode` without its type check, for callers that have just checked the type."""
 _DECODER: msgspec.msgpack.Decoder[Message] = msgspec.msgpack.Decoder(EEState | ObjectSet | Command)
-_decode_state: Callable[[bytes | bytearray | memoryview], EEState | None] | None = (
-    None if _ext is None else _ext.decode_state
-)
+_STATE_DECODER = msgspec.msgpack.Decoder(EEState)
+_OBJECTS_DECODER = msgspec.msgpack.Decoder(ObjectSet)
+_COMMAND_DECODER = msgspec.msgpack.Decoder(Command)
 
 
 def encode(msg: Message) -> bytes:
@@ -104,7 +94,7 @@ def encode(msg: Message) -> bytes:
 
 
 def decode(data: bytes | bytearray | memoryview) -> Message:
-    """Parse and validate msgpack bytes into a message.
+    """Parse and validate msgpack bytes into a message of any type.
 
     Args:
         data: The received payload.
@@ -117,6 +107,40 @@ def decode(data: bytes | bytearray | memoryview) -> Message:
         ProtocolError: Whatever else the bytes are; ``reason`` says why (see the module
             docstring). No other exception escapes.
     """
+    return _decode_with(_DECODER, data)
+
+
+def decode_state(data: bytes | bytearray | memoryview) -> EEState:
+    """Parse and validate a payload of the state stream: an :class:`EEState` only.
+
+    Raises:
+        ProtocolError: As :func:`decode`, or ``"wrong_type"`` for a valid message of
+            another type.
+    """
+    return _decode_with(_STATE_DECODER, data)
+
+
+def decode_objects(data: bytes | bytearray | memoryview) -> ObjectSet:
+    """Parse and validate a payload of the objects stream: an :class:`ObjectSet` only.
+
+    Raises:
+        ProtocolError: As :func:`decode_state`.
+    """
+    return _decode_with(_OBJECTS_DECODER, data)
+
+
+def decode_command(data: bytes | bytearray | memoryview) -> Command:
+    """Parse and validate a payload of the command stream: a :class:`Command` only.
+
+    Raises:
+        ProtocolError: As :func:`decode_state`.
+    """
+    return _decode_with(_COMMAND_DECODER, data)
+
+
+def _decode_with(
+    decoder: msgspec.msgpack.Decoder[Any], data: bytes | bytearray | memoryview
+) -> Any:
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise ProtocolError("type", f"decode: expected bytes, got {type(data).__name__}")
     size = len(data)
@@ -124,40 +148,40 @@ def decode(data: bytes | bytearray | memoryview) -> Message:
         raise ProtocolError(
             "too_large", f"decode: payload of {size} bytes exceeds {MAX_MESSAGE_BYTES} bytes"
         )
-    if _decode_state is not None:
-        # The layout this package writes for an EEState, parsed and checked in C; None
-        # for anything else, which the general decoder below accepts or refuses.
-        try:
-            msg = _decode_state(data)
-        except Exception:  # only out of memory: the general decoder decides and reports
-            msg = None
-        if msg is not None:
-            return msg
-    flag = _DECODING
-    flag[0] = get_ident()
     try:
-        return _DECODER.decode(data)
-    except msgspec.ValidationError as exc:
-        flag[0] = 0
-        cause = exc.__cause__
-        if isinstance(cause, ProtocolError):
-            raise ProtocolError(cause.reason, f"decode: {cause}") from None
-        raw = _raw(data)
-        version = raw.get("v") if isinstance(raw, dict) else None
-        if version is not None and version != SCHEMA_VERSION:
-            raise ProtocolError(
-                "version",
-                f"decode: unsupported schema version {version!r} "
-                f"(this build speaks {SCHEMA_VERSION})",
-            ) from None
-        reason = _value_reason(raw)
-        if reason is not None:
-            raise ProtocolError(reason, f"decode: {exc}") from None
-        raise ProtocolError("schema", f"decode: {exc}") from None
-    except Exception as exc:  # DecodeError, RecursionError, OverflowError, MemoryError, ...
-        raise ProtocolError("malformed", f"decode: {type(exc).__name__}: {exc}") from None
-    finally:
-        flag[0] = 0
+        return decoder.decode(data)
+    except Exception as exc:
+        raise _refusal(decoder, data, exc) from None
+
+
+def _refusal(
+    decoder: msgspec.msgpack.Decoder[Any], data: bytes | bytearray | memoryview, exc: Exception
+) -> ProtocolError:
+    """Error path only: the :class:`ProtocolError` that says why ``decoder`` refused ``data``."""
+    if not isinstance(exc, msgspec.ValidationError):
+        # DecodeError, RecursionError, OverflowError, MemoryError, ...
+        return ProtocolError("malformed", f"decode: {type(exc).__name__}: {exc}")
+    cause = exc.__cause__
+    if isinstance(cause, ProtocolError):  # raised by the message's __post_init__
+        return ProtocolError(cause.reason, f"decode: {cause}")
+    raw = _raw(data)
+    version = raw.get("v") if isinstance(raw, dict) else None
+    if version is not None and version != SCHEMA_VERSION:
+        return ProtocolError(
+            "version",
+            f"decode: unsupported schema version {version!r} (this build speaks {SCHEMA_VERSION})",
+        )
+    if decoder is not _DECODER:
+        # A per-stream decoder: a valid message of another type is "wrong_type"; any
+        # other payload gets the reason the general decoder gives it.
+        try:
+            other = _DECODER.decode(data)
+        except Exception as general:
+            return _refusal(_DECODER, data, general)
+        return ProtocolError(
+            "wrong_type", f"decode: a {type(other).__name__} on the wrong stream: {exc}"
+        )
+    return ProtocolError("schema", f"decode: {exc}")
 
 
 def _raw(data: bytes | bytearray | memoryview) -> Any:
@@ -166,25 +190,3 @@ def _raw(data: bytes | bytearray | memoryview) -> Any:
         return msgspec.msgpack.decode(data)
     except Exception:
         return None
-
-
-_VALUE_REASONS = ("non_finite", "range")
-
-
-def _value_reason(raw: Any) -> str | None:
-    """Error path only: ``"non_finite"`` or ``"range"`` when that is why a state failed.
-
-    The typed decoder checks an :class:`EEState`'s finiteness and ranges in C (the
-    constraints of its annotations) and reports them as plain validation errors; building
-    the state from the raw map through its constructor names the value at fault. Any
-    other outcome (a type error, or nothing found) leaves the reason at ``"schema"``.
-    """
-    if not isinstance(raw, dict) or raw.get("type") != "ee_state":
-        return None
-    try:
-        EEState(**{k: v for k, v in raw.items() if k != "type"})
-    except ProtocolError as exc:
-        return exc.reason if exc.reason in _VALUE_REASONS else None
-    except Exception:
-        return None
-    return None

@@ -42,17 +42,21 @@ When the peer's liveliness token disappears the trackers reset, so a restarted p
 
 from __future__ import annotations
 
-import array
 import contextlib
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from functools import partial
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
-from telemap.protocol.codec import _encode_checked, decode, encode
+from telemap.protocol.codec import (
+    _encode_checked,
+    decode_command,
+    decode_objects,
+    decode_state,
+    encode,
+)
 from telemap.protocol.errors import ProtocolError
 from telemap.protocol.injection import DelayLine, InjectionConfig, TickClock
 from telemap.protocol.keys import (
@@ -66,7 +70,6 @@ from telemap.protocol.keys import (
     validate_session_name,
 )
 from telemap.protocol.messages import SITES, Command, EEState, ObjectSet
-from telemap.protocol.native import ext as _ext
 from telemap.protocol.scheduler import DelayedSender
 from telemap.protocol.stats import LinkStats
 
@@ -136,13 +139,7 @@ class Link:
         self._objects_slot: tuple[ObjectSet, int] | None = None
         self._commands: deque[Command] = deque(maxlen=MAX_PENDING_COMMANDS)
         self._last_seq: dict[str, int] = {}  # objects and commands, per sender
-        # The newest accepted state seq, in a buffer the C receive path updates too.
-        self._state_seq = array.array("q", [-1])
-        self._receive_state: Callable[[bytes, int], EEState | None] | None = None
-        if _ext is not None and self._incoming.native_ctx is not None:
-            self._receive_state = partial(
-                _ext.receive_state, (peer_site, self._state_seq, self._incoming.native_ctx)
-            )
+        self._state_seq = -1  # the newest accepted state seq (written by its callback)
         self._peer_present = threading.Event()
         self.peer_alive = False
 
@@ -336,7 +333,7 @@ class Link:
         """Forget the peer's sequence numbers (accept a restarted peer from seq 0)."""
         with self.stats.lock:
             self._last_seq.clear()
-            self._state_seq[0] = -1
+            self._state_seq = -1
 
     def _accept(self, stream: str, sender: str, seq: int) -> bool:
         """Sequence check under ``stats.lock``: count and refuse duplicates/out-of-order."""
@@ -349,41 +346,13 @@ class Link:
         self.stats.incoming.received[stream] += 1
         return True
 
-    def _decode(self, sample: zenoh.Sample) -> Any:
-        try:
-            return decode(sample.payload.to_bytes())
-        except ProtocolError as exc:
-            with self.stats.lock:
-                self.stats.incoming.dropped[exc.reason] += 1
-            return None
-
     def _on_state(self, sample: zenoh.Sample) -> None:
-        # The hot callback (1 kHz): decode, check, swap the mailbox, then the statistics.
+        """The hot callback (1 kHz): decode, check, swap the mailbox, then the statistics."""
         now = _monotonic_ns()
-        data = sample.payload.to_bytes()
-        receive = self._receive_state
-        if receive is not None:
-            # The accepting path in one C call (protocol/_native.c receive_state): a valid
-            # state in this package's layout, from the peer, newer than the last, its
-            # statistics recorded. None changes nothing and leaves the case to Python.
-            try:
-                accepted = receive(data, now)
-            except Exception:  # only out of memory: the Python path decides and counts
-                accepted = None
-            if accepted is not None:
-                self._state_slot = (accepted, now)
-                return
-        self._on_state_python(data, now)
-
-    def _on_state_python(self, data: bytes, now: int) -> None:
-        """The state callback's reference path: every case, every drop counted."""
         try:
-            msg = decode(data)
-        except ProtocolError as exc:
+            msg = decode_state(sample.payload.to_bytes())
+        except ProtocolError as exc:  # malformed, invalid, or not a state: counted
             self._count_incoming_drop(exc.reason)
-            return
-        if type(msg) is not EEState:
-            self._count_incoming_drop("wrong_type")
             return
         if msg.site != self.peer_site:
             self._count_incoming_drop("wrong_site")
@@ -393,11 +362,11 @@ class Link:
         # at a time, on that subscriber's own thread), and each of its stores is atomic
         # under the GIL. Drops share a Counter with the other callbacks: under the lock.
         seq = msg.seq
-        last = self._state_seq[0]
+        last = self._state_seq
         if seq <= last:
             self._count_incoming_drop("duplicate" if seq == last else "out_of_order")
             return
-        self._state_seq[0] = seq
+        self._state_seq = seq
         self._state_slot = (msg, now)
         self._incoming.record_state(now, msg.stamp_ns, msg.echo_stamp_ns, msg.echo_age_ns)
 
@@ -407,29 +376,26 @@ class Link:
 
     def _on_objects(self, sample: zenoh.Sample) -> None:
         now = time.monotonic_ns()
-        msg = self._decode(sample)
-        if msg is None:
+        try:
+            msg = decode_objects(sample.payload.to_bytes())
+        except ProtocolError as exc:
+            self._count_incoming_drop(exc.reason)
             return
         with self.stats.lock:
-            inc = self.stats.incoming
-            if type(msg) is not ObjectSet:
-                inc.dropped["wrong_type"] += 1
-                return
             if msg.site != self.peer_site:
-                inc.dropped["wrong_site"] += 1
+                self.stats.incoming.dropped["wrong_site"] += 1
                 return
             if not self._accept("objects", msg.site, msg.seq):
                 return
             self._objects_slot = (msg, now)
 
     def _on_command(self, sample: zenoh.Sample) -> None:
-        msg = self._decode(sample)
-        if msg is None:
+        try:
+            msg = decode_command(sample.payload.to_bytes())
+        except ProtocolError as exc:
+            self._count_incoming_drop(exc.reason)
             return
         with self.stats.lock:
-            if type(msg) is not Command:
-                self.stats.incoming.dropped["wrong_type"] += 1
-                return
             if not self._accept("cmd", msg.site, msg.seq):
                 return
             if len(self._commands) == self._commands.maxlen:  # nobody drains: oldest goes
@@ -449,7 +415,7 @@ class Link:
             else:
                 self.stats.peer_disappeared += 1
                 self._last_seq.clear()
-                self._state_seq[0] = -1
+                self._state_seq = -1
         if alive:
             self._peer_present.set()
         else:

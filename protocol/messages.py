@@ -4,26 +4,25 @@ Every message is a small immutable value, validated when it is built, whichever 
 built (keyword constructor, :func:`msgspec.structs.replace`, or :func:`telemap.protocol.decode`):
 a message that exists is a message a controller may use.
 
+One validation path per message: its ``__post_init__``, which msgspec runs after every
+construction, every ``replace`` and every decode. On a decode, msgspec's typed decoder has
+already checked the wire's structure in C (the tag, every field's type, every tuple's
+length, no unknown field), so the values reach ``__post_init__`` with their exact types and
+its first branch, the one a well-formed message takes, is a few comparisons; whatever does
+not pass it outright (numpy arrays, lists, ints for floats, bad values) goes to one slow
+path that converts what it may or raises :class:`ProtocolError` with the precise reason.
+The value rules (finite, ranges, unit quaternion, schema version) are written once, there,
+and not as ``msgspec.Meta`` constraints: msgspec applies those only when decoding, never
+to a constructor or a ``replace``, so they would be a second copy of the same rules.
+
 Why :class:`msgspec.Struct` and tuples rather than frozen dataclasses holding numpy arrays:
 the 1 kHz loop builds one :class:`EEState` per tick and decodes one per tick, and on this
 class of machine a frozen dataclass ``__init__`` alone costs ~5 µs and each read-only
 numpy copy ~1.5 µs, so the pair would blow the ≤ 10 µs encode+decode budget. A frozen
-Struct is built in well under a microsecond, and its typed msgpack decoder checks the
-types, the tuple lengths and the tag in C. For :class:`EEState` (one per tick each way)
-the decoder also checks, in C, the value rules that msgspec can express (finite, ranges,
-version: the ``msgspec.Meta`` constraints of its annotations). Its ``__post_init__`` is
-``check_state`` of ``protocol/_native.c`` when that extension is built: every rule in C,
-with the Python slow path called for anything it does not accept outright, so every
-conversion and every refusal's reason come from Python (``tests/test_protocol_native.py``
-compares it with the Python reference, ``EEState._post_init_python``). Without the
-extension, ``__post_init__`` is that reference: a constructor runs its full rules and a
-decode only its quaternion check. ``tests/test_protocol_fastpath.py`` pins that both
-refuse the same values with the same reasons. :class:`ObjectSet` and :class:`Command`
-(low rate) run their full ``__post_init__`` either way. Vectors are stored as tuples of
-``float``: immutable copies, never aliased to a caller's buffer, and
-``np.asarray(state.position_m)`` gives an array when one is needed (do not do arithmetic
-on the tuples themselves: ``tuple * 2`` repeats). Constructors accept numpy arrays, lists
-or tuples and convert them.
+Struct is built in well under a microsecond. Vectors are stored as tuples of ``float``:
+immutable copies, never aliased to a caller's buffer, and ``np.asarray(state.position_m)``
+gives an array when one is needed (do not do arithmetic on the tuples themselves:
+``tuple * 2`` repeats). Constructors accept numpy arrays, lists or tuples and convert them.
 
 Conventions (the same everywhere in telemap):
     - positions in [m] in the world frame of the sender's own workspace (table frame, z up);
@@ -40,34 +39,18 @@ from __future__ import annotations
 
 import enum
 import math
-import sys
 from collections.abc import Sequence
-from threading import get_ident
-from typing import TYPE_CHECKING, Annotated, Any, Literal, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import msgspec
 import numpy as np
 from msgspec.structs import force_setattr
 
 from telemap.protocol.errors import ProtocolError
-from telemap.protocol.native import ext as _ext
 
 _isfinite = math.isfinite
 _hypot = math.hypot
 
-
-_DECODING: list[int] = [0]
-"""``[ident]`` of a thread inside :func:`telemap.protocol.decode`'s typed decoder, else ``[0]``.
-
-Set by :func:`telemap.protocol.decode` before the typed decoder runs and reset after it;
-:meth:`EEState.__post_init__` trusts msgspec's checks only when the value is its own
-thread's ident. Two threads decoding at once may overwrite each other's ident: a decode
-that then sees another ident (or 0) runs the constructor's full checks, which its values
-pass, so the race costs time, never strictness; a constructor sees its own ident only
-while its own thread is inside the decoder, which builds no message by construction.
-(Cheaper than a ``threading.local`` flag: one list store per decode, one list load per
-construction.)
-"""
 
 SCHEMA_VERSION = 1
 """Version of the message schema written in every message's ``v`` field."""
@@ -95,19 +78,6 @@ Origin = Literal["local", "remote", "operator"]
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
-# Wire constraints of EEState, checked in C by msgspec's typed decoder (never by the
-# constructor, which runs __post_init__'s own checks). A NaN fails every comparison, so
-# the bounds of _Finite refuse NaN and both infinities, and _NonNegative also refuses
-# NaN and every negative number (-0.0 passes, as with the constructor's ``>= 0.0``). The
-# quaternion's norm is the one rule msgspec cannot express: __post_init__ checks it.
-_MAX_FLOAT = sys.float_info.max
-_Finite = Annotated[float, msgspec.Meta(ge=-_MAX_FLOAT, le=_MAX_FLOAT)]
-_NonNegative = Annotated[float, msgspec.Meta(ge=0.0, le=_MAX_FLOAT)]
-_Count = Annotated[int, msgspec.Meta(ge=0, le=2**63 - 1)]
-_Index = Annotated[int, msgspec.Meta(ge=-1, le=2**63 - 1)]
-_WireVec3 = tuple[_Finite, _Finite, _Finite]
-_WireQuat = tuple[_Finite, _Finite, _Finite, _Finite]
-
 
 class Chart(NamedTuple):
     """The mapping chart a sender used: centre ``n1``, axis ``n2``, sector ``c``..``d``.
@@ -117,16 +87,13 @@ class Chart(NamedTuple):
     ``[n1, n2, c, d]`` (exactly four integers).
     """
 
-    n1: _Index
-    n2: _Index
-    c: _Index
-    d: _Index
+    n1: int
+    n2: int
+    c: int
+    d: int
 
 
 NO_CHART = Chart(-1, -1, -1, -1)
-
-if _ext is not None:
-    _ext.bind(Chart, NO_CHART, QUATERNION_TOLERANCE, SCHEMA_VERSION)
 
 
 class CommandKind(str, enum.Enum):
@@ -260,50 +227,38 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
     """
 
     site: Site
-    seq: _Count
-    stamp_ns: _Count
-    position_m: _WireVec3
-    orientation_wxyz: _WireQuat
-    linear_velocity_m_s: _WireVec3 = (0.0, 0.0, 0.0)
-    angular_velocity_rad_s: _WireVec3 = (0.0, 0.0, 0.0)
-    echo_stamp_ns: _Count = 0
-    echo_age_ns: _Count = 0
+    seq: int
+    stamp_ns: int
+    position_m: Vec3
+    orientation_wxyz: Quat
+    linear_velocity_m_s: Vec3 = (0.0, 0.0, 0.0)
+    angular_velocity_rad_s: Vec3 = (0.0, 0.0, 0.0)
+    echo_stamp_ns: int = 0
+    echo_age_ns: int = 0
     gripper_closed: bool = False
-    gripper_width_m: _NonNegative = 0.0
+    gripper_width_m: float = 0.0
     chart: Chart = NO_CHART
     engaged: bool = False
     holding: bool = False
     clutched: bool = False
-    sim_time_s: _NonNegative = 0.0
-    passivity_energy_j: _Finite = 0.0
-    v: Annotated[int, msgspec.Meta(ge=SCHEMA_VERSION, le=SCHEMA_VERSION)] = SCHEMA_VERSION
+    sim_time_s: float = 0.0
+    passivity_energy_j: float = 0.0
+    v: int = SCHEMA_VERSION
 
     def replace(self, **changes: Any) -> EEState:
         """A copy with ``changes`` applied, validated like any construction."""
         return msgspec.structs.replace(self, **changes)
 
-    def _post_init_python(self) -> None:
-        """Validation on construction and decoding: the pure-Python reference.
+    def __post_init__(self) -> None:
+        """Validate and normalise, after every construction, ``replace`` and decode.
 
-        ``__post_init__`` is this method, or ``check_state`` of ``protocol/_native.c``
-        (its C port, the same rules) when the extension is built: see the end of the class.
+        The branch a well-formed state takes (the loop builds one and decodes one per
+        tick) is inlined: exact types, finite, in range, unit quaternion; the unpacking
+        checks the lengths. Anything else (numpy arrays, lists, ints for floats,
+        plain-tuple charts, bad values) goes to :meth:`_from_arrays` or
+        :meth:`_normalise`, which convert what they may and raise
+        :class:`ProtocolError` with the precise reason.
         """
-        decoding = _DECODING[0]
-        if decoding and decoding == get_ident():
-            # Called by the typed decoder (protocol.decode) on this thread: msgspec has
-            # already checked, in C, every type, tuple length, literal and tag, and the
-            # constraints of the annotations (finite, ranges, version): only the
-            # quaternion's norm is left.
-            w, x, y, z = self.orientation_wxyz
-            if abs(_hypot(w, x, y, z) - 1.0) <= QUATERNION_TOLERANCE:
-                return
-            self._normalise()  # raises "quaternion"
-            return
-        # Constructor fast path, inlined (the loop builds one state per tick): exact
-        # types, finite, in range, unit quaternion. The unpacking checks the lengths.
-        # Anything else (numpy arrays, lists, ints for floats, plain-tuple charts, bad
-        # values) goes to the slow path, which converts what it may and raises
-        # ProtocolError with the precise reason.
         p = self.position_m
         lv = self.linear_velocity_m_s
         q = self.orientation_wxyz
@@ -451,19 +406,6 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
             "chart",
             Chart(*(_integer(o, f"chart[{k}]", chart[k], minimum=-1) for k in range(4))),
         )
-
-    # msgspec calls the class's __post_init__ with the instance after every construction
-    # and decode. The C check takes a few hundred ns where the Python one takes a few µs.
-    if TYPE_CHECKING:
-
-        def __post_init__(self) -> None: ...
-
-    else:
-        __post_init__ = _ext.check_state if _ext is not None else _post_init_python
-
-
-if _ext is not None:
-    _ext.bind_state(EEState)  # protocol.decode's fast path builds EEStates
 
 
 class ObjectSet(msgspec.Struct, tag="object_set", **_STRUCT_OPTIONS):

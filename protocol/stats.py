@@ -3,10 +3,8 @@
 Recording is O(1) and allocation-free (fixed-resolution histograms allocated at
 construction, in ``array.array`` buffers), because it runs in Zenoh callbacks next to a
 1 kHz loop; percentiles are computed only by :meth:`LinkStats.snapshot`. A valid state is
-recorded by ``record_state`` of ``protocol/_native.c`` on those buffers when the extension
-is built, else by its Python reference :meth:`DirectionStats._record_state_python` (the
-same figures, ``tests/test_protocol_native.py``). Percentiles cover the whole run (for the
-summary); ``last_*`` fields give the newest values (for live plots).
+recorded in one call, :meth:`DirectionStats.record_state`. Percentiles cover the whole run
+(for the summary); ``last_*`` fields give the newest values (for live plots).
 
 Definitions (receiver side of a direction):
     - age = receive time − sender ``stamp_ns``, both ``time.monotonic_ns()`` [ns]. Valid
@@ -29,16 +27,12 @@ import array
 import math
 import threading
 from collections import Counter
-from collections.abc import Callable
-from functools import partial
 from typing import Any
 
 import numpy as np
 
-from telemap.protocol.native import ext as _ext
-
 _INT64_MAX = 2**63 - 1
-# Layout of Histogram._ints and DirectionStats._arrival, shared with protocol/_native.c.
+# Layout of Histogram._ints and DirectionStats._arrival.
 _COUNT, _MIN, _MAX, _LAST, _HAS_LAST = range(5)
 _HAS, _FIRST, _LAST_ARRIVAL = range(3)
 
@@ -54,11 +48,10 @@ class Histogram:
     def __init__(self, resolution_ns: int = 10_000, max_ns: int = 2_000_000_000) -> None:
         self.resolution_ns = resolution_ns
         self._n_bins = max_ns // resolution_ns + 1
-        # array.array: ~3x cheaper to increment than a numpy array, numpy reads it without
-        # a copy (np.frombuffer) when percentiles are asked for, and the C recorder
-        # (protocol/_native.c) writes the same buffers. _ints: count, min, max, last,
-        # has-last; _total: the sum [ns] as a float (an int64 could overflow on a peer's
-        # absurd stamps, a Python int cannot live in a buffer).
+        # array.array: ~3x cheaper to increment than a numpy array, and numpy reads it
+        # without a copy (np.frombuffer) when percentiles are asked for. _ints: count,
+        # min, max, last, has-last; _total: the sum [ns] as a float (an int64 could
+        # overflow on a peer's absurd stamps, a Python int cannot live in a buffer).
         self._bins = array.array("q", bytes(8 * self._n_bins))
         self._ints = array.array("q", [0, _INT64_MAX, -1, 0, 0])
         self._total = array.array("d", [0.0])
@@ -158,7 +151,7 @@ class DirectionStats:
 
     Attributes:
         received: Valid messages accepted, by stream (``"state"``, ``"objects"``, ``"cmd"``);
-            one Counter for the object's life (the C recorder holds it: never rebind it).
+            one Counter for the object's life.
         dropped: Messages refused, by reason (decode reasons, ``"duplicate"``,
             ``"out_of_order"``, ``"wrong_site"``, ``"wrong_type"``, ``"cmd_overflow"``; on
             the sending side
@@ -177,21 +170,9 @@ class DirectionStats:
         self.rtt = Histogram()
         self.lateness = Histogram(resolution_ns=1_000, max_ns=1_000_000_000)
         # Arrivals, for the rate: has-one, first, last [ns]; the EWMA of the inter-arrival
-        # time [ns] (NaN before two arrivals). Buffers, written by the C recorder too.
+        # time [ns] (NaN before two arrivals).
         self._arrival = array.array("q", [0, 0, 0])
         self._mean_dt = array.array("d", [math.nan])
-        self.record_state: Callable[[int, int, int, int], None] = self._record_state_python
-        """Record a valid state message: see :meth:`_record_state_python` (C when built)."""
-        self.native_ctx: tuple[Any, ...] | None = None
-        """The buffers the C recorder writes (for ``telemap.protocol._native``), None without it."""
-        if _ext is not None:
-            ctx = (self.received, *self._hist_ctx(self.age), *self._hist_ctx(self.rtt))
-            self.native_ctx = (*ctx, self._arrival, self._mean_dt)
-            self.record_state = partial(_ext.record_state, self.native_ctx)
-
-    @staticmethod
-    def _hist_ctx(h: Histogram) -> tuple[Any, ...]:
-        return (h._bins, h._ints, h._total, h.resolution_ns)
 
     @property
     def first_arrival_ns(self) -> int | None:
@@ -215,7 +196,7 @@ class DirectionStats:
             a[_HAS] = 1
         a[_LAST_ARRIVAL] = now_ns
 
-    def _record_state_python(
+    def record_state(
         self, now_ns: int, stamp_ns: int, echo_stamp_ns: int, echo_age_ns: int
     ) -> None:
         """Record a valid state message received at ``now_ns``, in one call (1 kHz path).
@@ -224,8 +205,7 @@ class DirectionStats:
         round trip ``now_ns - echo_stamp_ns - echo_age_ns`` (negative ones are skipped),
         and records the arrival for the rate. All times monotonic [ns], each in
         [0, 2**63 - 1]. One writer only (the state callback), no lock (see the module
-        docstring). This is the reference of ``protocol/_native.c``'s ``record_state``,
-        which :attr:`record_state` calls when the extension is built.
+        docstring).
         """
         self.received["state"] += 1
         self.age.add(now_ns - stamp_ns)

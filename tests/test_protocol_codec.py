@@ -23,6 +23,9 @@ from telemap.protocol import (
     ObjectSet,
     ProtocolError,
     decode,
+    decode_command,
+    decode_objects,
+    decode_state,
     encode,
 )
 
@@ -186,6 +189,34 @@ def test_bad_payloads_are_refused_with_their_reason(change: dict[str, Any], reas
         decode(msgpack.packb(d))
     assert exc.value.reason == reason
     assert reason in DECODE_REASONS
+
+
+def test_each_stream_decoder_takes_its_own_type_and_calls_the_others_wrong_type() -> None:
+    state = EEState(
+        site="local", seq=1, stamp_ns=2, position_m=(0.0, 0.0, 0.0),
+        orientation_wxyz=(1.0, 0.0, 0.0, 0.0),
+    )  # fmt: skip
+    objects = ObjectSet(site="local", seq=0, stamp_ns=0, ids=("a",), positions_m=((0, 0, 0),))
+    command = Command(kind=CommandKind.STOP, site="operator", seq=0, stamp_ns=0)
+    decoders = {EEState: decode_state, ObjectSet: decode_objects, Command: decode_command}
+    for cls, decoder in decoders.items():
+        for msg in (state, objects, command):
+            if type(msg) is cls:
+                assert decoder(encode(msg)) == msg
+            else:
+                with pytest.raises(ProtocolError) as exc:
+                    decoder(encode(msg))
+                assert exc.value.reason == "wrong_type"
+        # what the general decoder refuses, a stream decoder refuses with the same reason
+        for payload, reason in ((b"\xc1", "malformed"), (msgpack.packb({"type": "x"}), "schema")):
+            with pytest.raises(ProtocolError) as exc:
+                decoder(payload)
+            assert exc.value.reason == reason
+    nan_objects = msgpack.unpackb(encode(objects))
+    nan_objects["positions_m"][0][1] = math.nan
+    with pytest.raises(ProtocolError) as exc:
+        decode_state(msgpack.packb(nan_objects))
+    assert exc.value.reason == "non_finite"
 
 
 def test_missing_fields_and_non_maps_are_schema_errors() -> None:

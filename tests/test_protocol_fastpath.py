@@ -1,9 +1,9 @@
-"""The fast validation paths refuse exactly what the slow paths refuse.
+"""The fast branch of EEState's one validation refuses exactly what its slow path refuses.
 
-Decoding checks an EEState's types, lengths, ranges, finiteness and version in C (the
-msgspec constraints of its annotations) and only the quaternion in Python; building one
-checks everything in Python. These tests pin the reasons of both and the thread rule of
-the decoder's flag (a constructor never takes the decoder's shortcut).
+Decoding and constructing run the same ``__post_init__``; a decode reaches it with the
+exact types msgspec's typed decoder checked (and refuses wrong types, lengths and tags as
+``schema``), a construction with whatever the caller gave. These tests pin the reasons of
+both, and that a construction is never trusted because another thread is decoding.
 """
 
 from __future__ import annotations
