@@ -14,7 +14,8 @@ Public API (everything a site, the demo or an experiment needs)::
     )
 
 Modules: :mod:`~protocol.messages`, :mod:`~protocol.codec`, :mod:`~protocol.keys`
-(key expressions and their QoS), :mod:`~protocol.session`, :mod:`~protocol.injection`,
+(key expressions and their QoS), :mod:`~protocol.session`, :mod:`~protocol.injection`
+(the model), :mod:`~protocol.injection_args` (its command-line options),
 :mod:`~protocol.scheduler` (real-time delivery thread), :mod:`~protocol.stats`,
 :mod:`~protocol.link`, :mod:`~telemap.cli.router` (the ``telemap router`` subcommand).
 Zenoh itself is imported only when a session or link is used.
@@ -30,13 +31,11 @@ from telemap.protocol.codec import (
     encode,
 )
 from telemap.protocol.errors import ProtocolError
-from telemap.protocol.injection import (
-    DelayLine,
-    InjectionConfig,
-    Injector,
-    TickClock,
+from telemap.protocol.injection import DelayLine, InjectionConfig, Injector, TickClock
+from telemap.protocol.injection_args import (
     add_injection_arguments,
     injection_config_from_args,
+    injection_config_from_strings,
     parse_outage,
 )
 from telemap.protocol.keys import (
@@ -109,6 +108,7 @@ __all__ = [
     "decode_state",
     "encode",
     "injection_config_from_args",
+    "injection_config_from_strings",
     "liveliness_key",
     "objects_key",
     "open_session",
