@@ -76,7 +76,8 @@ from bisect import bisect_right
 import numpy as np
 from numpy.typing import ArrayLike
 
-from telemap.mapping._charts import P3, CentreChart, ChartSet
+from telemap.mapping._charts import CentreChart, ChartSet
+from telemap.mapping._projection import P3
 from telemap.mapping.base import (
     Chart,
     FloatArray,

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from telemap.mapping._charts import ChartSet, Side, _evaluate, _neighbourhoods
+from telemap.mapping._charts import ChartSet, _neighbourhoods
+from telemap.mapping._checks import evaluate
+from telemap.mapping._projection import Side
 from telemap.mapping.base import object_set
 
 
@@ -16,7 +18,7 @@ def _ring(angles_deg: list[float], height: float = 0.3) -> list[tuple[float, flo
 
 def test_a_folding_sector_is_refused() -> None:
     # objects 2 and 3 split the plane 200°/160° locally but 160°/200° remotely
-    reason = _evaluate(Side(_ring([0, 200])), Side(_ring([0, 160])), 0, 1, [2, 3])
+    reason = evaluate(Side(_ring([0, 200])), Side(_ring([0, 160])), 0, 1, [2, 3])
     assert isinstance(reason, str)
     assert "fold" in reason
     assert "objects 2 and 3" in reason or "objects 3 and 2" in reason
@@ -26,7 +28,7 @@ def test_same_cyclic_order_is_accepted_whatever_the_starting_object() -> None:
     local = Side(_ring([10, 100, 200, 300]))
     # the same cyclic order, rotated by 170°: the sorted orders start at different objects
     remote = Side(_ring([180, 270, 10, 110]))
-    res = _evaluate(local, remote, 0, 1, [2, 3, 4, 5])
+    res = evaluate(local, remote, 0, 1, [2, 3, 4, 5])
     assert not isinstance(res, str)
     rho = res[0]
     assert rho >= 4.0  # each of the 4 sectors contributes exp(|ln r|) >= 1
@@ -35,18 +37,18 @@ def test_same_cyclic_order_is_accepted_whatever_the_starting_object() -> None:
 def test_a_different_order_and_an_object_on_the_axis_are_named() -> None:
     local = Side(_ring([10, 100, 200, 300]))
     swapped = Side(_ring([10, 200, 100, 300]))
-    reason = _evaluate(local, swapped, 0, 1, [2, 3, 4, 5])
+    reason = evaluate(local, swapped, 0, 1, [2, 3, 4, 5])
     assert isinstance(reason, str)
     assert "different angular order around axis 0→1 in the remote workspace" in reason
     on_axis = _ring([10, 100, 200])
     on_axis[3] = (0.0, 0.0, 0.5)
-    reason = _evaluate(Side(on_axis), local, 0, 1, [2, 3, 4])
+    reason = evaluate(Side(on_axis), local, 0, 1, [2, 3, 4])
     assert reason == "object 3 lies on the axis 0→1 in the local workspace"
 
 
 def test_undistorted_charts_have_the_smallest_distortion() -> None:
     ring = Side(_ring([10, 100, 200, 300]))
-    res = _evaluate(ring, ring, 0, 1, [2, 3, 4, 5])
+    res = evaluate(ring, ring, 0, 1, [2, 3, 4, 5])
     assert not isinstance(res, str)
     assert res[0] == 4.0
 

@@ -3,8 +3,8 @@
 The rebuild (``telemap.mapping._charts``) checks charts with memoized local sectors, one pass over
 the remote angles, incremental reprojection and safe-radius certificates. Here it is
 compared with an independent, plain numpy implementation of conventions 2 and 4 (written
-from the issue's wording, not from the module), with the module's own reference path
-``_evaluate`` (which also words the errors), and, for updates, with mappings built afresh.
+from the issue's wording, not from the module), with the modules' own reference path
+``telemap.mapping._checks.evaluate`` (which also words the errors), and, for updates, with mappings built afresh.
 Sets are drawn valid and invalid alike: small and large remote noise, swapped objects,
 objects put on an axis, coplanar sets.
 """
@@ -17,14 +17,10 @@ import numpy as np
 import pytest
 
 from telemap.mapping import LocallyLinearMapping, MappingError
-from telemap.mapping._charts import (
-    ChartSet,
-    Side,
-    _certificate,
-    _distortion,
-    _evaluate,
-    _safe_radius2,
-)
+from telemap.mapping._certificates import certificate, safe_radius2
+from telemap.mapping._charts import ChartSet
+from telemap.mapping._checks import distortion, evaluate
+from telemap.mapping._projection import Side
 from telemap.mapping.base import object_set
 
 TOL = 1e-3  # AXIS_TOL and ANGLE_TOL_RAD of the module, as the issue's conventions use them
@@ -104,8 +100,8 @@ def test_fast_check_equals_the_reference_path_and_an_independent_one() -> None:
                 if n2 == n1:
                     continue
                 rest = [k for k in range(n) if k not in (n1, n2)]
-                fast = _distortion(sx, sy, n1, n2, rest, (n1, n2, len(rest)))
-                slow = _evaluate(sx, sy, n1, n2, rest)
+                fast = distortion(sx, sy, n1, n2, rest, (n1, n2, len(rest)))
+                slow = evaluate(sx, sy, n1, n2, rest)
                 # the module's two paths agree exactly: validity and ρ bit for bit
                 if isinstance(slow, str):
                     assert fast == math.inf, slow
@@ -272,15 +268,15 @@ def test_objects_within_their_safe_radius_keep_a_chart_valid() -> None:
             continue
         for n1 in range(n):
             n2, rest, key = cs.valid[n1]
-            assert _distortion(cs.side_x, cs.side_y, n1, n2, rest, key) < math.inf
-            cert = _certificate(cs.side_x, cs.side_y, rest, key)
-            radii = [math.sqrt(_safe_radius2(cert, n1, k)) for k in rest]
+            assert distortion(cs.side_x, cs.side_y, n1, n2, rest, key) < math.inf
+            cert = certificate(cs.side_x, cs.side_y, rest, key)
+            radii = [math.sqrt(safe_radius2(cert, n1, k)) for k in rest]
             for _ in range(3):
                 moved = Y.copy()
                 for k, r in zip(rest, radii, strict=True):
                     step = rng.normal(0.0, 1.0, 3)
                     moved[k] += 0.999 * r * step / np.linalg.norm(step)
-                res = _evaluate(Side(X.tolist()), Side(moved.tolist()), n1, n2, rest)
+                res = evaluate(Side(X.tolist()), Side(moved.tolist()), n1, n2, rest)
                 assert not isinstance(res, str), res
                 checked += 1
     assert checked > 1000
