@@ -1,10 +1,11 @@
 """The fast chart construction equals a straightforward one, on many random configurations.
 
-The rebuild (``telemap.mapping._charts``) checks charts with memoized local sectors, one pass over
-the remote angles, incremental reprojection and safe-radius certificates. Here it is
-compared with an independent, plain numpy implementation of conventions 2 and 4 (written
-from the issue's wording, not from the module), with the modules' own reference path
-``telemap.mapping._checks.evaluate`` (which also words the errors), and, for updates, with mappings built afresh.
+The rebuild (``telemap.mapping._charts`` and the modules it builds on) checks charts with
+memoized local sectors, one pass over the remote angles, incremental reprojection and
+safe-radius certificates. Here it is compared with an independent, plain numpy
+implementation of conventions 2 and 4 (written from the issue's wording, not from the
+modules), with their own reference path ``telemap.mapping._checks.evaluate`` (which also
+words the errors), and, for updates, with mappings built afresh.
 Sets are drawn valid and invalid alike: small and large remote noise, swapped objects,
 objects put on an axis, coplanar sets.
 """
