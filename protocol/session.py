@@ -140,22 +140,41 @@ def open_session(cfg: SessionConfig) -> zenoh.Session:
         ) from None
 
 
-def add_session_arguments(parser: argparse.ArgumentParser, *, default_mode: Mode = "peer") -> None:
-    """Add ``--mode --connect --listen --config --session --lease --scouting`` to ``parser``."""
+def add_session_arguments(
+    parser: argparse.ArgumentParser, *, default_mode: Mode = "peer", router: bool = False
+) -> None:
+    """Add the Zenoh session options to ``parser``, for a site, a tool or the router.
+
+    Args:
+        parser: The parser to extend.
+        default_mode: Default of ``--mode`` (``"peer"``, ``"client"`` or ``"router"``).
+        router: For ``telemap router``, which *is* the router: no ``--mode`` (the mode is
+            ``"router"``) and no ``--session`` (a router relays every key); ``--listen``
+            says it defaults to :data:`DEFAULT_ROUTER_ENDPOINT` (which the router passes to
+            :func:`session_config_from_args`). Otherwise the options are
+            ``--mode --connect --listen --config --session --lease --scouting``.
+    """
     g = parser.add_argument_group("Zenoh session")
-    g.add_argument(
-        "--mode",
-        choices=MODES,
-        default=default_mode,
-        help=f"Zenoh mode (default: {default_mode})",
-    )
+    if router:
+        parser.set_defaults(mode="router", session=DEFAULT_SESSION_NAME)
+    else:
+        g.add_argument(
+            "--mode",
+            choices=MODES,
+            default=default_mode,
+            help=f"Zenoh mode (default: {default_mode})",
+        )
     g.add_argument(
         "--connect",
         "-e",
         action="append",
         default=[],
         metavar="ENDPOINT",
-        help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
+        help=(
+            "another router to connect to (repeatable)"
+            if router
+            else "endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)"
+        ),
     )
     g.add_argument(
         "--listen",
@@ -163,7 +182,11 @@ def add_session_arguments(parser: argparse.ArgumentParser, *, default_mode: Mode
         action="append",
         default=[],
         metavar="ENDPOINT",
-        help="endpoint to listen on, e.g. tcp/127.0.0.1:7448 (repeatable)",
+        help=(
+            f"endpoint to listen on (repeatable; default: {DEFAULT_ROUTER_ENDPOINT})"
+            if router
+            else "endpoint to listen on, e.g. tcp/127.0.0.1:7448 (repeatable)"
+        ),
     )
     g.add_argument(
         "--config",
@@ -172,12 +195,14 @@ def add_session_arguments(parser: argparse.ArgumentParser, *, default_mode: Mode
         metavar="FILE",
         help="Zenoh JSON5 config file (TLS, auth, ...); the options above override it",
     )
-    g.add_argument(
-        "--session",
-        default=DEFAULT_SESSION_NAME,
-        metavar="NAME",
-        help=f"namespace of the key expressions telemap/NAME/... (default: {DEFAULT_SESSION_NAME})",
-    )
+    if not router:
+        g.add_argument(
+            "--session",
+            default=DEFAULT_SESSION_NAME,
+            metavar="NAME",
+            help="namespace of the key expressions telemap/NAME/... "
+            f"(default: {DEFAULT_SESSION_NAME})",
+        )
     g.add_argument(
         "--lease",
         default="1s",
@@ -191,8 +216,15 @@ def add_session_arguments(parser: argparse.ArgumentParser, *, default_mode: Mode
     )
 
 
-def session_config_from_args(args: argparse.Namespace) -> SessionConfig:
+def session_config_from_args(
+    args: argparse.Namespace, *, default_listen: tuple[str, ...] = ()
+) -> SessionConfig:
     """Build a validated :class:`SessionConfig` from :func:`add_session_arguments` options.
+
+    Args:
+        args: The parsed options.
+        default_listen: The endpoints to listen on when no ``--listen`` was given (the
+            router passes ``(DEFAULT_ROUTER_ENDPOINT,)``); empty leaves it to Zenoh.
 
     Raises:
         ProtocolError: A value is invalid; the message names it.
@@ -207,7 +239,7 @@ def session_config_from_args(args: argparse.Namespace) -> SessionConfig:
     return SessionConfig(
         mode=args.mode,
         connect=tuple(args.connect),
-        listen=tuple(args.listen),
+        listen=tuple(args.listen) or default_listen,
         multicast_scouting=bool(args.scouting),
         lease_s=lease_s,
         config_file=args.config,

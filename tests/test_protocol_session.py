@@ -98,6 +98,21 @@ def test_cli_helper_builds_the_config() -> None:
         session_config_from_args(parser.parse_args(["--lease", "soon"]))
 
 
+def test_the_router_takes_the_same_options_without_mode_and_session() -> None:
+    parser = argparse.ArgumentParser()
+    add_session_arguments(parser, router=True)
+    default = ("tcp/127.0.0.1:7447",)
+    cfg = session_config_from_args(parser.parse_args([]), default_listen=default)
+    assert cfg == SessionConfig(mode="router", listen=default)
+    args = parser.parse_args(["-l", "tcp/127.0.0.1:7500", "--lease", "2s", "--scouting"])
+    assert session_config_from_args(args, default_listen=default) == SessionConfig(
+        mode="router", listen=("tcp/127.0.0.1:7500",), lease_s=2.0, multicast_scouting=True
+    )
+    for option in ("--mode", "--session"):
+        with pytest.raises(SystemExit):
+            parser.parse_args([option, "x"])
+
+
 def test_two_sessions_meet_over_explicit_loopback_endpoints() -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     got: list[bytes] = []
