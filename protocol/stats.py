@@ -1,7 +1,8 @@
 """Link statistics: counts, drops by reason, message age, round trip, rate, per direction.
 
 Recording is O(1) and allocation-free (fixed-resolution histograms allocated at
-construction, in ``array.array`` buffers), because it runs in Zenoh callbacks next to a
+construction, in ``array.array`` buffers; the running figures in slotted attributes),
+because it runs in Zenoh callbacks next to a
 1 kHz loop; percentiles are computed only by :meth:`LinkStats.snapshot`. A valid state is
 recorded in one call, :meth:`DirectionStats.record_state`. Percentiles cover the whole run
 (for the summary); ``last_*`` fields give the newest values (for live plots).
@@ -32,9 +33,6 @@ from typing import Any
 import numpy as np
 
 _INT64_MAX = 2**63 - 1
-# Layout of Histogram._ints and DirectionStats._arrival.
-_COUNT, _MIN, _MAX, _LAST, _HAS_LAST = range(5)
-_HAS, _FIRST, _LAST_ARRIVAL = range(3)
 
 
 class Histogram:
@@ -45,56 +43,58 @@ class Histogram:
         max_ns: Values at or above this go to the overflow bin (default 2 s).
     """
 
+    __slots__ = ("_bins", "_count", "_last", "_max", "_min", "_n_bins", "_total", "resolution_ns")
+
     def __init__(self, resolution_ns: int = 10_000, max_ns: int = 2_000_000_000) -> None:
         self.resolution_ns = resolution_ns
         self._n_bins = max_ns // resolution_ns + 1
         # array.array: ~3x cheaper to increment than a numpy array, and numpy reads it
-        # without a copy (np.frombuffer) when percentiles are asked for. _ints: count,
-        # min, max, last, has-last; _total: the sum [ns] as a float (an int64 could
-        # overflow on a peer's absurd stamps, a Python int cannot live in a buffer).
+        # without a copy (np.frombuffer) when percentiles are asked for.
         self._bins = array.array("q", bytes(8 * self._n_bins))
-        self._ints = array.array("q", [0, _INT64_MAX, -1, 0, 0])
-        self._total = array.array("d", [0.0])
+        self._count = 0
+        self._min = _INT64_MAX
+        self._max = -1
+        self._last: int | None = None
+        self._total = 0.0  # a float: a peer's absurd stamps must not make a huge int
 
     def add(self, value_ns: int) -> None:
         """Record one duration [ns]; negative values (clock disagreement) count as 0."""
         v = value_ns if value_ns > 0 else 0
         i = v // self.resolution_ns
-        self._bins[i if i < self._n_bins else self._n_bins - 1] += 1
-        s = self._ints
-        s[_COUNT] += 1
-        self._total[0] += v
-        s[_LAST] = value_ns
-        s[_HAS_LAST] = 1
-        if v < s[_MIN]:
-            s[_MIN] = v
-        if v > s[_MAX]:
-            s[_MAX] = v
+        n = self._n_bins
+        self._bins[i if i < n else n - 1] += 1
+        self._count += 1
+        self._total += v
+        self._last = value_ns
+        if v < self._min:
+            self._min = v
+        if v > self._max:
+            self._max = v
 
     @property
     def count(self) -> int:
         """Number of recorded values."""
-        return self._ints[_COUNT]
+        return self._count
 
     @property
     def total_ns(self) -> float:
         """Sum of the recorded values (negatives as 0) [ns]."""
-        return self._total[0]
+        return self._total
 
     @property
     def last_ns(self) -> int | None:
         """The newest recorded value as given (negative ones too) [ns], None when empty."""
-        return self._ints[_LAST] if self._ints[_HAS_LAST] else None
+        return self._last
 
     @property
     def min_ns(self) -> int | None:
         """Smallest recorded value [ns] (negatives as 0), None when empty."""
-        return self._ints[_MIN] if self._ints[_COUNT] else None
+        return self._min if self._count else None
 
     @property
     def max_ns(self) -> int | None:
         """Largest recorded value [ns], None when empty."""
-        return self._ints[_MAX] if self._ints[_COUNT] else None
+        return self._max if self._count else None
 
     def percentile_ns(self, q: float) -> float | None:
         """The ``q``-quantile (q in [0, 1]) as the centre of its bin [ns], None when empty.
@@ -169,32 +169,22 @@ class DirectionStats:
         self.age = Histogram()
         self.rtt = Histogram()
         self.lateness = Histogram(resolution_ns=1_000, max_ns=1_000_000_000)
-        # Arrivals, for the rate: has-one, first, last [ns]; the EWMA of the inter-arrival
-        # time [ns] (NaN before two arrivals).
-        self._arrival = array.array("q", [0, 0, 0])
-        self._mean_dt = array.array("d", [math.nan])
-
-    @property
-    def first_arrival_ns(self) -> int | None:
+        self.first_arrival_ns: int | None = None
         """Arrival time of the first valid state message (monotonic [ns]), or None."""
-        return self._arrival[_FIRST] if self._arrival[_HAS] else None
-
-    @property
-    def last_arrival_ns(self) -> int | None:
+        self.last_arrival_ns: int | None = None
         """Arrival time of the newest valid state message (monotonic [ns]), or None."""
-        return self._arrival[_LAST_ARRIVAL] if self._arrival[_HAS] else None
+        self._mean_dt = math.nan  # EWMA of the inter-arrival time [ns], NaN before two
 
     def arrival(self, now_ns: int) -> None:
         """Record the arrival time of a valid state message, for the rate."""
-        a = self._arrival
-        if a[_HAS]:
-            m = self._mean_dt[0]
-            dt = now_ns - a[_LAST_ARRIVAL]
-            self._mean_dt[0] = float(dt) if m != m else m + 0.02 * (dt - m)  # m != m: NaN
+        last = self.last_arrival_ns
+        if last is None:
+            self.first_arrival_ns = now_ns
         else:
-            a[_FIRST] = now_ns
-            a[_HAS] = 1
-        a[_LAST_ARRIVAL] = now_ns
+            m = self._mean_dt
+            dt = now_ns - last
+            self._mean_dt = float(dt) if m != m else m + 0.02 * (dt - m)  # m != m: NaN
+        self.last_arrival_ns = now_ns
 
     def record_state(
         self, now_ns: int, stamp_ns: int, echo_stamp_ns: int, echo_age_ns: int
@@ -218,7 +208,7 @@ class DirectionStats:
     @property
     def rate_hz(self) -> float:
         """Recent state message rate [Hz] (EWMA over ~50 messages), 0 before two arrivals."""
-        m = self._mean_dt[0]
+        m = self._mean_dt
         return 1e9 / m if m == m and m else 0.0  # m == m: not NaN
 
     def snapshot(self) -> dict[str, Any]:
