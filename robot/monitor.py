@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass
 
 from telemap.robot.errors import RobotError
-from telemap.robot.scene import Scenario
+from telemap.robot.scenario import Scenario
 from telemap.robot.world import SimulatedWorkspace
 
 __all__ = ["VISIT_HEIGHT_M", "VISIT_RADIUS_M", "TaskMonitor", "TaskStatus"]
