@@ -32,6 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from telemap.errors import ConfigError
+from telemap.robot.min_jerk import min_jerk
 
 Vec3 = npt.NDArray[np.float64]
 
@@ -101,12 +102,6 @@ class EngagementConfig:
             raise ConfigError(f"engagement fade {self.fade_s} s must be in (0, 10]")
 
 
-def min_jerk(tau: float) -> float:
-    """Minimum-jerk blend s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ on τ ∈ [0, 1], clipped outside."""
-    t = min(1.0, max(0.0, tau))
-    return t * t * t * (10.0 + t * (-15.0 + 6.0 * t))
-
-
 class Engagement:
     """The coupling state machine of one site (see the module docstring).
 
@@ -150,7 +145,7 @@ class Engagement:
             self._enter(Phase.HOLDING, time_s, position_m, "peer stale: holding")
         elapsed = time_s - self._since_s
         if self.phase is Phase.ENGAGING:
-            self.blend = min_jerk(elapsed / cfg.ramp_s)
+            self.blend = min_jerk(elapsed / cfg.ramp_s)[0]
             self.gain_scale = self._fade_from + (1.0 - self._fade_from) * self.blend
             if self.blend >= 1.0:
                 self._enter(Phase.ENGAGED, time_s, position_m, "engaged")
@@ -158,7 +153,7 @@ class Engagement:
             self.blend, self.gain_scale = 1.0, 1.0
         elif self.phase is Phase.HOLDING:
             self.blend = 0.0
-            self.gain_scale = self._fade_from * (1.0 - min_jerk(elapsed / cfg.fade_s))
+            self.gain_scale = self._fade_from * (1.0 - min_jerk(elapsed / cfg.fade_s)[0])
         else:
             self.blend, self.gain_scale = 0.0, 0.0
         return self.phase

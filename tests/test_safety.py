@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from telemap import ConfigError
-from telemap.core.safety import Engagement, EngagementConfig, PeerWatchdog, Phase, min_jerk
+from telemap.core.safety import Engagement, EngagementConfig, PeerWatchdog, Phase
+from telemap.robot.min_jerk import min_jerk
 
 MS = 1_000_000
 
@@ -28,7 +29,7 @@ def test_watchdog_goes_stale_after_the_gap_and_ignores_old_sequence_numbers() ->
 
 
 def test_min_jerk_is_monotone_from_zero_to_one() -> None:
-    s = [min_jerk(t) for t in np.linspace(-0.5, 1.5, 201)]
+    s = [min_jerk(t)[0] for t in np.linspace(-0.5, 1.5, 201)]
     assert s[0] == 0.0
     assert s[-1] == 1.0
     assert all(b >= a for a, b in itertools.pairwise(s))
