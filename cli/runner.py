@@ -57,10 +57,13 @@ def operator_factory(opts: SiteOptions, scenario: Any) -> Any:
     """Builds the operator of the local arm at its start time: the virtual one, or None."""
     if opts.operator != "virtual":
         return None
-    from telemap.robot.operator import VirtualOperator
+    from telemap.robot.operator import Aim, VirtualOperator
+
+    # the direct mapping shows the remote objects through an offset: aim there, clutching
+    aim = Aim.REMOTE_VIEW if opts.mapping == "direct" else Aim.LOCAL_OBJECTS
 
     def make(start_s: float) -> Any:
-        return VirtualOperator(scenario, seed=opts.seed, mapping_kind=opts.mapping, start_s=start_s)
+        return VirtualOperator(scenario, seed=opts.seed, aim=aim, start_s=start_s)
 
     return make
 

@@ -24,9 +24,10 @@ at the place point. Plans per task (``scenario.task.kind``), in the *local* work
   into the valve's stop) about the vertical (an operator torque), open, up while turning
   back.
 
-Mapping kinds: with ``locally-linear`` and ``diffeomorphic`` the operator aims at the local
-objects (the mapping brings the remote arm to the remote ones). With ``direct`` it aims
-where the remote object is, ``remote − offset``, from the remote object positions and the
+Where it aims (:class:`Aim`, chosen by the caller from the site's mapping): at the local
+objects (``Aim.LOCAL_OBJECTS``: an object-adaptive mapping brings the remote arm to the
+remote ones). Or through the remote view (``Aim.REMOTE_VIEW``, the direct mapping): where
+the remote object is, ``remote − offset``, from the remote object positions and the
 current direct offset it is given (:meth:`VirtualOperator.observe_remote`); when that point
 lies outside its comfortable reach it *clutches*: it asks for the coupling to be released
 (``clutch_request``), moves its arm so that the target becomes comfortable, and lets go of
@@ -35,31 +36,38 @@ the clutch request to re-engage.
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import NDArray
 
 from telemap.robot.errors import RobotError
-from telemap.robot.rotations import log_so3_rows
-from telemap.robot.scene import Scenario
+from telemap.robot.min_jerk import min_jerk
+from telemap.robot.scenario import Scenario
 from telemap.robot.types import CartesianState
 
-__all__ = ["MAPPING_KINDS", "HandParameters", "OperatorAction", "VirtualOperator", "min_jerk"]
+__all__ = ["Aim", "HandParameters", "OperatorAction", "VirtualOperator"]
 
 FloatArray = NDArray[np.float64]
-MAPPING_KINDS = ("locally-linear", "diffeomorphic", "direct")
 _OVERTURN_DEG = 15.0  # a person turns a quarter-turn valve into its stop
 _MAX_CLUTCHES = 3  # per movement; then the hand just goes as far as the box allows
 _CLUTCH_SLACK_M = 0.1  # pull back this much further than needed
 
 
-def min_jerk(tau: float) -> tuple[float, float]:
-    """Minimum-jerk profile s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ and ds/dτ, τ clipped to [0, 1]."""
-    t = min(1.0, max(0.0, tau))
-    t2 = t * t
-    return t2 * t * (10.0 - 15.0 * t + 6.0 * t2), 30.0 * t2 * (1.0 - t) * (1.0 - t)
+class Aim(enum.Enum):
+    """What the operator aims at, as the mapping of the sites makes it see the task.
+
+    LOCAL_OBJECTS: the local objects; the mapping brings the remote arm to the remote ones
+        (the object-adaptive mappings).
+    REMOTE_VIEW: the remote objects seen through the direct offset (``remote − offset``),
+        clutching when that lies out of comfortable reach (the direct mapping).
+    """
+
+    LOCAL_OBJECTS = "local-objects"
+    REMOTE_VIEW = "remote-view"
 
 
 @dataclass(frozen=True)
@@ -159,7 +167,7 @@ class VirtualOperator:
     Args:
         scenario: The scenario; the plan uses ``scenario.local`` and ``scenario.task``.
         seed: Seed of the variability (reaction times, speeds, aim).
-        mapping_kind: ``locally-linear``, ``diffeomorphic`` or ``direct``.
+        aim: What the hand aims at (:class:`Aim`; the caller translates its mapping).
         hand: The operator's parameters.
         start_s: Simulated time at which the operator starts [s].
     """
@@ -169,16 +177,17 @@ class VirtualOperator:
         scenario: Scenario,
         *,
         seed: int = 0,
-        mapping_kind: str = "locally-linear",
+        aim: Aim = Aim.LOCAL_OBJECTS,
         hand: HandParameters | None = None,
         start_s: float = 0.0,
     ) -> None:
-        if mapping_kind not in MAPPING_KINDS:
+        if not isinstance(aim, Aim):
             raise RobotError(
-                f"mapping_kind {mapping_kind!r} is not one of {', '.join(MAPPING_KINDS)}"
+                f"VirtualOperator: aim {aim!r} is not an Aim; use one of "
+                f"{', '.join(f'Aim.{a.name}' for a in Aim)}"
             )
         self.scenario = scenario
-        self.mapping_kind = mapping_kind
+        self.aim = aim
         self.hand = hand if hand is not None else HandParameters()
         self._rng = np.random.default_rng(seed)
         ws = scenario.local
@@ -305,7 +314,7 @@ class VirtualOperator:
     def _target_of(self, step: _Step) -> FloatArray:
         """Where a move step aims, in the local workspace [m]."""
         aim_offset = step.offset_m if step.offset_m is not None else np.zeros(3)
-        if self.mapping_kind == "direct":
+        if self.aim is Aim.REMOTE_VIEW:
             base = self._remote[step.target_id] - self._offset
         else:
             base = self._local[step.target_id]
@@ -357,7 +366,7 @@ class VirtualOperator:
                 goal = self._target_of(step)
                 self._partial = False
                 if (
-                    self.mapping_kind == "direct"
+                    self.aim is Aim.REMOTE_VIEW
                     and not self._comfortable(goal)
                     and self._clutches < _MAX_CLUTCHES
                 ):
@@ -475,7 +484,7 @@ class VirtualOperator:
             [sy * a[0] + cy * b[0], sy * a[1] + cy * b[1], sy * a[2] + cy * b[2]],
             c3,
         ]
-        ex, ey, ez = log_so3_rows(rows)
+        ex, ey, ez = pin.log3(np.array(rows)).tolist()
         kr, dr = hp.rot_stiffness_nmprad, hp.rot_damping_nmsprad
         ox, oy, oz = ee.angular_velocity.tolist()
         mx, my = kr * ex - dr * ox, kr * ey - dr * oy

@@ -9,9 +9,10 @@ import pytest
 from telemap.mapping import LocallyLinearMapping
 from telemap.robot.controller import ImpedanceController
 from telemap.robot.errors import RobotError
+from telemap.robot.min_jerk import min_jerk
 from telemap.robot.model import PandaModel
 from telemap.robot.monitor import TaskMonitor
-from telemap.robot.operator import HandParameters, OperatorAction, VirtualOperator, min_jerk
+from telemap.robot.operator import Aim, HandParameters, OperatorAction, VirtualOperator
 from telemap.robot.scene import load_scenario
 from telemap.robot.types import CartesianTarget, ControlMode
 from telemap.robot.world import SimulatedWorkspace
@@ -110,7 +111,7 @@ def test_seeded_variability() -> None:
 
 def test_direct_mapping_clutches_when_the_remote_object_is_out_of_reach() -> None:
     sim = SimulatedWorkspace(SCENARIO.local)
-    op = VirtualOperator(SCENARIO, seed=0, mapping_kind="direct")
+    op = VirtualOperator(SCENARIO, seed=0, aim=Aim.REMOTE_VIEW)
     remote = SCENARIO.remote
     # the remote arm's TCP is 0.45 m behind the local one's: the ball is out of reach
     offset = np.array([-0.45, 0.0, 0.0])
@@ -137,8 +138,8 @@ def test_direct_mapping_clutches_when_the_remote_object_is_out_of_reach() -> Non
 
 
 def test_bad_arguments() -> None:
-    with pytest.raises(RobotError, match="mapping_kind"):
-        VirtualOperator(SCENARIO, mapping_kind="telepathy")
+    with pytest.raises(RobotError, match="aim 'telepathy' is not an Aim"):
+        VirtualOperator(SCENARIO, aim="telepathy")  # type: ignore[arg-type]
     op = VirtualOperator(SCENARIO)
     with pytest.raises(RobotError, match="positions"):
         op.observe_remote(("ball",), np.zeros((2, 3)))
@@ -193,7 +194,9 @@ def test_operator_completes_pick_and_place_through_the_locally_linear_mapping() 
 
 def test_hand_wrench_is_the_bounded_spring_damper_to_the_plan() -> None:
     """The scalar-maths wrench equals the formula written in numpy, bounded or not."""
-    from telemap.robot.rotations import log_so3, matrix_from_quat, rotation_about_z
+    import pinocchio as pin
+
+    from telemap.robot.rotations import matrix_from_quat
     from telemap.robot.types import CartesianState
 
     rng = np.random.default_rng(12)
@@ -210,7 +213,7 @@ def test_hand_wrench_is_the_bounded_spring_damper_to_the_plan() -> None:
             op._plan_v - ee.linear_velocity
         )
         f *= min(1.0, hp.force_max_n / np.linalg.norm(f))
-        e = log_so3(rotation_about_z(op._plan_yaw) @ op._R_ref @ R.T)
+        e = pin.log3(pin.exp3(np.array([0.0, 0.0, op._plan_yaw])) @ op._R_ref @ R.T)
         w_plan = np.array([0.0, 0.0, op._plan_yaw_rate])
         m = hp.rot_stiffness_nmprad * e + hp.rot_damping_nmsprad * (w_plan - ee.angular_velocity)
         m *= min(1.0, hp.moment_max_nm / np.linalg.norm(m))
