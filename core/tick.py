@@ -28,7 +28,6 @@ from telemap.core.safety import Engagement, PeerWatchdog, Phase
 from telemap.core.summary import TrackingError, dropped_both_ways
 from telemap.mapping import MappingError
 from telemap.protocol import Command, CommandKind, EEState, Link, ObjectSet, Site
-from telemap.protocol import native as protocol_native
 from telemap.robot import CartesianState, CartesianTarget, ControlMode, ImpedanceController, native
 
 FloatArray = np.ndarray
@@ -388,6 +387,5 @@ class SiteCore:
             "max_torque_rate_nm_per_s": self.ctl.max_tau_rate_nm_per_s,
             "max_ee_speed_m_per_s": self.ctl.max_ee_speed_mps,
             "law_backend": native.BACKEND,  # "c", or "python" (robot._native not built)
-            "protocol_backend": protocol_native.BACKEND,  # likewise for protocol._native
             "events": self.events[-200:],
         }

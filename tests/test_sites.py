@@ -140,7 +140,6 @@ def test_the_summary_holds_every_field(pick_and_place: tuple[Path, Any]) -> None
         assert 0 < s["max_ee_speed_m_per_s"] <= 1.5
         assert s["timing"]["period_ms"]["n"] == 16000
         assert s["law_backend"] == "c"  # the sites ran the compiled law
-        assert s["protocol_backend"] == "c"  # and the compiled state checks and statistics
 
 
 def test_the_recording_holds_both_trajectories_the_objects_and_latency(
