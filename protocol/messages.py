@@ -46,7 +46,16 @@ import msgspec
 import numpy as np
 from msgspec.structs import force_setattr
 
-from telemap.protocol.errors import ProtocolError
+from telemap.protocol.fields import (
+    MAX_INT,
+    as_flag,
+    as_integer,
+    as_rows,
+    as_scalar,
+    as_vector,
+    check_choice,
+    fail,
+)
 
 _isfinite = math.isfinite
 _hypot = math.hypot
@@ -63,9 +72,6 @@ MAX_OBJECTS = 256
 
 MAX_ID_LENGTH = 64
 """Longest object id [characters]."""
-
-MAX_INT = 2**63 - 1
-"""Largest sequence number or stamp (int64 on the wire)."""
 
 Site = Literal["local", "remote"]
 """Name of a site: ``"local"`` (operator's robot) or ``"remote"`` (remote workspace)."""
@@ -116,74 +122,9 @@ _STRUCT_OPTIONS: dict[str, Any] = {
 }
 
 
-def _fail(reason: str, message: str) -> ProtocolError:
-    return ProtocolError(reason, message)
-
-
-def _vector(owner: str, name: str, value: Any, n: int) -> tuple[float, ...]:
-    """Return ``value`` as a tuple of ``n`` finite Python floats, or raise ProtocolError."""
-    if type(value) is not tuple or len(value) != n or not all(type(v) is float for v in value):
-        if isinstance(value, np.ndarray):
-            if value.shape != (n,) or value.dtype.kind not in "fiu":
-                raise _fail(
-                    "shape",
-                    f"{owner}.{name} must be {n} numbers, got an array of shape "
-                    f"{value.shape} and dtype {value.dtype}",
-                )
-            value = tuple(float(v) for v in value.tolist())
-        elif isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
-            raise _fail("type", f"{owner}.{name} must be {n} numbers, got {value!r}")
-        elif len(value) != n:
-            raise _fail("shape", f"{owner}.{name} must be {n} numbers, got {len(value)}: {value!r}")
-        else:
-            value = tuple(_real(owner, name, v) for v in value)
-    if not all(map(math.isfinite, value)):
-        raise _fail("non_finite", f"{owner}.{name} must be finite, got {value!r}")
-    return value
-
-
-def _real(owner: str, name: str, value: Any) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
-        raise _fail("type", f"{owner}.{name} must hold numbers, got {value!r}")
-    return float(value)
-
-
-def _scalar(owner: str, name: str, value: Any, *, minimum: float | None = None) -> float:
-    if type(value) is not float:
-        value = _real(owner, name, value)
-    if not math.isfinite(value):
-        raise _fail("non_finite", f"{owner}.{name} must be finite, got {value!r}")
-    if minimum is not None and value < minimum:
-        raise _fail("range", f"{owner}.{name} must be >= {minimum}, got {value!r}")
-    return value
-
-
-def _integer(owner: str, name: str, value: Any, *, minimum: int = 0) -> int:
-    if type(value) is not int:
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-            raise _fail("type", f"{owner}.{name} must be an integer, got {value!r}")
-        value = int(value)
-    if not (minimum <= value <= MAX_INT):
-        raise _fail("range", f"{owner}.{name} must be in [{minimum}, 2**63-1], got {value!r}")
-    return value
-
-
-def _flag(owner: str, name: str, value: Any) -> bool:
-    if type(value) is bool:
-        return value
-    if isinstance(value, np.bool_):
-        return bool(value)
-    raise _fail("type", f"{owner}.{name} must be a bool, got {value!r}")
-
-
-def _choice(owner: str, name: str, value: Any, allowed: Sequence[str]) -> None:
-    if value not in allowed or type(value) is not str:
-        raise _fail("value", f"{owner}.{name} must be one of {list(allowed)}, got {value!r}")
-
-
 def _version(owner: str, value: Any) -> None:
     if value != SCHEMA_VERSION or type(value) is not int:
-        raise _fail(
+        raise fail(
             "version",
             f"{owner}: unsupported schema version {value!r} (this build speaks {SCHEMA_VERSION})",
         )
@@ -360,20 +301,20 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
         """Slow path of validation: convert array-likes, or raise with the reason."""
         o = "EEState"
         _version(o, self.v)
-        _choice(o, "site", self.site, SITES)
+        check_choice(o, "site", self.site, SITES)
         set_ = force_setattr
         for name in ("seq", "stamp_ns", "echo_stamp_ns", "echo_age_ns"):
-            set_(self, name, _integer(o, name, getattr(self, name)))
-        set_(self, "position_m", _vector(o, "position_m", self.position_m, 3))
+            set_(self, name, as_integer(o, name, getattr(self, name)))
+        set_(self, "position_m", as_vector(o, "position_m", self.position_m, 3))
         set_(
             self,
             "linear_velocity_m_s",
-            _vector(o, "linear_velocity_m_s", self.linear_velocity_m_s, 3),
+            as_vector(o, "linear_velocity_m_s", self.linear_velocity_m_s, 3),
         )
-        q = _vector(o, "orientation_wxyz", self.orientation_wxyz, 4)
+        q = as_vector(o, "orientation_wxyz", self.orientation_wxyz, 4)
         norm = _hypot(*q)
         if not abs(norm - 1.0) <= QUATERNION_TOLERANCE:
-            raise _fail(
+            raise fail(
                 "quaternion",
                 f"EEState.orientation_wxyz must be a unit quaternion, got norm {norm!r}: {q!r}",
             )
@@ -381,30 +322,30 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
         set_(
             self,
             "angular_velocity_rad_s",
-            _vector(o, "angular_velocity_rad_s", self.angular_velocity_rad_s, 3),
+            as_vector(o, "angular_velocity_rad_s", self.angular_velocity_rad_s, 3),
         )
         set_(
             self,
             "gripper_width_m",
-            _scalar(o, "gripper_width_m", self.gripper_width_m, minimum=0.0),
+            as_scalar(o, "gripper_width_m", self.gripper_width_m, minimum=0.0),
         )
-        set_(self, "sim_time_s", _scalar(o, "sim_time_s", self.sim_time_s, minimum=0.0))
+        set_(self, "sim_time_s", as_scalar(o, "sim_time_s", self.sim_time_s, minimum=0.0))
         set_(
             self,
             "passivity_energy_j",
-            _scalar(o, "passivity_energy_j", self.passivity_energy_j),
+            as_scalar(o, "passivity_energy_j", self.passivity_energy_j),
         )
         for name in ("gripper_closed", "engaged", "holding", "clutched"):
-            set_(self, name, _flag(o, name, getattr(self, name)))
+            set_(self, name, as_flag(o, name, getattr(self, name)))
         chart = self.chart
         if isinstance(chart, (str, bytes)) or not isinstance(chart, (Sequence, np.ndarray)):
-            raise _fail("type", f"EEState.chart must be 4 integers, got {chart!r}")
+            raise fail("type", f"EEState.chart must be 4 integers, got {chart!r}")
         if len(chart) != 4:
-            raise _fail("shape", f"EEState.chart must be 4 integers (n1, n2, c, d), got {chart!r}")
+            raise fail("shape", f"EEState.chart must be 4 integers (n1, n2, c, d), got {chart!r}")
         set_(
             self,
             "chart",
-            Chart(*(_integer(o, f"chart[{k}]", chart[k], minimum=-1) for k in range(4))),
+            Chart(*(as_integer(o, f"chart[{k}]", chart[k], minimum=-1) for k in range(4))),
         )
 
 
@@ -440,33 +381,33 @@ class ObjectSet(msgspec.Struct, tag="object_set", **_STRUCT_OPTIONS):
     def __post_init__(self) -> None:
         o = "ObjectSet"
         _version(o, self.v)
-        _choice(o, "site", self.site, SITES)
-        _integer(o, "seq", self.seq)
-        _integer(o, "stamp_ns", self.stamp_ns)
+        check_choice(o, "site", self.site, SITES)
+        as_integer(o, "seq", self.seq)
+        as_integer(o, "stamp_ns", self.stamp_ns)
         ids = self.ids
         if isinstance(ids, (str, bytes)) or not isinstance(ids, (Sequence, np.ndarray)):
-            raise _fail("type", f"ObjectSet.ids must be a sequence of strings, got {ids!r}")
+            raise fail("type", f"ObjectSet.ids must be a sequence of strings, got {ids!r}")
         ids = tuple(ids)
         n = len(ids)
         if n > MAX_OBJECTS:
-            raise _fail("too_large", f"ObjectSet holds {n} objects, at most {MAX_OBJECTS}")
+            raise fail("too_large", f"ObjectSet holds {n} objects, at most {MAX_OBJECTS}")
         for i in ids:
             if type(i) is not str or not (1 <= len(i) <= MAX_ID_LENGTH):
-                raise _fail(
+                raise fail(
                     "value",
                     f"ObjectSet.ids must be strings of 1..{MAX_ID_LENGTH} characters, got {i!r}",
                 )
         if len(set(ids)) != n:
             dupes = sorted({i for i in ids if ids.count(i) > 1})
-            raise _fail("value", f"ObjectSet.ids must be unique, repeated: {dupes}")
+            raise fail("value", f"ObjectSet.ids must be unique, repeated: {dupes}")
         force_setattr(self, "ids", ids)
-        force_setattr(self, "positions_m", _rows(o, "positions_m", self.positions_m, n, 3))
+        force_setattr(self, "positions_m", as_rows(o, "positions_m", self.positions_m, n, 3))
         if self.orientations_wxyz is not None:
-            rows = _rows(o, "orientations_wxyz", self.orientations_wxyz, n, 4)
+            rows = as_rows(o, "orientations_wxyz", self.orientations_wxyz, n, 4)
             for k, q in enumerate(rows):
                 norm = math.sqrt(sum(c * c for c in q))
                 if abs(norm - 1.0) > QUATERNION_TOLERANCE:
-                    raise _fail(
+                    raise fail(
                         "quaternion",
                         f"ObjectSet.orientations_wxyz[{k}] (object {ids[k]!r}) must be a unit "
                         f"quaternion, got norm {norm!r}: {q!r}",
@@ -488,21 +429,6 @@ class ObjectSet(msgspec.Struct, tag="object_set", **_STRUCT_OPTIONS):
         a = np.array(self.orientations_wxyz, dtype=np.float64).reshape(len(self.ids), 4)
         a.setflags(write=False)
         return a
-
-
-def _rows(owner: str, name: str, value: Any, n: int, width: int) -> tuple[tuple[float, ...], ...]:
-    if isinstance(value, np.ndarray):
-        if value.shape != (n, width):
-            raise _fail(
-                "shape",
-                f"{owner}.{name} must have shape ({n}, {width}), got {value.shape}",
-            )
-        value = list(value)
-    elif isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
-        raise _fail("type", f"{owner}.{name} must be {n} rows of {width} numbers, got {value!r}")
-    if len(value) != n:
-        raise _fail("shape", f"{owner}.{name} must have {n} rows (one per id), got {len(value)}")
-    return tuple(_vector(owner, f"{name}[{k}]", row, width) for k, row in enumerate(value))
 
 
 class Command(msgspec.Struct, tag="command", **_STRUCT_OPTIONS):
@@ -539,16 +465,16 @@ class Command(msgspec.Struct, tag="command", **_STRUCT_OPTIONS):
             try:
                 kind = CommandKind(kind)
             except ValueError:
-                raise _fail(
+                raise fail(
                     "value",
                     f"Command.kind must be one of {[k.value for k in CommandKind]}, got {kind!r}",
                 ) from None
             force_setattr(self, "kind", kind)
-        _choice(o, "site", self.site, ("local", "remote", "operator"))
-        _integer(o, "seq", self.seq)
-        _integer(o, "stamp_ns", self.stamp_ns)
+        check_choice(o, "site", self.site, ("local", "remote", "operator"))
+        as_integer(o, "seq", self.seq)
+        as_integer(o, "stamp_ns", self.stamp_ns)
         if type(self.reason) is not str or len(self.reason) > 200:
-            raise _fail(
+            raise fail(
                 "value",
                 f"Command.reason must be a string of <= 200 characters, got {self.reason!r}",
             )
