@@ -13,7 +13,8 @@ Public API (everything a site, the demo or an experiment needs)::
         Link, publish_command,                              # per-site transport + stats
     )
 
-Modules: :mod:`~protocol.messages`, :mod:`~protocol.codec`, :mod:`~protocol.keys`
+Modules: :mod:`~protocol.messages` (with the per-field checks of :mod:`~protocol.fields`),
+:mod:`~protocol.codec`, :mod:`~protocol.keys`
 (key expressions and their QoS), :mod:`~protocol.session`, :mod:`~protocol.injection`
 (the model), :mod:`~protocol.injection_args` (its command-line options),
 :mod:`~protocol.scheduler` (real-time delivery thread), :mod:`~protocol.stats`,
