@@ -10,7 +10,8 @@ the two, each measured in its own tight loop (as the issue's reference figures a
 two run in sequence, as in a control loop, are reported beside it: there Pinocchio and
 MuJoCo evict each other's code and data from the CPU caches, and the sequence costs about
 40 % more than the sum (44-48 µs on a quiet host here, up to 57 µs when the host is busy).
-The law runs in C when ``telemap.robot._native`` is built (``robot.native.BACKEND``, printed);
+The law runs in C when ``telemap.robot._native`` is built (``robot.native.BACKEND``, printed;
+the C module is the law only: observe and the target constructors are Python/Pinocchio);
 the pure-Python reference law is timed beside it. Also reported: the pieces (Pinocchio
 terms, the law, observe, compute), a whole simulated tick (read, observe, compute, write,
 step) of the bare arm and of each scenario's workspace, the virtual operator and the task
@@ -31,7 +32,8 @@ import numpy as np
 from benchmarks._common import print_table, time_per_call_s, write_results
 from telemap.robot import native
 from telemap.robot.controller import ImpedanceController
-from telemap.robot.law import ImpedanceGains, SafetyLimits, impedance_law, impedance_law_python
+from telemap.robot.gains import ImpedanceGains, SafetyLimits
+from telemap.robot.law import impedance_law, impedance_law_python
 from telemap.robot.model import Q_HOME, PandaModel
 from telemap.robot.monitor import TaskMonitor
 from telemap.robot.operator import VirtualOperator

@@ -59,12 +59,13 @@ class RemoteSite(SiteCore):
         self._zero3 = np.zeros(3)
         self._peer_clutched = False
         self._braking = False
-        self.track_gains = self.ctl.gains
-        g = self.track_gains
-        self.hold_gains = replace(
+        # One gains set per control mode, set once: TRACK keeps the controller's gains.
+        g = self.ctl.gains_for(ControlMode.TRACK)
+        hold = replace(
             g, kv=2.0 * math.sqrt(g.kp * HOLD_MASS_KG), kvr=2.0 * math.sqrt(g.kpr * HOLD_INERTIA)
         )
-        self.brake_gains = replace(self.hold_gains, kv=BRAKE_KV, d_null=5.0)
+        self.ctl.set_gains(ControlMode.HOLD, hold)
+        self.ctl.set_gains(ControlMode.BRAKE, replace(hold, kv=BRAKE_KV, d_null=5.0))
 
     def inputs(self, ee: CartesianState, now_ns: int) -> None:
         """Perceive the objects (rebuild the mapping on a new frame), follow the gripper."""
@@ -119,21 +120,19 @@ class RemoteSite(SiteCore):
         """Brake to rest with damping, then hold the pose where the arm stopped.
 
         Braking is pure damping (the target is the current pose, at zero velocity) with
-        :data:`BRAKE_KV`; below :data:`BRAKED_SPEED_MPS` the controller's HOLD mode takes
-        the pose, with kv = 2√(kp m). The paper's kv = 10 N s/m would leave the arm
-        under-damped (ζ ≈ 0.1 at the Panda's ~5 kg effective mass): a spring to the pose
-        where the link dropped would overshoot it by centimetres and swing back.
+        :data:`BRAKE_KV` (the controller's BRAKE gains); below :data:`BRAKED_SPEED_MPS` the
+        controller's HOLD mode takes the pose, with kv = 2√(kp m) (its HOLD gains). The
+        paper's kv = 10 N s/m would leave the arm under-damped (ζ ≈ 0.1 at the Panda's ~5 kg
+        effective mass): a spring to the pose where the link dropped would overshoot it by
+        centimetres and swing back.
         """
         if self._braking and self.ctl.last_ee_speed_mps > BRAKED_SPEED_MPS:
-            self.ctl.gains = self.brake_gains
             brake = CartesianTarget.build(ee.position_m, None, ee.quat_wxyz)
-            return brake, ControlMode.TRACK
-        self.ctl.gains = self.hold_gains
+            return brake, ControlMode.BRAKE
         self._braking = False
         return None, ControlMode.HOLD
 
     def target(self, ee: CartesianState, peer: EEState) -> CartesianTarget:
-        self.ctl.gains = self.track_gains
         self._braking = True  # if the coupling stops, brake first
         return self._target(ee, peer)
 

@@ -1,41 +1,47 @@
-"""The stateful impedance controller one site runs at 1 kHz around :func:`impedance_law`.
+"""The stateful impedance controller one site runs at 1 kHz around the law of eq. 1-2.
 
-It owns the buffers, the torque-rate limiter's memory, the pose captured for HOLD and the
-optional target slew limiter, and it records what the sites log (coupling wrench, largest
-torque, torque rate, TCP speed).
+It owns the buffers, the torque-rate limiter's memory, the pose captured for HOLD, the
+optional target slew limiter and one set of gains per control mode, and it records what
+the sites log (coupling wrench, largest torque, torque rate, TCP speed).
 
 Usage, every tick::
 
     ee = ctl.observe(backend.read())          # Cartesian state of the TCP
     tau = ctl.compute(target, ControlMode.TRACK)
     backend.write(tau)
+
+Gains per mode are set once, at setup (``ctl.set_gains(ControlMode.HOLD, hold_gains)``);
+the mode passed to :meth:`ImpedanceController.compute` selects them.
 """
 
 from __future__ import annotations
 
 import math
-import operator
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import NDArray
 
-from telemap.robot import native
 from telemap.robot.errors import RobotError
-from telemap.robot.law import ImpedanceGains, SafetyLimits, impedance_law_python, limit_torque
-from telemap.robot.model import KinematicTerms, PandaModel
+from telemap.robot.gains import ImpedanceGains, LawParameters, SafetyLimits
+from telemap.robot.law import OUT_SIZE, impedance_law_into, limit_torque
+from telemap.robot.model import PandaModel
 from telemap.robot.types import (
+    EE_SIZE,
     N_JOINTS,
     CartesianState,
     CartesianTarget,
     ControlMode,
     JointState,
-    _cartesian_from_pose,
 )
 
 __all__ = ["ImpedanceController"]
 
 FloatArray = NDArray[np.float64]
-_EXT = native.ext
+#: Modes that follow the target given to compute() (the others ignore it).
+_FOLLOW_TARGET = (ControlMode.TRACK, ControlMode.BRAKE)
+#: Modes that run the law (FREE sends g + c only); each has its own gains.
+_LAW_MODES = (ControlMode.TRACK, ControlMode.BRAKE, ControlMode.HOLD)
 
 
 class ImpedanceController:
@@ -43,7 +49,8 @@ class ImpedanceController:
 
     Args:
         model: The arm model (its base pose defines the workspace frame).
-        gains: Impedance gains (paper defaults).
+        gains: Impedance gains of every mode (paper defaults) until :meth:`set_gains`
+            gives a mode its own.
         limits: Safety limits; the torque-rate limit uses ``dt_s``.
         dt_s: Control period [s].
         q_null: Posture for the null-space task [rad]; default: the first observed q.
@@ -71,8 +78,9 @@ class ImpedanceController:
         if not (math.isfinite(dt_s) and 0.0 < dt_s <= 0.1):
             raise RobotError(f"ImpedanceController: dt_s must be in (0, 0.1] s, got {dt_s!r}")
         self.model = model
-        self.gains = gains if gains is not None else ImpedanceGains()
         self.limits = limits if limits is not None else SafetyLimits()
+        common = LawParameters(gains if gains is not None else ImpedanceGains(), self.limits)
+        self._params = dict.fromkeys(_LAW_MODES, common)
         self.dt_s = float(dt_s)
         self._q = np.zeros(N_JOINTS)
         self._dq = np.zeros(N_JOINTS)
@@ -85,7 +93,7 @@ class ImpedanceController:
             self._q_null[:] = qn
             self._q_null_set = True
         self._observed = False
-        self._ee = np.zeros(22)  # packed TCP state of the last observe (robot.types)
+        self._ee = np.zeros(EE_SIZE)  # packed TCP state of the last observe (robot.types)
         self._tau_prev = np.zeros(N_JOINTS)
         self._have_prev = False
         self._mode: ControlMode | None = None
@@ -94,14 +102,44 @@ class ImpedanceController:
         self._slew_position = np.zeros(3)
         self._slew_valid = False
         self._zero3 = np.zeros(3)
-        self.last_tau = np.zeros(N_JOINTS)
-        self.last_wrench = np.zeros(6)
+        self._out = np.zeros(OUT_SIZE)  # what the law writes: τ, f, the target used
+        self.last_tau = self._out[0:N_JOINTS]
+        self.last_wrench = self._out[N_JOINTS:13]
+        self.last_target_position_m = self._out[13:16]
         self.last_tau_rate_nm_per_s = 0.0
         self.last_ee_speed_mps = 0.0
-        self.last_target_position_m = np.zeros(3)
         self.max_abs_tau_nm = 0.0
         self.max_tau_rate_nm_per_s = 0.0
         self.max_ee_speed_mps = 0.0
+
+    # -- gains ---------------------------------------------------------------------------
+    @property
+    def gains(self) -> ImpedanceGains:
+        """The gains of TRACK (see :meth:`gains_for` for the other modes)."""
+        return self._params[ControlMode.TRACK].gains
+
+    def gains_for(self, mode: ControlMode) -> ImpedanceGains:
+        """The gains ``mode`` runs with (TRACK, BRAKE or HOLD)."""
+        return self._law_params(mode).gains
+
+    def set_gains(self, mode: ControlMode, gains: ImpedanceGains) -> None:
+        """Give ``mode`` (TRACK, BRAKE or HOLD) its own gains; a setup call, not per tick.
+
+        Raises:
+            RobotError: FREE (it runs no law) or a value that is not ImpedanceGains.
+        """
+        self._law_params(mode)
+        self._params[mode] = LawParameters(gains, self.limits)
+
+    def _law_params(self, mode: ControlMode) -> LawParameters:
+        params = self._params.get(mode)
+        if params is None:
+            name = mode.name if isinstance(mode, ControlMode) else repr(mode)
+            raise RobotError(
+                f"ImpedanceController: {name} has no gains; the modes with gains are "
+                f"{', '.join(m.name for m in _LAW_MODES)}"
+            )
+        return params
 
     # -- state ---------------------------------------------------------------------------
     def observe(self, state: JointState) -> CartesianState:
@@ -113,7 +151,18 @@ class ImpedanceController:
             self._q_null[:] = q
             self._q_null_set = True
         self._observed = True
-        ee, speed, self._ee = _cartesian_from_pose(t.H, t.J, dq, state.time_s)
+        # Pinocchio gives the quaternion as (x, y, z, w); the state's is (w, x, y, z), w >= 0.
+        x, y, z, qx, qy, qz, qw = pin.SE3ToXYZQUAT(t.pose).tolist()
+        if qw < 0.0:
+            qx, qy, qz, qw = -qx, -qy, -qz, -qw
+        r0, r1, r2, _ = t.H.tolist()
+        twist = t.twist.tolist()
+        ee = CartesianState.from_packed(
+            [x, y, z, *r0[:3], *r1[:3], *r2[:3], qw, qx, qy, qz, *twist], state.time_s
+        )
+        self._ee = ee.position_m.base  # the packed buffer the law reads (robot.types layout)
+        vx, vy, vz = twist[:3]
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
         self.last_ee_speed_mps = speed
         if speed > self.max_ee_speed_mps:
             self.max_ee_speed_mps = speed
@@ -160,11 +209,12 @@ class ImpedanceController:
         """Torques for this tick [N m] (7,), all safety limits applied.
 
         Args:
-            target: The desired motion (needed in TRACK; ignored in HOLD and FREE).
-            mode: TRACK, HOLD (pose captured on entering HOLD) or FREE (g + c only).
+            target: The desired motion (needed in TRACK and BRAKE; ignored in HOLD, FREE).
+            mode: TRACK, BRAKE (TRACK with the braking gains), HOLD (pose captured on
+                entering HOLD) or FREE (g + c only); the mode's gains apply.
 
         Raises:
-            RobotError: :meth:`observe` was not called, or TRACK without a target.
+            RobotError: :meth:`observe` was not called, or TRACK/BRAKE without a target.
         """
         if not self._observed:
             self._require_observed()
@@ -177,7 +227,7 @@ class ImpedanceController:
             self._have_prev = True
         if mode is ControlMode.HOLD and self._mode is not ControlMode.HOLD:
             self.hold_here()
-        if mode is not ControlMode.TRACK:
+        if mode not in _FOLLOW_TARGET:
             self._slew_valid = False
         self._mode = mode
 
@@ -185,15 +235,20 @@ class ImpedanceController:
             limit_torque(t.nle, self._tau_prev, self.limits, self.dt_s, out=self.last_tau)
             self.last_wrench[:] = 0.0
             self.last_target_position_m[:] = t.position_m
-            rate, peak = self._torque_statistics()
+            now = self.last_tau.tolist()
+            prev = self._tau_prev.tolist()
+            rate = max(abs(a - b) for a, b in zip(now, prev, strict=True)) / self.dt_s
+            peak = max(map(abs, now))
         else:
             xd: FloatArray = self._hold_position
             vd: FloatArray = self._zero3
             Rd: FloatArray | None = self._hold_rotation
             wd: FloatArray = self._zero3
-            if mode is ControlMode.TRACK:
+            if mode is not ControlMode.HOLD:
                 if target is None:
-                    raise RobotError("ImpedanceController.compute: TRACK needs a CartesianTarget")
+                    raise RobotError(
+                        f"ImpedanceController.compute: {mode.name} needs a CartesianTarget"
+                    )
                 xd = target.position_m
                 vmax = self.limits.target_speed_max_mps
                 if vmax is not None:
@@ -203,14 +258,10 @@ class ImpedanceController:
                     vd = target.linear_velocity
                 if target.angular_velocity is not None:
                     wd = target.angular_velocity
-            if _EXT is not None:  # the law in C (robot.native), statistics included
-                rate, peak = _EXT.impedance(
-                    self._q, self._dq, self._ee, t.J, t.nle, xd, vd, Rd, wd, self._q_null,
-                    self._tau_prev, self.dt_s, self.gains.packed, self.limits.packed,
-                    self.last_tau, self.last_wrench, self.last_target_position_m,
-                )  # fmt: skip
-            else:
-                rate, peak = self._law_python(t, xd, vd, Rd, wd)
+            rate, peak = impedance_law_into(
+                self._params[mode], self._q, self._dq, self._ee, t.J, t.nle, xd, vd, Rd, wd,
+                self._q_null, self._tau_prev, self.dt_s, self._out,
+            )  # fmt: skip
         self.last_tau_rate_nm_per_s = rate
         if rate > self.max_tau_rate_nm_per_s:
             self.max_tau_rate_nm_per_s = rate
@@ -218,35 +269,6 @@ class ImpedanceController:
             self.max_abs_tau_nm = peak
         self._tau_prev[:] = self.last_tau
         return self.last_tau.copy()
-
-    def _law_python(
-        self,
-        t: KinematicTerms,
-        xd: FloatArray,
-        vd: FloatArray,
-        Rd: FloatArray | None,
-        wd: FloatArray,
-    ) -> tuple[float, float]:
-        """The reference law into the ``last_*`` buffers; return (τ rate, max |τ|)."""
-        ee = self._ee
-        impedance_law_python(
-            self._q, self._dq, ee[0:3], ee[3:12].reshape(3, 3), t.J, t.g, t.c, xd, vd, Rd, wd,
-            self.gains, self.limits, q_null=self._q_null, tau_prev=self._tau_prev,
-            dt_s=self.dt_s, twist=ee[16:22], out_tau=self.last_tau, out_wrench=self.last_wrench,
-        )  # fmt: skip
-        lo, hi = self.limits.workspace_min_m, self.limits.workspace_max_m
-        if lo is not None and hi is not None:
-            np.minimum(xd, hi, out=self.last_target_position_m)
-            np.maximum(self.last_target_position_m, lo, out=self.last_target_position_m)
-        else:
-            self.last_target_position_m[:] = xd
-        return self._torque_statistics()
-
-    def _torque_statistics(self) -> tuple[float, float]:
-        """(max_i |τ_i - τ_prev,i| / dt [N m/s], max_i |τ_i| [N m]) of ``last_tau``."""
-        now = self.last_tau.tolist()
-        rate = max(map(abs, map(operator.sub, now, self._tau_prev.tolist()))) / self.dt_s
-        return rate, max(map(abs, now))
 
     def _slewed(self, requested_m: FloatArray, vmax: float) -> FloatArray:
         """Move the internal target toward ``requested_m`` at most ``vmax`` [m/s]."""

@@ -1,169 +1,64 @@
 """The Cartesian impedance law of paper eq. 1-2, as a pure function, with its safety limits.
 
+Its parameters (gains, limits) are the values of :mod:`telemap.robot.gains`.
+
 Nothing here touches a simulator or a robot: the caller passes the model terms (from
 :meth:`telemap.robot.model.PandaModel.compute` or a real robot's library) and gets torques back.
 
 :func:`impedance_law_python` is the reference implementation, written out in numpy and
 scalar Python. :func:`impedance_law` runs the same arithmetic in C (:mod:`telemap.robot.native`)
-when the extension is built: some thirty small numpy operations cost about a microsecond
-each in CPython, too much for a 1 kHz tick on a slow machine, while the C port costs two.
-Both give the same torques to rounding (``tests/test_robot_native.py``).
+when the extension is built (``robot/_native.c``, reached only from here): some thirty small
+numpy operations cost about a microsecond each in CPython, too much for a 1 kHz tick on a
+slow machine, while the C port costs two. Both give the same torques to rounding
+(``tests/test_robot_native.py``). :func:`impedance_law_into` is the same law with packed
+inputs, for the controller's tick.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import NDArray
 
 from telemap.robot import native
 from telemap.robot.errors import RobotError
-from telemap.robot.model import TORQUE_LIMITS_NM
-from telemap.robot.rotations import log_so3_tuple
-from telemap.robot.types import N_JOINTS
+from telemap.robot.gains import LAW_PARAMETERS, ImpedanceGains, LawParameters, SafetyLimits
+from telemap.robot.types import EE_SIZE, N_JOINTS
 
 __all__ = [
-    "ImpedanceGains",
-    "SafetyLimits",
+    "OUT_SIZE",
     "impedance_law",
+    "impedance_law_into",
     "impedance_law_python",
+    "law_kernel",
     "limit_torque",
 ]
 
 FloatArray = NDArray[np.float64]
+#: Size of the output of :func:`impedance_law_into`: τ (7), f (6), the target used (3).
+OUT_SIZE = 16
+_ZERO7 = np.zeros(N_JOINTS)
+_ZERO7.flags.writeable = False
 
 
-def _positive(owner: str, name: str, value: float, *, allow_zero: bool = True) -> None:
-    ok = math.isfinite(value) and (value >= 0 if allow_zero else value > 0)
-    if not ok:
-        bound = ">= 0" if allow_zero else "> 0"
-        raise RobotError(f"{owner}.{name} must be finite and {bound}, got {value!r}")
+def _kernel() -> Any:
+    """The C law, or None; refuses an extension built from another ``robot/_native.c``."""
+    ext = native.ext
+    if ext is not None and getattr(ext, "PARAMS_SIZE", None) != LAW_PARAMETERS.size:
+        raise RobotError(
+            "telemap.robot._native was built from another robot/_native.c (law parameters "
+            f"of {getattr(ext, 'PARAMS_SIZE', '?')} bytes, expected {LAW_PARAMETERS.size}): "
+            "rebuild it with `pip install -e .`"
+        )
+    return ext
 
 
-@dataclass(frozen=True)
-class ImpedanceGains:
-    """Gains of eq. 2 (defaults are the paper's) and of the null-space posture task.
-
-    Attributes:
-        kp: Translational stiffness k_p [N/m].
-        kv: Translational damping k_v [N s/m].
-        kpr: Rotational stiffness k_pr [N m/rad].
-        kvr: Rotational damping k_vr [N m s/rad].
-        k_null: Posture stiffness in the null space [N m/rad].
-        d_null: Posture damping in the null space [N m s/rad].
-        damping_lambda: Damping λ of the pseudo-inverse used for the null-space projector
-            (keeps it finite at singular poses) [-].
-    """
-
-    kp: float = 300.0
-    kv: float = 10.0
-    kpr: float = 15.0
-    kvr: float = 2.0
-    k_null: float = 10.0
-    d_null: float = 1.0
-    damping_lambda: float = 0.005
-    packed: FloatArray = field(init=False, repr=False, compare=False)
-
-    def __post_init__(self) -> None:
-        names = ("kp", "kv", "kpr", "kvr", "k_null", "d_null", "damping_lambda")
-        for name in names:
-            _positive("ImpedanceGains", name, float(getattr(self, name)))
-        # The gains in the order robot/_native.c reads them (read-only).
-        packed = np.array([float(getattr(self, name)) for name in names])
-        packed.flags.writeable = False
-        object.__setattr__(self, "packed", packed)
-
-
-@dataclass(frozen=True)
-class SafetyLimits:
-    """Limits applied by :func:`impedance_law` and :class:`telemap.robot.ImpedanceController`.
-
-    Attributes:
-        torque_max_nm: Per-joint torque saturation |τ_i| <= τ_max,i [N m] (Panda: 87/12).
-        torque_rate_max_nm_per_s: |τ_k - τ_{k-1}| / dt bound [N m/s] (Franka: 1 N m/ms).
-        ee_speed_max_mps: TCP speed limit [m/s]; the law stops pushing along the motion
-            from half this speed and brakes above 80 % of it; ẋ_d is clipped to it.
-        force_max_n: Bound on the norm of the translational wrench f[:3] [N].
-        moment_max_nm: Bound on the norm of the rotational wrench f[3:] [N m].
-        workspace_min_m: Lower corner of the box the target position is clamped into [m]
-            (workspace frame), or None for no box.
-        workspace_max_m: Upper corner of that box [m], or None.
-        brake_gain_n_per_mps: Braking force per [m/s] above 80 % of the speed limit.
-        target_speed_max_mps: If set, the controller moves its internal target toward the
-            requested one at most this fast (rate-limited engagement) [m/s].
-    """
-
-    torque_max_nm: FloatArray = field(default_factory=lambda: TORQUE_LIMITS_NM.copy())
-    torque_rate_max_nm_per_s: float = 1000.0
-    ee_speed_max_mps: float = 1.0
-    force_max_n: float = 50.0
-    moment_max_nm: float = 10.0
-    workspace_min_m: FloatArray | None = None
-    workspace_max_m: FloatArray | None = None
-    brake_gain_n_per_mps: float = 300.0
-    target_speed_max_mps: float | None = None
-    packed: FloatArray = field(init=False, repr=False, compare=False)
-
-    def __post_init__(self) -> None:
-        o = "SafetyLimits"
-        tmax = np.array(self.torque_max_nm, dtype=float)
-        if tmax.shape != (N_JOINTS,) or not np.isfinite(tmax).all() or (tmax <= 0).any():
-            raise RobotError(f"{o}.torque_max_nm must be 7 positive numbers, got {tmax.tolist()}")
-        if (tmax > TORQUE_LIMITS_NM).any():
-            raise RobotError(
-                f"{o}.torque_max_nm {tmax.tolist()} exceeds the Panda's limits "
-                f"{TORQUE_LIMITS_NM.tolist()} N m"
-            )
-        tmax.flags.writeable = False
-        object.__setattr__(self, "torque_max_nm", tmax)
-        for name in ("torque_rate_max_nm_per_s", "ee_speed_max_mps", "force_max_n"):
-            _positive(o, name, float(getattr(self, name)), allow_zero=False)
-        _positive(o, "moment_max_nm", float(self.moment_max_nm), allow_zero=False)
-        _positive(o, "brake_gain_n_per_mps", float(self.brake_gain_n_per_mps))
-        if self.target_speed_max_mps is not None:
-            _positive(o, "target_speed_max_mps", float(self.target_speed_max_mps), allow_zero=False)
-        if (self.workspace_min_m is None) != (self.workspace_max_m is None):
-            raise RobotError(f"{o}: give both workspace_min_m and workspace_max_m, or neither")
-        if self.workspace_min_m is not None and self.workspace_max_m is not None:
-            lo = np.array(self.workspace_min_m, dtype=float)
-            hi = np.array(self.workspace_max_m, dtype=float)
-            if (
-                lo.shape != (3,)
-                or hi.shape != (3,)
-                or not (np.isfinite(lo).all() and np.isfinite(hi).all())
-            ):
-                raise RobotError(f"{o}: workspace corners must be 3 finite numbers each")
-            if (lo >= hi).any():
-                raise RobotError(
-                    f"{o}: workspace_min_m {lo.tolist()} must be below workspace_max_m "
-                    f"{hi.tolist()} on every axis"
-                )
-            lo.flags.writeable = False
-            hi.flags.writeable = False
-            object.__setattr__(self, "workspace_min_m", lo)
-            object.__setattr__(self, "workspace_max_m", hi)
-        # The limits in the order robot/_native.c reads them (read-only).
-        box = self.workspace_min_m is not None and self.workspace_max_m is not None
-        packed = np.concatenate(
-            (
-                [
-                    self.torque_rate_max_nm_per_s,
-                    self.ee_speed_max_mps,
-                    self.force_max_n,
-                    self.moment_max_nm,
-                    self.brake_gain_n_per_mps,
-                    1.0 if box else 0.0,
-                ],
-                self.workspace_min_m if self.workspace_min_m is not None else np.zeros(3),
-                self.workspace_max_m if self.workspace_max_m is not None else np.zeros(3),
-                tmax,
-            )
-        ).astype(np.float64)
-        packed.flags.writeable = False
-        object.__setattr__(self, "packed", packed)
+#: The C law ``impedance(params, q, dq, ee, J, bias, xd, vd, Rd, wd, q_null, tau_prev, dt_s,
+#: out) -> (rate, peak)`` (robot/_native.c documents it), or None: the Python reference runs.
+law_kernel = _kernel()
 
 
 def limit_torque(
@@ -221,8 +116,6 @@ def _solve(A: FloatArray, b: FloatArray) -> FloatArray:
         return x
     return np.asarray(np.linalg.solve(A, b), dtype=np.float64)
 
-
-_EXT = native.ext
 
 try:  # numpy >= 1.8 keeps the LAPACK gufunc here; fall back to the public API otherwise.
     from numpy.linalg import _umath_linalg
@@ -306,7 +199,7 @@ def impedance_law(
     Returns:
         (τ [N m] (7,), f [N, N m] (6,)), the given buffers if any.
     """
-    if _EXT is None or ddq_ff is not None:
+    if law_kernel is None or ddq_ff is not None:
         return impedance_law_python(
             q, dq, position_m, rotation, J, g, c,
             target_position_m, target_linear_velocity, target_rotation, target_angular_velocity,
@@ -314,18 +207,96 @@ def impedance_law(
             mass_matrix=mass_matrix, ddq_ff=ddq_ff, twist=twist,
             out_tau=out_tau, out_wrench=out_wrench,
         )  # fmt: skip
-    tau = np.empty(N_JOINTS) if out_tau is None else out_tau
-    f = np.empty(6) if out_wrench is None else out_wrench
-    ee = np.zeros(22)  # the packed TCP state of robot.types (the quaternion is not read)
+    ee = np.zeros(EE_SIZE)  # the packed TCP state of robot.types (the quaternion is not read)
     ee[0:3] = position_m
     ee[3:12] = rotation.reshape(9)
     ee[16:22] = J @ dq if twist is None else twist
-    _EXT.impedance(
-        q, dq, ee, J, g + c,
+    out = np.empty(OUT_SIZE)
+    law_kernel.impedance(
+        gains.packed + limits.packed, q, dq, ee, J, g + c,
         target_position_m, target_linear_velocity, target_rotation, target_angular_velocity,
-        q_null, tau_prev, dt_s, gains.packed, limits.packed, tau, f, None,
+        q_null, tau_prev, dt_s, out,
     )  # fmt: skip
-    return tau, f
+    if out_tau is None:
+        out_tau = out[:N_JOINTS]
+    else:
+        out_tau[:] = out[:N_JOINTS]
+    if out_wrench is None:
+        out_wrench = out[N_JOINTS:13]
+    else:
+        out_wrench[:] = out[N_JOINTS:13]
+    return out_tau, out_wrench
+
+
+def impedance_law_into(
+    params: LawParameters,
+    q: FloatArray,
+    dq: FloatArray,
+    ee: FloatArray,
+    J: FloatArray,
+    bias: FloatArray,
+    target_position_m: FloatArray,
+    target_linear_velocity: FloatArray,
+    target_rotation: FloatArray | None,
+    target_angular_velocity: FloatArray,
+    q_null: FloatArray,
+    tau_prev: FloatArray | None,
+    dt_s: float,
+    out: FloatArray,
+) -> tuple[float, float]:
+    """:func:`impedance_law` for the 1 kHz controller: packed inputs, one output buffer.
+
+    The same law (in C when built, else :func:`impedance_law_python`), with the parameters
+    packed once (:class:`telemap.robot.gains.LawParameters`), the TCP state as the packed
+    buffer of :class:`telemap.robot.types.CartesianState` and ``bias`` = g + c.
+
+    Args:
+        params: Gains and limits.
+        q: Joint positions [rad] (7,).
+        dq: Joint velocities [rad/s] (7,).
+        ee: Packed TCP state (22,): x (3), R row-major (9), quaternion (4), J q̇ (6).
+        J: World-aligned TCP Jacobian (6x7).
+        bias: g(q) + c(q, q̇) [N m] (7,).
+        target_position_m: x_d [m] (3,).
+        target_linear_velocity: ẋ_d [m/s] (3,).
+        target_rotation: R_d (3x3) or None (free orientation).
+        target_angular_velocity: ω_d [rad/s] (3,).
+        q_null: Null-space posture [rad] (7,).
+        tau_prev: Previous command [N m] (7,) for the rate limit, or None.
+        dt_s: Control period [s].
+        out: (16,) buffer that receives τ [N m] (7), f [N, N m] (6) and the target position
+            used, x_d clamped into the workspace box [m] (3); written only on success.
+
+    Returns:
+        (max_i |τ_i - τ_prev,i| / dt [N m/s] (0 without ``tau_prev``), max_i |τ_i| [N m]).
+
+    Raises:
+        RobotError: An argument of the wrong shape or type (named in the message).
+    """
+    if law_kernel is not None:
+        rate: float
+        peak: float
+        rate, peak = law_kernel.impedance(
+            params.packed, q, dq, ee, J, bias, target_position_m, target_linear_velocity,
+            target_rotation, target_angular_velocity, q_null, tau_prev, dt_s, out,
+        )  # fmt: skip
+        return rate, peak
+    limits = params.limits
+    tau, f = impedance_law_python(
+        q, dq, ee[0:3], ee[3:12].reshape(3, 3), J, bias, _ZERO7,
+        target_position_m, target_linear_velocity, target_rotation, target_angular_velocity,
+        params.gains, limits, q_null=q_null, tau_prev=tau_prev, dt_s=dt_s, twist=ee[16:22],
+    )  # fmt: skip
+    lo, hi = limits.workspace_min_m, limits.workspace_max_m
+    target = target_position_m
+    if lo is not None and hi is not None:
+        target = np.minimum(np.maximum(target_position_m, lo), hi)
+    out[:N_JOINTS], out[N_JOINTS:13], out[13:16] = tau, f, target
+    now = tau.tolist()
+    peak = max(map(abs, now))
+    if tau_prev is None:
+        return 0.0, peak
+    return max(abs(a - b) for a, b in zip(now, tau_prev.tolist(), strict=True)) / dt_s, peak
 
 
 def impedance_law_python(
@@ -396,7 +367,7 @@ def impedance_law_python(
     kvr = gains.kvr
     mx, my, mz = kvr * (ox - wx), kvr * (oy - wy), kvr * (oz - wz)
     if target_rotation is not None:
-        ex, ey, ez = log_so3_tuple(target_rotation @ rotation.T)
+        ex, ey, ez = pin.log3(target_rotation @ rotation.T).tolist()
         kpr = gains.kpr
         mx, my, mz = mx + kpr * ex, my + kpr * ey, mz + kpr * ez
     s = _scale(mx, my, mz, limits.moment_max_nm)

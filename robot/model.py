@@ -61,21 +61,25 @@ class KinematicTerms:
     tick does not pay for them.
 
     Attributes:
-        H: TCP pose as a homogeneous matrix (4x4), workspace frame.
+        pose: TCP pose as Pinocchio's ``SE3`` (workspace frame).
+        H: The same pose as a homogeneous matrix (4x4).
         J: TCP Jacobian (6x7), rows [linear; angular], world-aligned.
         nle: Bias torque g(q) + c(q, q̇) [N m] (7,).
+        twist: J q̇ = [ẋ; ω] [m/s, rad/s] (6,), world-aligned.
         q: Joint positions the terms were computed at [rad] (7,).
         dq: Joint velocities [rad/s] (7,).
         M: Joint-space mass matrix M(q) [kg m²] (7x7), filled only if asked for.
     """
 
-    __slots__ = ("H", "J", "M", "_g", "_model", "dq", "nle", "q")
+    __slots__ = ("H", "J", "M", "_g", "_model", "dq", "nle", "pose", "q", "twist")
 
     def __init__(self, model: PandaModel) -> None:
         self._model = model
+        self.pose = pin.SE3.Identity()
         self.H = np.eye(4)
         self.J = np.zeros((6, N_JOINTS))
         self.nle = np.zeros(N_JOINTS)
+        self.twist = np.zeros(6)
         self.q = np.zeros(N_JOINTS)
         self.dq = np.zeros(N_JOINTS)
         self.M = np.zeros((N_JOINTS, N_JOINTS))
@@ -90,11 +94,6 @@ class KinematicTerms:
     def rotation(self) -> FloatArray:
         """Hand orientation R (3x3) (a view of :attr:`H`)."""
         return self.H[:3, :3]
-
-    @property
-    def twist(self) -> FloatArray:
-        """J q̇ = [ẋ; ω] [m/s, rad/s] (6,)."""
-        return np.asarray(self.J @ self.dq, dtype=np.float64)
 
     @property
     def g(self) -> FloatArray:
@@ -157,8 +156,10 @@ class PandaModel:
     ) -> KinematicTerms:
         """Compute the TCP pose, J and g + c (and M(q) if asked) into :attr:`terms`.
 
-        Four Pinocchio calls and nothing else: on a slow machine each small numpy operation
+        Five Pinocchio calls and nothing else: on a slow machine each small numpy operation
         in a 1 kHz loop costs about a microsecond and evicts the caches the next call needs.
+        The twist is the frame velocity from the joint velocities ``nonLinearEffects`` has
+        just computed (cheaper than J q̇ in numpy).
 
         Args:
             q: Joint positions [rad] (7,), kept by reference (pass arrays you do not mutate).
@@ -170,9 +171,11 @@ class PandaModel:
         """
         m, d, t, f = self.model, self.data, self.terms, self.frame_id
         pin.computeJointJacobians(m, d, q)
-        t.H = pin.updateFramePlacement(m, d, f).homogeneous
+        t.pose = pin.updateFramePlacement(m, d, f)
+        t.H = t.pose.homogeneous
         t.J = pin.getFrameJacobian(m, d, f, self._lwa)
         t.nle = pin.nonLinearEffects(m, d, q, dq)
+        t.twist = pin.getFrameVelocity(m, d, f, self._lwa).vector
         t.q, t.dq, t._g = q, dq, None
         if mass_matrix:
             M = pin.crba(m, d, q)
@@ -219,14 +222,12 @@ class PandaModel:
         q = np.array(Q_HOME if q0 is None else q0, dtype=float)
         target_p = np.asarray(position_m, dtype=float)
         rows = slice(0, 6) if rotation is not None else slice(0, 3)
-        from telemap.robot.rotations import log_so3  # local import: keep module import light
-
         err = np.zeros(6)
         for _ in range(iterations):
             p, R = self.forward_kinematics(q)
             err[:3] = target_p - p
             if rotation is not None:
-                err[3:] = log_so3(np.asarray(rotation) @ R.T)
+                err[3:] = pin.log3(np.asarray(rotation, dtype=float) @ R.T)
             if np.linalg.norm(err[rows]) < tolerance_m:
                 return q
             J = self.jacobian(q)[rows]

@@ -1,18 +1,16 @@
-"""Which implementation of the per-tick kernels runs: the C extension or pure Python.
+"""Whether the impedance law runs in C (``telemap.robot._native``) or in pure Python.
 
-:mod:`telemap.robot._native` (``robot/_native.c``) is the impedance law of
-:mod:`telemap.robot.law` and
-the TCP-state packing of :meth:`telemap.robot.types.CartesianState.from_model` in C. It is built
-by ``pip install`` when a C compiler is present and is optional: without it every caller
-falls back to the pure-Python reference, which gives the same numbers (tested in
-``tests/test_robot_native.py``) at about 20x the cost. Set ``TELEMAP_NATIVE=0`` to force the
-Python path (to compare, or to debug the law with a Python debugger); it applies to
-:mod:`telemap.protocol.native` too.
+``robot/_native.c`` is the impedance law of :mod:`telemap.robot.law` and nothing else; only
+:func:`telemap.robot.law.impedance_law` and :class:`telemap.robot.ImpedanceController`
+call it. It is built by ``pip install`` when a C compiler is present and is optional:
+without it the law falls back to the pure-Python reference, which gives the same numbers
+(``tests/test_robot_native.py``) at about 20x the cost. Set ``TELEMAP_NATIVE=0`` to force
+the Python law (to compare, or to step through the law with a Python debugger).
 
 Attributes:
     ext: The extension module, or None when it is not built or disabled.
     BACKEND: ``"c"`` or ``"python"``, for logs and benchmark reports.
-    REASON: Why the Python path is used ("" when the extension is in use).
+    REASON: Why the Python law is used ("" when the extension is in use).
 """
 
 from __future__ import annotations

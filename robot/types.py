@@ -16,11 +16,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from telemap.robot import native
 from telemap.robot.errors import RobotError
-from telemap.robot.rotations import matrix_from_quat, quat_from_matrix
+from telemap.robot.rotations import matrix_from_quat, quat_from_matrix, rotation_from_quat
 
 __all__ = [
+    "EE_SIZE",
     "N_JOINTS",
     "CartesianState",
     "CartesianTarget",
@@ -89,17 +89,14 @@ def _quat(name: str, value: object, owner: str) -> FloatArray:
 
 _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
-_EXT = native.ext
-#: Size of CartesianState's packed buffer: x (3), R row-major (9), quaternion (4), ẋ, ω (6).
+_ZERO3_LIST = [0.0, 0.0, 0.0]
+#: Size of CartesianState's packed buffer: x (3), R row-major (9), quaternion (4), ẋ, ω (6)
+#: (the layout the law reads, :func:`telemap.robot.law.impedance_law_into`).
 EE_SIZE = 22
 
 
 def _is_vec3(a: object) -> bool:
     return isinstance(a, np.ndarray) and a.shape == (3,) and a.dtype == np.float64
-
-
-def _array_or_none(value: object) -> FloatArray | None:
-    return None if value is None else np.asarray(value, dtype=float)
 
 
 def _frozen_copy(a: FloatArray) -> FloatArray:
@@ -166,10 +163,16 @@ class JointState:
     def from_backend(
         cls, q: FloatArray, dq: FloatArray, time_s: float, gripper_width_m: float = 0.0
     ) -> JointState:
-        """Build from a backend's own float64 (7,) buffers (copied, not re-validated: cheap)."""
+        """Build from a backend's own float64 (7,) buffers: one copy, one finiteness check.
+
+        Raises:
+            RobotError: A value is not finite (e.g. a diverging simulation).
+        """
         buf = np.concatenate((q, dq))
+        if buf.shape != (2 * N_JOINTS,) or not math.isfinite(float(buf @ buf)):
+            raise RobotError(f"JointState.from_backend: q, q̇ must be 7 finite numbers each: {buf}")
         buf.flags.writeable = False
-        self = object.__new__(cls)
+        self = object.__new__(cls)  # frozen: fill the fields in one dict update
         self.__dict__.update(q=buf[:7], dq=buf[7:], time_s=time_s, gripper_width_m=gripper_width_m)
         return self
 
@@ -213,45 +216,59 @@ class CartesianState:
         rotation: FloatArray,
         twist: FloatArray,
         time_s: float = 0.0,
+        quat_wxyz: FloatArray | None = None,
     ) -> CartesianState:
-        """Build from model outputs known to be valid (copies, no re-validation: cheap).
+        """Build from model outputs (one packed copy; the 1 kHz constructor of the controller).
+
+        The rotation is trusted to be proper (Pinocchio's is, by construction); every value
+        is checked to be finite, so a diverging simulation fails here, named.
 
         Args:
             position_m: TCP position [m] (3,).
             rotation: A proper rotation matrix (3x3), e.g. from Pinocchio.
             twist: [ẋ; ω] [m/s, rad/s] (6,).
             time_s: Measurement time [s].
+            quat_wxyz: The same orientation as a unit quaternion (w, x, y, z), w >= 0, if
+                the caller has it (else derived from ``rotation``).
+
+        Raises:
+            RobotError: A value is not finite, or an input has the wrong size.
         """
-        return _cartesian_from_model(position_m, rotation, twist, time_s)[0]
+        q = quat_from_matrix(rotation) if quat_wxyz is None else quat_wxyz
+        try:
+            values = [*_as_list(position_m), *_as_list(rotation), *_as_list(q), *_as_list(twist)]
+        except TypeError as exc:
+            raise RobotError(f"CartesianState.from_model: {exc}") from None
+        return cls.from_packed(values, time_s)
+
+    @classmethod
+    def from_packed(cls, values: list[float], time_s: float = 0.0) -> CartesianState:
+        """Build from the 22 numbers of the packed layout (one copy, a finiteness check).
+
+        The layout (:data:`EE_SIZE`): x (3), R row-major (9), the unit quaternion
+        (w, x, y, z) with w >= 0 (4), ẋ (3), ω (3); the rotation and the quaternion are
+        trusted to be proper and to agree (model outputs).
+
+        Raises:
+            RobotError: Not 22 numbers, or a value is not finite (a diverging simulation).
+        """
+        try:
+            finite = len(values) == EE_SIZE and math.isfinite(sum(values))
+        except TypeError:
+            finite = False
+        if not finite:
+            raise RobotError(
+                "CartesianState: expected x (3), R (3x3), a quaternion (4) and a twist (6), "
+                f"all finite, got {values!r}"
+            )
+        return _state_on(np.array(values, dtype=np.float64), time_s)
 
 
-def _cartesian_from_model(
-    position_m: FloatArray, rotation: FloatArray, twist: FloatArray, time_s: float
-) -> tuple[CartesianState, float]:
-    """:meth:`CartesianState.from_model` and the TCP speed ‖ẋ‖ [m/s]."""
-    buf = np.empty(EE_SIZE)
-    buf[0:3] = position_m
-    buf[3:12] = rotation.reshape(9)
-    buf[12:16] = quat_from_matrix(rotation)
-    buf[16:22] = twist
-    vx, vy, vz = buf[16:19].tolist()
-    return _state_on(buf, time_s), math.sqrt(vx * vx + vy * vy + vz * vz)
-
-
-def _cartesian_from_pose(
-    H: FloatArray, J: FloatArray, dq: FloatArray, time_s: float
-) -> tuple[CartesianState, float, FloatArray]:
-    """The TCP state from the pose H (4x4), J (6x7) and q̇ (one pass in C when built).
-
-    Returns:
-        (state, ‖ẋ‖ [m/s], the state's packed read-only buffer: x, R, quaternion, J q̇).
-    """
-    if _EXT is None:
-        state, speed = _cartesian_from_model(H[:3, 3], H[:3, :3], J @ dq, time_s)
-        return state, speed, state.position_m.base  # type: ignore[return-value]
-    buf = np.empty(EE_SIZE)
-    ext_speed: float = _EXT.observe(H, J, dq, buf)
-    return _state_on(buf, time_s), ext_speed, buf
+def _as_list(value: object) -> list[float]:
+    """A flat list of the numbers in an array (any shape), tuple or list."""
+    if isinstance(value, np.ndarray):
+        return value.ravel().tolist()  # type: ignore[no-any-return]
+    return list(value)  # type: ignore[call-overload]
 
 
 def _state_on(buf: FloatArray, time_s: float) -> CartesianState:
@@ -293,39 +310,15 @@ class CartesianTarget:
     quat_wxyz: FloatArray | None = None
 
     def __post_init__(self) -> None:
-        o = "CartesianTarget"
-        p, lin, ang = self.position_m, self.linear_velocity, self.angular_velocity
-        lin = _ZERO3 if lin is None else lin
-        ang = _ZERO3 if ang is None else ang
-        if _is_vec3(p) and _is_vec3(lin) and _is_vec3(ang):
-            # fast path (one copy, one finiteness check) for the 1 kHz loop
-            buf = np.concatenate((p, lin, ang))
-            if not math.isfinite(float(buf @ buf)):
-                raise RobotError(f"{o}: values must be finite, got {buf.tolist()}")
-            buf.flags.writeable = False
-            fields = {"position_m": buf[0:3], "linear_velocity": buf[3:6]}
-            fields["angular_velocity"] = buf[6:9]
-        else:
-            fields = {
-                "position_m": _vector("position_m", p, 3, o),
-                "linear_velocity": _vector("linear_velocity", lin, 3, o),
-                "angular_velocity": _vector("angular_velocity", ang, 3, o),
-            }
-        if self.rotation is not None and self.quat_wxyz is not None:
-            raise RobotError(f"{o}: give rotation or quat_wxyz, not both")
-        if self.quat_wxyz is not None:
-            q = _quat("quat_wxyz", self.quat_wxyz, o)
-            R = matrix_from_quat(q)
-            R.flags.writeable = False
-            fields["quat_wxyz"] = q
-            fields["rotation"] = R
-        elif self.rotation is not None:
-            R = _rotation("rotation", self.rotation, o)
-            q = quat_from_matrix(R)
-            q.flags.writeable = False
-            fields["rotation"] = R
-            fields["quat_wxyz"] = q
-        self.__dict__.update(fields)  # frozen: one dict update instead of setattr per field
+        self.__dict__.update(  # frozen: one dict update instead of setattr per field
+            _target_fields(
+                self.position_m,
+                self.linear_velocity,
+                self.rotation,
+                self.angular_velocity,
+                self.quat_wxyz,
+            )
+        )
 
     @classmethod
     def build(
@@ -335,48 +328,107 @@ class CartesianTarget:
         quat_wxyz: object = None,
         angular_velocity: object = None,
     ) -> CartesianTarget:
-        """The 1 kHz constructor: the same target and checks, without the dataclass cost.
+        """The constructor with the orientation as a quaternion, the way the sites call it.
 
         Vectors may be float64 arrays, tuples or lists (a decoded message's fields); the
-        orientation is a quaternion or None (free). With the C extension the validation
-        and R_d = R(q) take one call.
+        orientation is a quaternion or None (free). The constructor's checks (the same
+        function), without the dataclass's per-field setattr: every remote tick builds one.
 
         Raises:
             RobotError: A non-finite value, a wrong length, or a quaternion norm not ≈ 1.
         """
-        if _EXT is None:
-            return cls(
-                np.asarray(position_m, dtype=float),
-                _array_or_none(linear_velocity),
-                None,
-                _array_or_none(angular_velocity),
-                _array_or_none(quat_wxyz),
-            )
-        buf = np.empty(22)
-        try:
-            has_q = _EXT.target(position_m, linear_velocity, quat_wxyz, angular_velocity, buf)
-        except (TypeError, ValueError) as exc:
-            raise RobotError(f"CartesianTarget.{exc}") from None
-        buf.flags.writeable = False
         self = object.__new__(cls)
         self.__dict__.update(
-            position_m=buf[0:3],
-            linear_velocity=buf[3:6],
-            angular_velocity=buf[6:9],
-            quat_wxyz=buf[9:13] if has_q else None,
-            rotation=buf[13:22].reshape(3, 3) if has_q else None,
+            _target_fields(position_m, linear_velocity, None, angular_velocity, quat_wxyz)
         )
         return self
+
+
+def _floats(name: str, value: object, n: int) -> list[float]:
+    """``value`` (array, tuple or list of ``n`` numbers) as a list, or RobotError naming it."""
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    try:
+        items = list(value)  # type: ignore[call-overload]
+    except TypeError:
+        raise RobotError(f"CartesianTarget.{name}: cannot read {value!r} as {n} numbers") from None
+    if len(items) != n:
+        raise RobotError(f"CartesianTarget.{name}: expected {n} numbers, got {value!r}")
+    return items
+
+
+def _target_fields(
+    position_m: object,
+    linear_velocity: object,
+    rotation: object,
+    angular_velocity: object,
+    quat_wxyz: object,
+) -> dict[str, FloatArray | None]:
+    """The validated fields of a :class:`CartesianTarget` (its one validator).
+
+    One buffer holds x_d, ẋ_d, ω_d (and the quaternion and R_d when given as a quaternion);
+    the fields are read-only views of it. Scalar maths for the quaternion: the remote site
+    builds a target from every received state.
+    """
+    o = "CartesianTarget"
+    if rotation is not None and quat_wxyz is not None:
+        raise RobotError(f"{o}: give rotation or quat_wxyz, not both")
+    names = ["position_m", "linear_velocity", "angular_velocity"]
+    values = _floats("position_m", position_m, 3)
+    values += _ZERO3_LIST if linear_velocity is None else _floats(names[1], linear_velocity, 3)
+    values += _ZERO3_LIST if angular_velocity is None else _floats(names[2], angular_velocity, 3)
+    if quat_wxyz is not None:
+        values += _floats("quat_wxyz", quat_wxyz, 4)
+        names.append("quat_wxyz")
+    try:  # plain floats: a sum is the cheapest finiteness check (NaN and inf propagate)
+        finite = math.isfinite(sum(values))
+    except TypeError:
+        raise RobotError(f"{o}: cannot read {values!r} as numbers") from None
+    if not finite:
+        spans = ((0, 3), (3, 6), (6, 9), (9, 13))[: len(names)]
+        bad = next(
+            n for n, (a, b) in zip(names, spans, strict=True) if not math.isfinite(sum(values[a:b]))
+        )
+        raise RobotError(f"{o}.{bad}: values must be finite, got {values[:13]}")
+    fields: dict[str, FloatArray | None] = {"rotation": None, "quat_wxyz": None}
+    if quat_wxyz is not None:
+        w, x, y, z = (float(v) for v in values[9:13])
+        n = math.sqrt(w * w + x * x + y * y + z * z)
+        if not 0.5 < n < 1.5:
+            raise RobotError(f"{o}.quat_wxyz: quaternion (w, x, y, z) norm {n:.3f} is not ≈ 1")
+        values[9:13] = (w / n, x / n, y / n, z / n)
+        values += rotation_from_quat(w, x, y, z)
+    buf = np.array(values, dtype=np.float64)
+    buf.flags.writeable = False
+    if quat_wxyz is not None:
+        fields["quat_wxyz"] = buf[9:13]
+        fields["rotation"] = buf[13:22].reshape(3, 3)
+    elif rotation is not None:
+        R = _rotation("rotation", rotation, o)
+        q = quat_from_matrix(R)
+        q.flags.writeable = False
+        fields["rotation"] = R
+        fields["quat_wxyz"] = q
+    fields["position_m"] = buf[0:3]
+    fields["linear_velocity"] = buf[3:6]
+    fields["angular_velocity"] = buf[6:9]
+    return fields
 
 
 class ControlMode(enum.Enum):
     """What the impedance controller does this tick.
 
+    Each mode has its own gains in :class:`telemap.robot.ImpedanceController` (set once with
+    ``set_gains``; by default all share the controller's gains).
+
     TRACK: follow the given :class:`CartesianTarget` (paper eq. 1-2).
+    BRAKE: follow the given target like TRACK (usually the current pose, at rest), with the
+        braking gains: bring a moving arm to rest by damping.
     HOLD: hold the pose captured when HOLD was entered, with damping (watchdog, startup).
     FREE: gravity and Coriolis compensation only; the arm is moved by hand.
     """
 
     TRACK = "track"
+    BRAKE = "brake"
     HOLD = "hold"
     FREE = "free"

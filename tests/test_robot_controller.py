@@ -9,7 +9,7 @@ import pytest
 
 from telemap.robot.controller import ImpedanceController
 from telemap.robot.errors import RobotError
-from telemap.robot.law import ImpedanceGains, SafetyLimits
+from telemap.robot.gains import ImpedanceGains, SafetyLimits
 from telemap.robot.model import TORQUE_LIMITS_NM, PandaModel
 from telemap.robot.sim import SimulatedArm
 from telemap.robot.types import CartesianTarget, ControlMode, Pose
@@ -152,3 +152,32 @@ def test_misuse_is_reported() -> None:
         ctl.compute(None, ControlMode.TRACK)
     with pytest.raises(RobotError, match="dt_s"):
         ImpedanceController(PandaModel(), dt_s=0.0)
+
+
+def test_each_mode_runs_with_its_own_gains_set_once() -> None:
+    """BRAKE is TRACK with the BRAKE gains; TRACK keeps its own; no per-tick swap needed."""
+    soft, brake = ImpedanceGains(kp=100.0), ImpedanceGains(kv=200.0, d_null=5.0)
+    sim, ctl, ee = _setup()
+    ctl.set_gains(ControlMode.BRAKE, brake)
+    assert ctl.gains_for(ControlMode.BRAKE) is brake
+    assert ctl.gains == ctl.gains_for(ControlMode.TRACK) == ctl.gains_for(ControlMode.HOLD)
+    _, reference, _ = _setup()
+    reference.set_gains(ControlMode.TRACK, brake)
+    target = CartesianTarget(ee.position_m + 0.02, rotation=ee.rotation)
+    for _ in range(50):
+        state = sim.read()
+        ctl.observe(state)
+        reference.observe(state)
+        tau = ctl.compute(target, ControlMode.BRAKE)
+        np.testing.assert_array_equal(tau, reference.compute(target, ControlMode.TRACK))
+        sim.write(tau)
+        sim.step()
+    ctl.set_gains(ControlMode.TRACK, soft)
+    assert ctl.gains is soft
+    assert ctl.gains_for(ControlMode.BRAKE) is brake
+    with pytest.raises(RobotError, match="FREE has no gains"):
+        ctl.set_gains(ControlMode.FREE, soft)
+    with pytest.raises(RobotError, match="BRAKE needs a CartesianTarget"):
+        ctl.compute(None, ControlMode.BRAKE)
+    with pytest.raises(RobotError, match="must be ImpedanceGains"):
+        ctl.set_gains(ControlMode.HOLD, {"kp": 1.0})  # type: ignore[arg-type]

@@ -10,13 +10,8 @@ import numpy as np
 import pytest
 
 from telemap.robot.errors import RobotError
-from telemap.robot.law import (
-    ImpedanceGains,
-    SafetyLimits,
-    impedance_law,
-    impedance_law_python,
-    limit_torque,
-)
+from telemap.robot.gains import ImpedanceGains, SafetyLimits
+from telemap.robot.law import impedance_law, impedance_law_python, limit_torque
 from telemap.robot.model import Q_HOME, Q_MAX, Q_MIN, TORQUE_LIMITS_NM, PandaModel
 from telemap.robot.rotations import matrix_from_quat
 

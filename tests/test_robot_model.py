@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from telemap.robot.errors import RobotError
 from telemap.robot.model import Q_HOME, Q_MAX, Q_MIN, PandaModel
-from telemap.robot.rotations import log_so3
 from telemap.robot.types import Pose
 
 
@@ -24,7 +24,7 @@ def test_jacobian_matches_finite_differences() -> None:
             dq[i] = h
             p1, R1 = model.forward_kinematics(q + dq)
             np.testing.assert_allclose((p1 - p0) / h, J[:3, i], atol=1e-5)
-            np.testing.assert_allclose(log_so3(R1 @ R0.T) / h, J[3:, i], atol=1e-5)
+            np.testing.assert_allclose(pin.log3(R1 @ R0.T) / h, J[3:, i], atol=1e-5)
 
 
 def test_compute_fills_consistent_terms() -> None:

@@ -5,14 +5,19 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pinocchio as pin
 
 from telemap.robot.controller import ImpedanceController
 from telemap.robot.model import PandaModel
 from telemap.robot.monitor import TaskMonitor
-from telemap.robot.rotations import rotation_about_z
 from telemap.robot.scene import load_scenario
 from telemap.robot.types import CartesianTarget, ControlMode
 from telemap.robot.world import SimulatedWorkspace
+
+
+def rotation_about_z(angle_rad: float) -> np.ndarray:
+    """R_z(angle) (Pinocchio's exponential map)."""
+    return pin.exp3(np.array([0.0, 0.0, angle_rad]))
 
 
 class _Driver:

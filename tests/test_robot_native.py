@@ -1,4 +1,4 @@
-"""The C kernels (robot/_native.c) give the numbers of the pure-Python reference.
+"""The C law (robot/_native.c) gives the numbers of the pure-Python reference law.
 
 The speed target of the controller needs the C law; these tests prove it is the same law:
 the same torques and wrench to rounding over thousands of random states, targets, limits
@@ -14,13 +14,14 @@ import sys
 import numpy as np
 import pytest
 
-from telemap.robot import controller as controller_module
+from telemap.robot import law as law_module
 from telemap.robot import native
-from telemap.robot import types as types_module
 from telemap.robot.controller import ImpedanceController
-from telemap.robot.law import ImpedanceGains, SafetyLimits, impedance_law_python
+from telemap.robot.errors import RobotError
+from telemap.robot.gains import LAW_PARAMETERS, ImpedanceGains, LawParameters, SafetyLimits
+from telemap.robot.law import impedance_law_into, impedance_law_python
 from telemap.robot.model import Q_HOME, Q_MAX, Q_MIN, PandaModel
-from telemap.robot.rotations import matrix_from_quat, quat_from_matrix
+from telemap.robot.rotations import matrix_from_quat
 from telemap.robot.sim import SimulatedArm
 from telemap.robot.types import CartesianState, CartesianTarget, ControlMode
 
@@ -38,8 +39,25 @@ def _ext():  # type: ignore[no-untyped-def]
 def test_the_extension_is_built_and_used() -> None:
     ext = _ext()
     assert native.BACKEND == "c"
-    assert ImpedanceGains().packed.size == ext.GAINS_COUNT
-    assert SafetyLimits().packed.size == ext.LIMITS_COUNT
+    assert law_module.law_kernel is ext
+    assert LawParameters(ImpedanceGains(), SafetyLimits()).packed.__len__() == ext.PARAMS_SIZE
+    assert LAW_PARAMETERS.size == ext.PARAMS_SIZE == 26 * 8
+
+
+def test_the_packed_parameters_are_the_fields_in_the_documented_order() -> None:
+    gains = ImpedanceGains(kp=1.0, kv=2.0, kpr=3.0, kvr=4.0, k_null=5.0, d_null=6.0,
+                           damping_lambda=7.0)  # fmt: skip
+    lo, hi = np.array([-1.0, -2.0, -3.0]), np.array([1.0, 2.0, 3.0])
+    limits = SafetyLimits(
+        torque_max_nm=np.arange(1.0, 8.0), torque_rate_max_nm_per_s=8.0, ee_speed_max_mps=9.0,
+        force_max_n=10.0, moment_max_nm=11.0, workspace_min_m=lo, workspace_max_m=hi,
+        brake_gain_n_per_mps=12.0,
+    )  # fmt: skip
+    fields = LAW_PARAMETERS.unpack(LawParameters(gains, limits).packed)
+    assert fields == (1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 1, -1, -2, -3, 1, 2, 3,
+                      1, 2, 3, 4, 5, 6, 7)  # fmt: skip
+    no_box = LAW_PARAMETERS.unpack(LawParameters(gains, SafetyLimits()).packed)
+    assert no_box[12:19] == (0.0,) * 7
 
 
 def _random_rotation(rng: np.random.Generator) -> np.ndarray:
@@ -115,21 +133,20 @@ def _python(a: dict) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[type-arg]
     return tau, f
 
 
-def _args(a: dict, out_target: np.ndarray | None = None) -> list[object]:  # type: ignore[type-arg]
-    """The arguments of ``ext.impedance`` for case ``a`` (the TCP state packed in C)."""
-    ee = np.empty(22)
-    _ext().observe(a["H"], a["J"], a["dq"], ee)
+def _args(a: dict) -> list[object]:  # type: ignore[type-arg]
+    """The arguments of ``ext.impedance`` for case ``a`` (the TCP state as observe packs it)."""
+    ee = CartesianState.from_model(a["x"], a["R"], a["twist"]).position_m.base
     return [
-        a["q"], a["dq"], ee, a["J"], a["nle"], a["xd"], a["vd"], a["Rd"], a["wd"],
-        a["q_null"], a["tau_prev"], 0.001, a["gains"].packed, a["limits"].packed,
-        np.empty(7), np.empty(6), out_target,
+        LawParameters(a["gains"], a["limits"]).packed, a["q"], a["dq"], ee, a["J"], a["nle"],
+        a["xd"], a["vd"], a["Rd"], a["wd"], a["q_null"], a["tau_prev"], 0.001, np.empty(16),
     ]  # fmt: skip
 
 
 def _c(a: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:  # type: ignore[type-arg]
-    args = _args(a, np.empty(3))
+    args = _args(a)
     rate, peak = _ext().impedance(*args)
-    return args[14], args[15], args[16], rate, peak  # type: ignore[return-value]
+    out: np.ndarray = args[13]  # type: ignore[assignment]
+    return out[:7], out[7:13], out[13:16], rate, peak
 
 
 def test_c_law_equals_the_python_reference_on_random_inputs() -> None:
@@ -185,78 +202,76 @@ def test_non_finite_input_propagates_instead_of_becoming_a_plausible_torque() ->
     assert np.isnan(tau_c).all()
 
 
-def test_observe_packs_the_state_as_the_python_reference() -> None:
-    rng = np.random.default_rng(5)
-    rotations = [_random_rotation(rng) for _ in range(200)]
-    # each branch of Shepperd's method: trace > 0, and the largest diagonal in x, y, z
-    rotations += [_about(np.eye(3)[i], np.pi - 0.1) for i in range(3)] + [np.eye(3)]
-    for R in rotations:
-        H = np.eye(4)
-        H[:3, :3], H[:3, 3] = R, rng.normal(size=3)
-        J = np.asfortranarray(rng.normal(size=(6, 7)))  # Pinocchio's column-major layout
-        dq, out = rng.normal(size=7), np.empty(22)
-        speed = _ext().observe(H, J, dq, out)
-        np.testing.assert_array_equal(out[:3], H[:3, 3])
-        np.testing.assert_array_equal(out[3:12], R.reshape(9))
-        np.testing.assert_allclose(out[12:16], quat_from_matrix(R), rtol=0, atol=1e-15)
-        np.testing.assert_allclose(out[16:], J @ dq, rtol=1e-13, atol=1e-13)
-        assert speed == pytest.approx(np.linalg.norm(out[16:19]), rel=1e-15)
-
-
-def test_cartesian_state_is_the_same_with_and_without_c(monkeypatch: pytest.MonkeyPatch) -> None:
-    t = MODEL.compute(Q_HOME + 0.2, np.full(7, 0.3))
-    a, speed_a, _ = types_module._cartesian_from_pose(t.H, t.J, t.dq, 1.5)
-    monkeypatch.setattr(types_module, "_EXT", None)
-    b, speed_b, _ = types_module._cartesian_from_pose(t.H, t.J, t.dq, 1.5)
-    c = CartesianState.from_model(t.position_m, t.rotation, t.twist, 1.5)
-    for name in ("position_m", "rotation", "quat_wxyz", "linear_velocity", "angular_velocity"):
-        for other in (b, c):
-            np.testing.assert_allclose(getattr(a, name), getattr(other, name), atol=1e-14)
-        assert not getattr(a, name).flags.writeable
-    assert a.time_s == b.time_s == c.time_s == 1.5
-    assert speed_a == pytest.approx(speed_b, rel=1e-12)
-
-
 @pytest.mark.parametrize(
-    ("index", "value", "error", "match"),
+    ("index", "value", "match"),
     [
-        (3, np.zeros((6, 6)), ValueError, "J: expected a float64 array of shape \\(6, 7\\)"),
-        (0, np.zeros(7, dtype=np.float32), ValueError, "q: expected a float64"),
-        (2, "x, R, twist", TypeError, "ee: expected a float64 array"),
-        (2, [0.0] * 21, ValueError, "ee: expected 22 numbers, got 21"),
-        (4, (0.0,) * 6 + ("g",), TypeError, "bias: item 6 is not a number"),
-        (7, np.eye(3)[:, :2], ValueError, "target_rotation"),
-        (14, np.zeros(6), ValueError, "out_tau"),
-        (14, np.zeros(14)[::2], None, ""),  # a strided output is fine
+        (4, np.zeros((6, 6)), "J must be a float64 array of shape \\(6, 7\\)"),
+        (1, np.zeros(7, dtype=np.float32), "q must be a float64"),
+        (3, "x, R, twist", "ee must be a float64 array, got str"),
+        (3, np.zeros(21), "ee must be a float64 array of shape \\(22,\\)"),
+        (5, (0.0,) * 7, "bias must be a float64 array, got tuple"),
+        (8, np.eye(3)[:, :2], "target_rotation"),
+        (0, b"\0" * 100, "params must be 208 bytes"),
+        (0, None, "params must be the bytes"),
+        (12, 0.0, "dt_s must be finite and > 0"),
+        (12, "1 ms", "dt_s must be a number"),
+        (13, np.zeros(6), "out must be a writable float64 array of shape \\(16,\\)"),
+        (13, np.zeros(32)[::2], None),  # a strided output is fine
     ],
 )
-def test_bad_arguments_raise_errors_naming_them(
-    index: int, value: object, error: type[Exception] | None, match: str
+def test_bad_arguments_raise_robot_errors_naming_them(
+    index: int, value: object, match: str | None
 ) -> None:
     args = _args(_case(np.random.default_rng(7), 1))
     args[index] = value
-    if error is None:
+    if match is None:
         _ext().impedance(*args)
         assert np.isfinite(value).all()  # type: ignore[arg-type]
         assert np.abs(value).max() > 0  # type: ignore[arg-type]
         return
-    with pytest.raises(error, match=match):
+    with pytest.raises(RobotError, match=match):
         _ext().impedance(*args)
 
 
 def test_read_only_outputs_and_wrong_arity_are_refused() -> None:
-    frozen = np.empty(7)
+    frozen = np.empty(16)
     frozen.flags.writeable = False
     args = _args(_case(np.random.default_rng(8), 1))
-    args[14] = frozen
-    with pytest.raises(TypeError, match="out_tau: expected a writable"):
+    args[13] = frozen
+    with pytest.raises(RobotError, match="out must be a writable"):
         _ext().impedance(*args)
-    with pytest.raises(TypeError, match="takes 17 arguments"):
+    with pytest.raises(RobotError, match="takes 14 arguments"):
         _ext().impedance(*args[:-1])
-    with pytest.raises(TypeError, match="takes 4 arguments"):
-        _ext().observe(np.eye(4))
-    with pytest.raises(ValueError, match="H: expected a float64 array of shape \\(4, 4\\)"):
-        _ext().observe(np.eye(3), np.zeros((6, 7)), np.zeros(7), np.empty(22))
+
+
+def test_a_singular_solve_is_a_robot_error_and_writes_nothing() -> None:
+    a = _case(np.random.default_rng(9), 1)
+    a["gains"] = ImpedanceGains(damping_lambda=0.0)
+    a["J"] = np.zeros((6, 7))  # J Jᵀ + 0 I is singular
+    args = _args(a)
+    out: np.ndarray = args[13]  # type: ignore[assignment]
+    out[:] = 7.0
+    with pytest.raises(RobotError, match="singular"):
+        _ext().impedance(*args)
+    np.testing.assert_array_equal(out, 7.0)  # not half-written
+
+
+def test_the_packed_law_is_the_same_with_c_and_with_python(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    rng = np.random.default_rng(10)
+    for k in range(300):
+        a = _case(rng, k)
+        args = _args(a)
+        params = LawParameters(a["gains"], a["limits"])
+        out_c, out_py = np.empty(16), np.empty(16)
+        stats_c = impedance_law_into(params, *args[1:13], out_c)  # type: ignore[arg-type]
+        with monkeypatch.context() as m:
+            m.setattr(law_module, "law_kernel", None)
+            stats_py = impedance_law_into(params, *args[1:13], out_py)  # type: ignore[arg-type]
+        tol = 1e-6 if k % 6 == 2 else 1e-9
+        np.testing.assert_allclose(out_c, out_py, rtol=tol, atol=tol, err_msg=f"case {k}")
+        np.testing.assert_allclose(stats_c, stats_py, rtol=1e-9, atol=1e-6, err_msg=f"case {k}")
 
 
 def _closed_loop(ticks: int) -> list[np.ndarray]:
@@ -285,8 +300,7 @@ def test_controller_runs_the_same_trajectory_with_c_and_with_python(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     with_c = _closed_loop(400)
-    monkeypatch.setattr(controller_module, "_EXT", None)
-    monkeypatch.setattr(types_module, "_EXT", None)
+    monkeypatch.setattr(law_module, "law_kernel", None)
     with_python = _closed_loop(400)
     # the box clamps the target (z <= 0.45) and the rate limit is active at the start
     assert max(row[13 + 2] for row in with_c) <= 0.45

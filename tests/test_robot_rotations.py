@@ -1,22 +1,14 @@
-"""Rotation helpers: round trips and the SO(3) log at its hard points."""
+"""The quaternion conversions Pinocchio lacks: (w, x, y, z) order, w >= 0, round trips."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
-from telemap.robot.rotations import log_so3, matrix_from_quat, quat_from_matrix, rotation_about_z
-
-
-def _exp(w: np.ndarray) -> np.ndarray:
-    th = float(np.linalg.norm(w))
-    if th == 0:
-        return np.eye(3)
-    k = w / th
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(th) * K + (1 - math.cos(th)) * K @ K
+from telemap.robot.rotations import matrix_from_quat, quat_from_matrix, rotation_from_quat
 
 
 def test_quaternion_round_trip() -> None:
@@ -30,20 +22,21 @@ def test_quaternion_round_trip() -> None:
         np.testing.assert_allclose(quat_from_matrix(R), q, atol=1e-10)
 
 
-@pytest.mark.parametrize("angle", [0.0, 1e-9, 1e-3, 1.0, 3.0, math.pi - 1e-6, math.pi])
-def test_log_inverts_exp_including_near_zero_and_pi(angle: float) -> None:
+@pytest.mark.parametrize("angle", [0.0, 1e-9, 1.0, 3.0, math.pi - 1e-6, math.pi])
+def test_the_quaternion_is_pinocchios_in_wxyz_order_with_w_non_negative(angle: float) -> None:
     rng = np.random.default_rng(2)
     for _ in range(20):
         axis = rng.normal(size=3)
-        axis /= np.linalg.norm(axis)
-        w = angle * axis
-        v = log_so3(_exp(w))
-        assert np.isfinite(v).all()
-        np.testing.assert_allclose(_exp(v), _exp(w), atol=1e-6)
-        assert np.linalg.norm(v) <= math.pi + 1e-9
+        R = pin.exp3(angle * axis / np.linalg.norm(axis))
+        w, x, y, z = quat_from_matrix(R)
+        assert w >= 0.0
+        np.testing.assert_allclose(pin.Quaternion(w, x, y, z).toRotationMatrix(), R, atol=1e-12)
 
 
-def test_rotation_about_z_matches_quaternion() -> None:
-    a = 0.7
-    q = np.array([math.cos(a / 2), 0, 0, math.sin(a / 2)])
-    np.testing.assert_allclose(rotation_about_z(a), matrix_from_quat(q), atol=1e-12)
+def test_rotation_from_quat_normalises_and_matches_pinocchio() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(100):
+        w, x, y, z = (rng.normal(size=4) * rng.uniform(0.5, 2.0)).tolist()
+        expected = pin.Quaternion(w, x, y, z).normalized().toRotationMatrix()
+        np.testing.assert_allclose(np.reshape(rotation_from_quat(w, x, y, z), (3, 3)), expected,
+                                   atol=1e-14)  # fmt: skip

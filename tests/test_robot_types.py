@@ -5,11 +5,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from telemap.robot.errors import RobotError
-from telemap.robot.rotations import rotation_about_z
 from telemap.robot.types import CartesianState, CartesianTarget, JointState, Pose
+
+
+def rotation_about_z(angle_rad: float) -> np.ndarray:
+    """R_z(angle) (Pinocchio's exponential map)."""
+    return pin.exp3(np.array([0.0, 0.0, angle_rad]))
 
 
 def test_joint_state_copies_and_freezes() -> None:
@@ -77,14 +82,7 @@ def test_target_fast_path_equals_validated_path_and_rejects_nan() -> None:
         CartesianTarget(np.zeros(3), np.array([np.inf, 0.0, 0.0]))
 
 
-@pytest.mark.parametrize("use_c", [True, False])
-def test_build_is_the_constructor_at_1khz_cost(
-    use_c: bool, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    from telemap.robot import types as types_module
-
-    if not use_c:
-        monkeypatch.setattr(types_module, "_EXT", None)
+def test_build_is_the_constructor_with_a_quaternion() -> None:
     rng = np.random.default_rng(11)
     for _ in range(200):
         p, v, w = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
@@ -103,7 +101,6 @@ def test_build_is_the_constructor_at_1khz_cost(
     np.testing.assert_array_equal(free.angular_velocity, 0.0)
 
 
-@pytest.mark.parametrize("use_c", [True, False])
 @pytest.mark.parametrize(
     ("args", "match"),
     [
@@ -115,12 +112,17 @@ def test_build_is_the_constructor_at_1khz_cost(
         ((np.zeros(3), None, (1.0, 0.0, 0.0)), "quat_wxyz"),
     ],
 )
-def test_build_refuses_bad_targets_with_the_reason(
-    use_c: bool, args: tuple[object, ...], match: str, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    from telemap.robot import types as types_module
-
-    if not use_c:
-        monkeypatch.setattr(types_module, "_EXT", None)
+def test_build_refuses_bad_targets_with_the_reason(args: tuple[object, ...], match: str) -> None:
     with pytest.raises(RobotError, match=match):
         CartesianTarget.build(*args)
+
+
+def test_model_outputs_are_checked_to_be_finite() -> None:
+    with pytest.raises(RobotError, match=r"CartesianState: expected.*finite"):
+        CartesianState.from_model(np.array([0.0, np.nan, 0.0]), np.eye(3), np.zeros(6))
+    with pytest.raises(RobotError, match="CartesianState: expected"):
+        CartesianState.from_model(np.zeros(3), np.eye(3), np.zeros(5))
+    with pytest.raises(RobotError, match="from_backend"):
+        JointState.from_backend(np.full(7, np.inf), np.zeros(7), 0.0)
+    given = CartesianState.from_model(np.zeros(3), np.eye(3), np.zeros(6), quat_wxyz=(1, 0, 0, 0))
+    np.testing.assert_array_equal(given.quat_wxyz, [1.0, 0.0, 0.0, 0.0])
