@@ -17,6 +17,7 @@ the mode passed to :meth:`ImpedanceController.compute` selects them.
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import numpy as np
 import pinocchio as pin
@@ -160,7 +161,8 @@ class ImpedanceController:
         ee = CartesianState.from_packed(
             [x, y, z, *r0[:3], *r1[:3], *r2[:3], qw, qx, qy, qz, *twist], state.time_s
         )
-        self._ee = ee.position_m.base  # the packed buffer the law reads (robot.types layout)
+        # the packed buffer the law reads (robot.types layout): from_packed made the views of it
+        self._ee = cast(FloatArray, ee.position_m.base)
         vx, vy, vz = twist[:3]
         speed = math.sqrt(vx * vx + vy * vy + vz * vz)
         self.last_ee_speed_mps = speed

@@ -267,7 +267,7 @@ class CartesianState:
 def _as_list(value: object) -> list[float]:
     """A flat list of the numbers in an array (any shape), tuple or list."""
     if isinstance(value, np.ndarray):
-        return value.ravel().tolist()  # type: ignore[no-any-return]
+        return value.ravel().tolist()
     return list(value)  # type: ignore[call-overload]
 
 
