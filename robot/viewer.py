@@ -10,11 +10,11 @@ moving a Panda by hand.
 
 from __future__ import annotations
 
-import os
 import time
 from types import TracebackType
 from typing import Any
 
+from telemap.display import has_display as display_available
 from telemap.robot.controller import ImpedanceController
 from telemap.robot.errors import RobotError
 from telemap.robot.model import PandaModel
@@ -22,11 +22,6 @@ from telemap.robot.types import ControlMode
 from telemap.robot.world import SimulatedWorkspace
 
 __all__ = ["ViewerWindow", "display_available", "run_interactive"]
-
-
-def display_available() -> bool:
-    """True if an X11 or Wayland display is configured for this process."""
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
 def _require_display() -> None:

@@ -2,16 +2,11 @@
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from telemap.display import has_display
 from telemap.errors import ConfigError
-
-
-def has_display() -> bool:
-    """True when a graphical display is reachable (X11 or Wayland)."""
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
 def require_viewer_display(connect_with: str) -> None:
