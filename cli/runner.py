@@ -68,6 +68,22 @@ def operator_factory(opts: SiteOptions, scenario: Any) -> Any:
     return make
 
 
+def task_done_stopper(core: Any, settle_s: float) -> Any:
+    """An ``on_tick`` that stops the remote's loop ``settle_s`` [s] after its task completed.
+
+    Checked every 100th tick; the peer sees the farewell and uncouples (``telemap
+    experiment`` then stops the local site).
+    """
+
+    def on_tick(ticks: int) -> bool:
+        if ticks % 100 or core.monitor is None:
+            return True
+        st = core.monitor.status
+        return not (st.completed and core.time_s >= st.completed_at_s + settle_s)
+
+    return on_tick
+
+
 def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
     """Run one site until ``--duration`` is over or a signal arrives; returns 0 on a clean stop."""
     from telemap.core.loop import run_loop
@@ -155,6 +171,8 @@ def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
                         f"running {opts.scenario} with the {opts.mapping} mapping "
                         f"at {opts.rate_hz:.0f} Hz (session {opts.session!r})",
                     )
+                    if opts.stop_after_task_s is not None and opts.site == "remote":
+                        on_tick = task_done_stopper(core, opts.stop_after_task_s)
                     timing = run_loop(core, stop, on_tick)
                     with contextlib.suppress(TelemapError):  # the peer may be gone already
                         core.farewell("stopped by signal" if stop.stop else "duration reached")

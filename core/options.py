@@ -39,6 +39,8 @@ class SiteOptions:
         objects_period_s: Period of the object-set publication [s].
         operator: Local site only: ``virtual`` (headless operator), ``viewer`` (drag the
             arm in MuJoCo's viewer) or ``none``.
+        stop_after_task_s: Remote site only: stop this long [s] after the task completed
+            (``--stop-after-task``), or None to run the whole duration.
     """
 
     site: str
@@ -59,6 +61,7 @@ class SiteOptions:
     sample_every: int = 5
     objects_period_s: float = 1.0 / 30.0
     operator: str = "virtual"
+    stop_after_task_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.site not in ("local", "remote"):
@@ -83,6 +86,8 @@ class SiteOptions:
             raise ConfigError(f"--operator {self.operator!r}: choose virtual, viewer or none")
         if self.spawn_viewer:
             require_viewer_display("--connect-viewer URL")
+        if self.stop_after_task_s is not None and not (0.0 <= self.stop_after_task_s < 1e7):
+            raise ConfigError(f"--stop-after-task must be >= 0, got {self.stop_after_task_s} s")
 
     @property
     def dt_s(self) -> float:
@@ -122,6 +127,11 @@ def add_site_arguments(parser: argparse.ArgumentParser, site: str) -> None:
     g.add_argument("--duration", default=None, help="run time, e.g. 30s (default: until Ctrl-C)")
     g.add_argument("--rate", type=float, default=1000.0, help="control rate [Hz]")
     g.add_argument("--watchdog", default="50ms", help="peer silence before holding, e.g. 50ms")
+    if site == "remote":
+        g.add_argument(
+            "--stop-after-task", default=None, metavar="SETTLE",
+            help="stop SETTLE (e.g. 1s) after the task completed (default: run --duration)",
+        )  # fmt: skip
     g = parser.add_argument_group("recording")
     g.add_argument("--run-dir", type=Path, default=None, help="where <site>.json (and .rrd) go")
     g.add_argument("--run-id", default=None, help="recording id shared by both sites")
@@ -166,6 +176,11 @@ def options_from_args(args: argparse.Namespace, site: str) -> SiteOptions:
         neighbors=args.neighbors,
         sample_every=args.sample_every,
         operator=getattr(args, "operator", "none"),
+        stop_after_task_s=(
+            None
+            if getattr(args, "stop_after_task", None) is None
+            else parse_duration_s(args.stop_after_task, name="--stop-after-task")
+        ),
     )
 
 

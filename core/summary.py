@@ -91,3 +91,151 @@ def write_summary(path: Path | None, summary: dict[str, Any]) -> None:
         return v
 
     path.write_text(json.dumps(clean(summary), indent=2) + "\n")
+
+
+OSCILLATION_CUTOFF_HZ = 2.0
+"""Velocity power above this frequency counts as oscillation [Hz] (the task's own motion
+of a few seconds a move lies well below it)."""
+
+
+def oscillation_index(velocity_m_s: np.ndarray, rate_hz: float) -> dict[str, float]:
+    """How much an end effector oscillates, from its velocity samples (n, 3) at ``rate_hz``.
+
+    - ``share_above_2hz``: the share of the velocity power (mean removed, all three axes
+      summed, periodogram) above :data:`OSCILLATION_CUTOFF_HZ`, in [0, 1]; a smooth
+      task motion gives a few per cent, a sustained oscillation most of it.
+    - ``envelope_growth``: the RMS of the velocity's part above the cutoff in the last
+      quarter of the samples divided by that of the first quarter; > 1 means it grows.
+
+    Both are NaN with fewer than 64 samples.
+    """
+    n = len(velocity_m_s)
+    if n < 64:
+        return {"share_above_2hz": math.nan, "envelope_growth": math.nan}
+    v = velocity_m_s - velocity_m_s.mean(axis=0)
+    spectrum = np.fft.rfft(v, axis=0)
+    freqs = np.fft.rfftfreq(n, d=1.0 / rate_hz)
+    power = (np.abs(spectrum) ** 2).sum(axis=1)
+    total = float(power.sum())
+    high = freqs > OSCILLATION_CUTOFF_HZ
+    share = float(power[high].sum() / total) if total > 0.0 else 0.0
+    spectrum[~high] = 0.0
+    hp = np.fft.irfft(spectrum, n=n, axis=0)
+    q = n // 4
+    first = math.sqrt(float((hp[:q] ** 2).sum(axis=1).mean()))
+    last = math.sqrt(float((hp[-q:] ** 2).sum(axis=1).mean()))
+    growth = last / first if first > 0.0 else math.nan
+    return {"share_above_2hz": share, "envelope_growth": growth}
+
+
+class MotionStats:
+    """Per-tick figures of a site's motion and coupling, for experiments.
+
+    While coupled: the coupling wrench f of eq. 2 (its force's peak and RMS [N]) and the
+    work it does on the arm, W = Σ (f·v + m·ω) dt [J] (energy the coupling put into this
+    arm; the channel generated energy when both sites' W add up to more than zero). Always:
+    the end effector's path length [m]. Every ``decimate``-th coupled tick the velocity is
+    kept (up to ``capacity`` samples) for :func:`oscillation_index`. :meth:`add` is a few
+    float operations.
+
+    Args:
+        dt_s: Control period [s].
+        capacity: Velocity samples kept at most.
+        decimate: Keep every N-th coupled tick's velocity (10: 100 Hz at 1 kHz).
+    """
+
+    def __init__(self, dt_s: float, capacity: int = 1 << 16, decimate: int = 10) -> None:
+        self._dt = dt_s
+        self._decimate = decimate
+        self._velocity = np.empty((capacity, 3))
+        self._n_v = 0
+        self._coupled_ticks = 0
+        self._force_sq_sum = 0.0
+        self._force_max = 0.0
+        self._work_j = 0.0
+        self._path_m = 0.0
+        self._prev: list[float] | None = None
+
+    @classmethod
+    def for_options(cls, opts: Any) -> MotionStats:
+        """Sized for a site's run (its ``duration_s`` and ``rate_hz``; 1 h if unbounded)."""
+        decimate = max(1, round(opts.rate_hz / 100.0))
+        duration_s = opts.duration_s if opts.duration_s is not None else 3600.0
+        capacity = int(duration_s * opts.rate_hz / decimate) + 1
+        return cls(1.0 / opts.rate_hz, capacity=capacity, decimate=decimate)
+
+    def add(
+        self, position_m: Any, velocity_m_s: Any, omega: Any, wrench: Any, coupled: bool
+    ) -> None:
+        """Count one tick: end effector position [m], velocity [m/s], angular velocity
+        [rad/s], and the wrench [N, N m] acting on the arm while ``coupled``."""
+        p = position_m.tolist()
+        if self._prev is not None:
+            dx, dy, dz = p[0] - self._prev[0], p[1] - self._prev[1], p[2] - self._prev[2]
+            self._path_m += math.sqrt(dx * dx + dy * dy + dz * dz)
+        self._prev = p
+        if not coupled:
+            return
+        fx, fy, fz, mx, my, mz = wrench.tolist()
+        vx, vy, vz = velocity_m_s.tolist()
+        wx, wy, wz = omega.tolist()
+        f2 = fx * fx + fy * fy + fz * fz
+        self._force_sq_sum += f2
+        if f2 > self._force_max:
+            self._force_max = f2
+        self._work_j += (fx * vx + fy * vy + fz * vz + mx * wx + my * wy + mz * wz) * self._dt
+        if self._coupled_ticks % self._decimate == 0 and self._n_v < len(self._velocity):
+            self._velocity[self._n_v] = (vx, vy, vz)
+            self._n_v += 1
+        self._coupled_ticks += 1
+
+    def summary(self) -> dict[str, Any]:
+        """The figures for the site's summary (NaN where nothing was coupled)."""
+        n = self._coupled_ticks
+        rate_hz = 1.0 / (self._dt * self._decimate)
+        return {
+            "path_length_m": self._path_m,
+            "coupled_s": n * self._dt,
+            "coupling_force_max_n": math.sqrt(self._force_max) if n else math.nan,
+            "coupling_force_rms_n": math.sqrt(self._force_sq_sum / n) if n else math.nan,
+            "coupling_work_j": self._work_j,
+            "oscillation": oscillation_index(self._velocity[: self._n_v], rate_hz),
+        }
+
+
+class Peaks:
+    """Peak coupling force, torque rate and end-effector speed over some of the ticks.
+
+    The site keeps one for the re-engagements (from a hold to 0.5 s after engaged again)
+    and one for the fault-free engaged ticks, so a run compares the two (issue: re-engaging
+    must not yank the operator).
+    """
+
+    __slots__ = ("ee_speed_m_per_s", "force_n", "ticks", "torque_rate_nm_per_s")
+
+    def __init__(self) -> None:
+        self.force_n = 0.0
+        self.torque_rate_nm_per_s = 0.0
+        self.ee_speed_m_per_s = 0.0
+        self.ticks = 0
+
+    def add(self, force_n: float, torque_rate_nm_per_s: float, ee_speed_m_per_s: float) -> None:
+        """Count one tick: coupling force [N], torque rate [N m/s], EE speed [m/s]."""
+        self.ticks += 1
+        if force_n > self.force_n:
+            self.force_n = force_n
+        if torque_rate_nm_per_s > self.torque_rate_nm_per_s:
+            self.torque_rate_nm_per_s = torque_rate_nm_per_s
+        if ee_speed_m_per_s > self.ee_speed_m_per_s:
+            self.ee_speed_m_per_s = ee_speed_m_per_s
+
+    def summary(self) -> dict[str, float]:
+        """The peaks as plain data (NaN when no tick was counted)."""
+        nan = math.nan
+        n = self.ticks
+        return {
+            "peak_coupling_force_n": self.force_n if n else nan,
+            "peak_torque_rate_nm_per_s": self.torque_rate_nm_per_s if n else nan,
+            "peak_ee_speed_m_per_s": self.ee_speed_m_per_s if n else nan,
+            "ticks": n,
+        }

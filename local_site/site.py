@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from telemap.core.safety import Phase
+from telemap.core.summary import MotionStats
 from telemap.core.tick import SiteCore
 from telemap.mapping import DirectMapping, LocallyLinearMapping
 from telemap.protocol import NO_CHART, Chart, Command, CommandKind, EEState
@@ -52,6 +53,8 @@ class LocalSite(SiteCore):
         self.objects_m.flags.writeable = False
         self.holder.set_objects(local=self.objects_m)
         self.clutched = False
+        self.clutches = 0
+        self.motion = MotionStats.for_options(self.opts)
         self.chart = NO_CHART
         self.action: Any = None
         self._fade_target = np.zeros(3)
@@ -63,6 +66,10 @@ class LocalSite(SiteCore):
         The virtual operator starts at the first engagement (a person would wait for the
         coupling too); with the direct mapping it is told where the remote objects are.
         """
+        self.motion.add(
+            ee.position_m, ee.linear_velocity, ee.angular_velocity, self.ctl.last_wrench,
+            self.engagement.coupled,
+        )  # fmt: skip
         if self.operator is None:
             if self.operator_factory is None or self.engagement.phase is not Phase.ENGAGED:
                 return
@@ -84,6 +91,7 @@ class LocalSite(SiteCore):
     def set_clutch(self, clutched: bool, ee: CartesianState) -> None:
         """Clutch (disengage to relocate the hand) or re-engage (direct mapping re-anchors)."""
         self.clutched = clutched
+        self.clutches += int(clutched)
         m = self.holder.mapping
         if isinstance(m, DirectMapping) and clutched and self.peer_state is not None:
             m.clutch(np.asarray(self.peer_state.position_m))
@@ -162,4 +170,6 @@ class LocalSite(SiteCore):
         if self.action is not None:
             out["operator"] = {"phase": self.action.phase, "done": self.action.done}
         out["clutched_at_end"] = self.clutched
+        out["clutches"] = self.clutches
+        out["motion"] = self.motion.summary()
         return out

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from telemap.core.summary import MotionStats
 from telemap.core.tick import SiteCore
 from telemap.mapping import DirectMapping
 from telemap.protocol import EEState
@@ -59,6 +60,7 @@ class RemoteSite(SiteCore):
         self._zero3 = np.zeros(3)
         self._peer_clutched = False
         self._braking = False
+        self.motion = MotionStats.for_options(self.opts)
         # One gains set per control mode, set once: TRACK keeps the controller's gains.
         g = self.ctl.gains_for(ControlMode.TRACK)
         hold = replace(
@@ -69,6 +71,10 @@ class RemoteSite(SiteCore):
 
     def inputs(self, ee: CartesianState, now_ns: int) -> None:
         """Perceive the objects (rebuild the mapping on a new frame), follow the gripper."""
+        self.motion.add(
+            ee.position_m, ee.linear_velocity, ee.angular_velocity, self.ctl.last_wrench,
+            self.engagement.coupled,
+        )  # fmt: skip
         frame = self.perception.perceive()
         if frame is not None:
             _ids, positions = frame
@@ -145,6 +151,7 @@ class RemoteSite(SiteCore):
 
     def summary(self) -> dict[str, Any]:
         out = super().summary()
+        out["motion"] = self.motion.summary()
         if self.monitor is not None:
             st = self.monitor.status
             out["task"] = {
