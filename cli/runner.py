@@ -29,11 +29,12 @@ TARGET_SPEED_MAX_MPS = 1.0
 
 
 def build_robot(opts: SiteOptions) -> tuple[Any, Any, Any, Any]:
-    """Scenario, workspace, simulated robot and controller of the site.
+    """Scenario, workspace, robot (``--robot``) and controller of the site.
 
-    A real robot replaces :class:`telemap.robot.world.SimulatedWorkspace` here: anything that
-    implements :class:`telemap.robot.RobotBackend` (and, on the remote side, a perception source
-    with ``perceive()``) works with the sites unchanged.
+    ``--robot sim``: :class:`telemap.robot.world.SimulatedWorkspace`; ``--robot franka``: a real
+    Panda (:func:`telemap.robot.franka_site.open_franka`, its model checked against the
+    robot's). Anything that implements :class:`telemap.robot.RobotBackend` (and, on the remote
+    side, a perception source with ``perceive()``) works with the sites unchanged.
     """
     from telemap.robot import ImpedanceController, PandaModel, SafetyLimits
     from telemap.robot.scene import load_scenario
@@ -41,7 +42,12 @@ def build_robot(opts: SiteOptions) -> tuple[Any, Any, Any, Any]:
 
     scenario = load_scenario(opts.scenario)
     ws = scenario.workspace(opts.site)
-    sim = SimulatedWorkspace(ws, dt_s=opts.dt_s, seed=opts.seed)
+    if opts.robot == "franka":
+        from telemap.robot.franka_site import open_franka
+
+        sim, model = open_franka(ws.base, opts.robot_host or "", opts.robot_model)
+    else:
+        sim, model = SimulatedWorkspace(ws, dt_s=opts.dt_s, seed=opts.seed), PandaModel(ws.base)
     limits = SafetyLimits(
         workspace_min_m=ws.workspace_min_m,
         workspace_max_m=ws.workspace_max_m,
@@ -49,8 +55,21 @@ def build_robot(opts: SiteOptions) -> tuple[Any, Any, Any, Any]:
         # far from the objects Φ(x) may then jump: the arm never sees the step.
         target_speed_max_mps=TARGET_SPEED_MAX_MPS,
     )
-    ctl = ImpedanceController(PandaModel(base=ws.base), limits=limits, dt_s=opts.dt_s)
+    try:
+        ctl = ImpedanceController(model, limits=limits, dt_s=opts.dt_s)
+    except BaseException:
+        sim.close()
+        raise
     return scenario, ws, sim, ctl
+
+
+def perception_of(opts: SiteOptions, ws: Any, robot: Any) -> Any:
+    """The remote's object source: the simulator's camera, or the scene file's positions."""
+    if opts.robot == "sim":
+        return robot
+    from telemap.robot.franka_site import SceneObjects
+
+    return SceneObjects(ws.object_ids, ws.positions_m)
 
 
 def operator_factory(opts: SiteOptions, scenario: Any) -> Any:
@@ -87,7 +106,7 @@ def task_done_stopper(core: Any, settle_s: float) -> Any:
 def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
     """Run one site until ``--duration`` is over or a signal arrives; returns 0 on a clean stop."""
     from telemap.core.loop import run_loop
-    from telemap.core.recording import Recorder, RecordingConfig, log_static_setup
+    from telemap.core.recording import Recorder, RecordingConfig, SceneSpec, log_static_setup
     from telemap.core.tick import SCALARS, VECTORS
     from telemap.local_site.site import LocalSite
     from telemap.protocol import Link, open_session
@@ -101,6 +120,10 @@ def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
     core: Any = None
     with stop_on_signals() as stop:
         scenario, ws, sim, ctl = build_robot(opts)
+        if opts.robot == "franka":
+            from telemap.robot.franka_site import install_recovery_signal
+
+            install_recovery_signal(sim)  # SIGUSR1: the operator's recovery command
         viewer: Any = None
         on_tick = None
         if opts.site == "local" and opts.operator == "viewer":
@@ -134,8 +157,13 @@ def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
                     injection,
                 ) as link,
             ):
+                # the robot (its URDF) and the objects are drawn too; see core/recording/scene
                 recorder = (
-                    Recorder(rec_cfg, opts.site, SCALARS, VECTORS) if rec_cfg.enabled else None
+                    Recorder(
+                        rec_cfg, opts.site, SCALARS, VECTORS, scene=SceneSpec.of(ws), backend=sim
+                    )
+                    if rec_cfg.enabled
+                    else None
                 )
                 try:
                     common: dict[str, Any] = {
@@ -158,8 +186,8 @@ def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
                         )
                     else:
                         core = RemoteSite(
-                            perception=sim,
-                            monitor=TaskMonitor(scenario, sim),
+                            perception=perception_of(opts, ws, sim),
+                            monitor=TaskMonitor(scenario, sim) if opts.robot == "sim" else None,
                             initial_objects_m=ws.positions_m,
                             **common,
                         )
@@ -202,6 +230,23 @@ def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
     return 0
 
 
+def prepare_site(args: argparse.Namespace, site: str) -> tuple[SiteOptions, Any, Any]:
+    """Validate a site's whole command line, starting nothing: options, session, injection
+    and the scene's mapping. The demo runs it on both sites' command lines first.
+
+    Raises:
+        TelemapError: One line naming the bad option, its value and what is accepted.
+    """
+    from telemap.core.options import check_scenario
+    from telemap.protocol import injection_config_from_args, session_config_from_args
+
+    opts = options_from_args(args, site)
+    session_cfg = session_config_from_args(args)
+    injection = injection_config_from_args(args)
+    check_scenario(opts)
+    return opts, session_cfg, injection
+
+
 def command(site: str) -> Any:
     """``telemap local`` / ``telemap remote``: their ``add_arguments`` and ``run``."""
     from types import SimpleNamespace
@@ -212,9 +257,17 @@ def command(site: str) -> Any:
         add_site_arguments(parser, site)
 
     def run(args: argparse.Namespace) -> int:
-        from telemap.protocol import injection_config_from_args, session_config_from_args
+        from telemap.core.options import make_dir
 
-        opts = options_from_args(args, site)
-        return run_site(opts, session_config_from_args(args), injection_config_from_args(args))
+        opts, session_cfg, injection = prepare_site(args, site)
+        if opts.robot == "franka":  # an unreachable robot is refused before any directory
+            from telemap.robot.franka import probe_fci
+
+            probe_fci(opts.robot_host or "")
+        if opts.run_dir is not None:
+            make_dir(Path(opts.run_dir), "--run-dir")
+        if opts.record_path is not None:
+            make_dir(Path(opts.record_path).parent, "--record")
+        return run_site(opts, session_cfg, injection)
 
     return SimpleNamespace(add_arguments=add_arguments, run=run)

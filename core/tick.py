@@ -25,10 +25,17 @@ from telemap.core.mappings import MappingHolder
 from telemap.core.options import SiteOptions, log, monotonic_ns
 from telemap.core.recording import Recorder
 from telemap.core.safety import Engagement, PeerWatchdog, Phase
-from telemap.core.summary import TrackingError, dropped_both_ways
+from telemap.core.summary import Peaks, TrackingError, dropped_both_ways
 from telemap.mapping import MappingError
 from telemap.protocol import Command, CommandKind, EEState, Link, ObjectSet, Site
-from telemap.robot import CartesianState, CartesianTarget, ControlMode, ImpedanceController, native
+from telemap.robot import (
+    CartesianState,
+    CartesianTarget,
+    ControlMode,
+    ImpedanceController,
+    JointState,
+    native,
+)
 
 FloatArray = np.ndarray
 
@@ -44,6 +51,8 @@ SCALARS = (
     "chart_n1",
 )
 """The time series a site records, in the order :meth:`SiteCore._statistics` fills them."""
+REENGAGE_TAIL_S = 0.5
+"""A re-engagement's figures run until this long after it is engaged again [s]."""
 VECTORS = ("ee", "target")
 """The 3-vectors a site records: its end effector and its controller's target [m]."""
 
@@ -103,6 +112,7 @@ class SiteCore:
         )
         self.seq = 0
         self.objects_seq = 0
+        self.command_seq = 0
         self.ticks = 0
         self.time_s = 0.0
         self.ee: CartesianState | None = None
@@ -119,6 +129,22 @@ class SiteCore:
         self._prev_gap_ns = 0
         self.slack_ms = 0.0  # set by the loop after each tick (time left before its deadline)
         self._incoming = link.stats.incoming
+        self._last_slot: tuple[EEState, int] | None = None
+        # Own stalls: a tick that starts this long after the previous one is a stall of
+        # this site (not the peer's silence: the watchdog excuses it, see core.safety).
+        self._period_ns = round(1e9 / opts.rate_hz)
+        self._stall_ns = max(5 * self._period_ns, round(opts.watchdog_s * 1e9) // 2)
+        self._last_tick_ns = 0
+        self._prev_position = np.zeros(3)
+        self.stalls = 0
+        self.stall_max_ns = 0
+        self.stall_total_ns = 0
+        # Re-engagement (from a hold to REENGAGE_TAIL_S after engaged) vs fault-free ticks.
+        self.reengagements = 0
+        self.reengage_peaks = Peaks()
+        self.fault_free_peaks = Peaks()
+        self._reengaging = False
+        self._engaged_at_s = math.inf
         self._scalars = np.zeros(len(SCALARS))
         self._vectors = np.zeros((2, 3))
         self.events: list[str] = []
@@ -175,9 +201,10 @@ class SiteCore:
 
     def farewell(self, reason: str) -> None:
         """Tell the peer that this site stops (it uncouples without a watchdog hold)."""
+        self.command_seq += 1
         self.link.send_command(
-            Command(kind=CommandKind.DISENGAGE, site=self._site_literal, seq=self.seq + 1,
-                    stamp_ns=monotonic_ns(), reason=reason)
+            Command(kind=CommandKind.DISENGAGE, site=self._site_literal, seq=self.command_seq,
+                    stamp_ns=monotonic_ns(), reason=reason, incarnation=self.link.incarnation)
         )  # fmt: skip
 
     # -- the tick ------------------------------------------------------------------------
@@ -187,6 +214,9 @@ class SiteCore:
         ee = self.ctl.observe(js)
         self.ee = ee
         self.time_s = js.time_s
+        if self._last_tick_ns and now_ns - self._last_tick_ns > self._stall_ns:
+            self._stall(now_ns - self._last_tick_ns, ee)
+        self._last_tick_ns = now_ns
         self._receive(now_ns)
         self.inputs(ee, now_ns)
         alive = self.link.peer_alive
@@ -201,9 +231,16 @@ class SiteCore:
             self._log_grid()
         fresh = alive and self.watchdog.fresh(now_ns) and ready
         before = self.engagement.phase
+        peer = self.peer_state
         phase = self.engagement.update(
-            self.time_s, fresh and self.peer_state is not None, ee.position_m
+            self.time_s,
+            fresh and peer is not None,
+            ee.position_m,
+            peer_ready=peer is not None and peer.ready,
+            peer_coupled=peer is not None and peer.engaged,
         )
+        if phase is not before:
+            self._phase_changed(before, phase)
         if phase is Phase.ENGAGING and before is not Phase.ENGAGING and self.peer_state:
             self.on_engage(ee, self.peer_state)
         gap = self.watchdog.gap_ns(now_ns)
@@ -226,19 +263,64 @@ class SiteCore:
             tau = self.ctl.compute(target_u, mode)
         self.robot.write(tau)
         self.robot.step()
+        if self.engagement.coupled:
+            self._peaks()
+        self._prev_position[:] = ee.position_m
         self._publish(ee, now_ns)
-        self._statistics(ee)
+        self._statistics(ee, js)
         if self._grid is not None and self._grid.busy:
             self._grid_step()
         self.ticks += 1
 
+    def _stall(self, interval_ns: int, ee: CartesianState) -> None:
+        """This site's loop did not run for ``interval_ns``: its own event, not the peer's."""
+        stalled = interval_ns - self._period_ns
+        self.watchdog.excuse(stalled)
+        self.stalls += 1
+        self.stall_total_ns += stalled
+        self.stall_max_ns = max(self.stall_max_ns, stalled)
+        moved_mm = float(np.linalg.norm(ee.position_m - self._prev_position)) * 1e3
+        self.event(
+            f"own stall: the loop did not run for {stalled * 1e-6:.1f} ms (excused from the "
+            f"peer's silence; {self.engagement.phase.value}, the robot moved {moved_mm:.1f} mm "
+            f"meanwhile)",
+            "WARN",
+        )
+
+    def _phase_changed(self, before: Phase, phase: Phase) -> None:
+        """Bookkeeping of the re-engagement window (see :meth:`_peaks`)."""
+        if phase is Phase.ENGAGING and before is Phase.HOLDING:
+            self.reengagements += 1
+            self._reengaging = True
+            self._engaged_at_s = math.inf
+        elif phase is Phase.ENGAGED:
+            self._engaged_at_s = self.time_s
+        elif phase is Phase.HOLDING:
+            self._reengaging = False
+
+    def _peaks(self) -> None:
+        """Peak coupling force, torque rate and EE speed: re-engaging vs fault-free ticks."""
+        fx, fy, fz = self.ctl.last_wrench[:3].tolist()
+        force = math.sqrt(fx * fx + fy * fy + fz * fz)
+        if self._reengaging and self.time_s > self._engaged_at_s + REENGAGE_TAIL_S:
+            self._reengaging = False
+        if self._reengaging:
+            peaks = self.reengage_peaks
+        elif self.engagement.phase is Phase.ENGAGED:
+            peaks = self.fault_free_peaks
+        else:
+            return  # the first engagement
+        peaks.add(force, self.ctl.last_tau_rate_nm_per_s, self.ctl.last_ee_speed_mps)
+
     def _receive(self, now_ns: int) -> None:
         latest = self.link.latest_state()
-        if latest is not None:
+        if latest is not None and latest is not self._last_slot:
+            # The link's tracker accepted a new state (one tracker: see protocol.tracker).
+            self._last_slot = latest
             msg, receive_ns = latest
-            if self.watchdog.observe(msg.seq, receive_ns):
-                self.peer_state = msg
-                self.peer_receive_ns = receive_ns
+            self.watchdog.observe(receive_ns)
+            self.peer_state = msg
+            self.peer_receive_ns = receive_ns
         objs = self.link.latest_objects()
         if objs is not None and objs[0].seq != self._peer_objects_seq:
             self._peer_objects_seq = objs[0].seq
@@ -282,7 +364,9 @@ class SiteCore:
             gripper_closed=self.gripper_closed,
             engaged=self.engagement.coupled,
             holding=self.engagement.phase is Phase.HOLDING,
+            ready=self.engagement.ready,
             sim_time_s=self.time_s,
+            incarnation=self.link.incarnation,
             **extras,
         )
         self.link.publish_state(state)
@@ -298,10 +382,11 @@ class SiteCore:
                         stamp_ns=now_ns,
                         ids=self.object_ids,
                         positions_m=tuple(_vec3(p) for p in positions),
+                        incarnation=self.link.incarnation,
                     )
                 )
 
-    def _statistics(self, ee: CartesianState) -> None:
+    def _statistics(self, ee: CartesianState, js: JointState) -> None:
         if self.engagement.phase is Phase.ENGAGED and not math.isnan(self.mapped_position[0]):
             ex, ey, ez = (ee.position_m - self.mapped_position).tolist()
             err = math.sqrt(ex * ex + ey * ey + ez * ez)
@@ -325,7 +410,7 @@ class SiteCore:
             s[8] = self.chart_n1()
             self._vectors[0] = ee.position_m
             self._vectors[1] = self.ctl.last_target_position_m
-            self.rec.sample(self.time_s, s, self._vectors, ee.quat_wxyz)
+            self.rec.sample(self.time_s, s, self._vectors, ee.quat_wxyz, js.q, js.gripper_width_m)
 
     def _log_grid(self) -> None:
         """Log the mapping's grid once (static): straight in the local workspace, and its
@@ -381,6 +466,19 @@ class SiteCore:
             "round_trip_ms": incoming["rtt_ms"],
             "dropped": dropped_both_ways(incoming["dropped"], outgoing["dropped"]),
             "holds": self.engagement.holds,
+            "holds_by_reason": dict(self.engagement.hold_reasons),
+            "stalls": {
+                "count": self.stalls,
+                "max_ms": self.stall_max_ns * 1e-6,
+                "total_ms": self.stall_total_ns * 1e-6,
+            },
+            "reengagement": {
+                "count": self.reengagements,
+                **self.reengage_peaks.summary(),
+                "fault_free": self.fault_free_peaks.summary(),
+                "torque_rate_limit_nm_per_s": self.ctl.limits.torque_rate_max_nm_per_s,
+                "last_ramp_s": self.engagement.ramp_s,
+            },
             "objects_refused": self.holder.refused,
             "mapping_rebuilds": self.holder.rebuilds,
             "max_torque_nm": self.ctl.max_abs_tau_nm,

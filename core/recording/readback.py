@@ -74,3 +74,15 @@ def read_series(
 def read_scalars(path: str | Path, entity: str) -> tuple[np.ndarray, np.ndarray]:
     """Read a scalar series back: (sim_time [s], values), sorted by time."""
     return read_series(path, entity, "Scalars:scalars")
+
+
+def read_static(path: str | Path) -> dict[str, set[str]]:
+    """The static data of a ``.rrd``: entity path -> the component columns logged static."""
+    from rerun.chunk import RrdReader
+
+    out: dict[str, set[str]] = {}
+    for chunk in RrdReader(str(path)).store().stream():
+        if chunk.is_static:
+            names = {n for n in chunk.to_record_batch().schema.names if ":" in n}
+            out.setdefault(chunk.entity_path.lstrip("/"), set()).update(names)
+    return out

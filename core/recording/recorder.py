@@ -14,6 +14,7 @@ import sys
 import threading
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 from multiprocessing import Pipe
 from pathlib import Path
 from typing import Any
@@ -22,22 +23,28 @@ import numpy as np
 import numpy.typing as npt
 
 from telemap.core.recording.config import RecordingConfig
+from telemap.core.recording.scene import BodyProbe, SceneSpec
 from telemap.errors import ConfigError
 from telemap.protocol import SITES
 
 READY_TIMEOUT_S = 60.0
 """How long a site waits for its recording writer process to start [s]."""
+N_JOINT_COLUMNS = 8
+"""Joint columns of a row: the 7 arm angles q [rad] and the gripper opening [m]."""
 
 
 class _Columns:
     """Preallocated column buffers for one flush period."""
 
-    def __init__(self, capacity: int, n_scalars: int, n_vectors: int) -> None:
+    def __init__(self, capacity: int, n_scalars: int, n_vectors: int, n_bodies: int) -> None:
         self.sim_s = np.zeros(capacity)
         self.wall_ns = np.zeros(capacity, dtype=np.int64)
         self.scalars = np.zeros((capacity, n_scalars))
         self.vectors = np.zeros((capacity, n_vectors, 3))
         self.quat_xyzw = np.zeros((capacity, 4))
+        self.joints = np.zeros((capacity, N_JOINT_COLUMNS))
+        self.body_pos = np.zeros((capacity, n_bodies, 3))
+        self.body_quat_wxyz = np.zeros((capacity, n_bodies, 4))
         self.n = 0
 
     def rows(self) -> tuple[np.ndarray, ...]:
@@ -45,7 +52,8 @@ class _Columns:
         n = self.n
         return (
             self.sim_s[:n].copy(), self.wall_ns[:n].copy(), self.scalars[:n].copy(),
-            self.vectors[:n].copy(), self.quat_xyzw[:n].copy(),
+            self.vectors[:n].copy(), self.quat_xyzw[:n].copy(), self.joints[:n].copy(),
+            self.body_pos[:n].copy(), self.body_quat_wxyz[:n].copy(),
         )  # fmt: skip
 
 
@@ -66,6 +74,14 @@ class Recorder:
         vectors: Names of the 3-vectors sampled by :meth:`sample`; ``"ee"`` is the
             end-effector position (drawn as the trajectory and the pose), any other is
             drawn as a point at ``<site>/world/<name>``.
+        scene: The robot and the objects to draw (:class:`SceneSpec`), or None: then no
+            robot is drawn and the joint columns are ignored. The writer loads its URDF
+            before the loop starts, so a URDF it cannot read is an error here.
+        backend: The simulator whose moving bodies (``scene.bodies``) are sampled with
+            every row, or None (a real robot: objects stay where the scene puts them).
+
+    Raises:
+        ConfigError: Bad site or vectors; the writer did not start or cannot load the URDF.
     """
 
     def __init__(
@@ -74,6 +90,9 @@ class Recorder:
         site: str,
         scalars: Sequence[str],
         vectors: Sequence[str] = ("ee", "target"),
+        *,
+        scene: SceneSpec | None = None,
+        backend: Any = None,
     ) -> None:
         if site not in SITES:
             raise ConfigError(f"recording: site must be one of {SITES}, got {site!r}")
@@ -84,7 +103,11 @@ class Recorder:
         self.scalar_names = tuple(scalars)
         self.vector_names = tuple(vectors)
         n_s, n_v = len(self.scalar_names), len(self.vector_names)
-        self._cols = _Columns(config.capacity, n_s, n_v)
+        self._probe = BodyProbe.of(backend, scene) if scene is not None else None
+        if scene is not None and self._probe is None and scene.bodies:
+            scene = replace(scene, bodies=())  # nothing samples them: draw them static
+        n_b = self._probe.n if self._probe is not None else 0
+        self._cols = _Columns(config.capacity, n_s, n_v, n_b)
         self._flush_ns = round(config.flush_period_s * 1e9)
         self._next_flush_ns = time.monotonic_ns() + self._flush_ns
         self._queue: queue.Queue[tuple[Any, ...] | None] = queue.Queue()
@@ -112,17 +135,19 @@ class Recorder:
         finally:
             child.close()
         anchor = time.time_ns() - time.monotonic_ns()
-        self._conn.send((config, site, self.scalar_names, self.vector_names, anchor))
+        self._conn.send((config, site, self.scalar_names, self.vector_names, anchor, scene))
         # Wait until the writer has imported Rerun and opened its sinks, so that this cost
         # is paid before the control loop starts, not during its first seconds.
         try:
-            ready = self._conn.poll(READY_TIMEOUT_S) and self._conn.recv() == "ready"
+            answer = self._conn.recv() if self._conn.poll(READY_TIMEOUT_S) else None
         except (EOFError, OSError):
-            ready = False
-        if not ready:
+            answer = None
+        if answer != "ready":
             self._proc.kill()
             self._proc.wait()
             self._conn.close()
+            if isinstance(answer, tuple) and answer[0] == "error":
+                raise ConfigError(f"recording: {answer[1]}")
             raise ConfigError(f"recording: the writer process did not start ({config.path})")
         self._thread = threading.Thread(target=self._pump, name=f"rerun-{site}", daemon=True)
         self._thread.start()
@@ -134,8 +159,13 @@ class Recorder:
         scalars: npt.NDArray[np.float64] | Sequence[float],
         vectors: npt.NDArray[np.float64],
         quat_wxyz: npt.NDArray[np.float64],
+        q_rad: npt.NDArray[np.float64] | None = None,
+        gripper_width_m: float = 0.0,
     ) -> None:
-        """Buffer one row: the scalars, the vectors (len(vectors), 3) and the EE orientation."""
+        """Buffer one row: the scalars, the vectors (len(vectors), 3), the EE orientation,
+        the joint angles q (7,) [rad] with the gripper opening [m] (drawn as the robot), and
+        the poses of the scene's moving bodies (read from the simulator here).
+        """
         c = self._cols
         i = c.n
         c.sim_s[i] = sim_time_s
@@ -144,6 +174,11 @@ class Recorder:
         c.vectors[i] = vectors
         c.quat_xyzw[i, :3] = quat_wxyz[1:]
         c.quat_xyzw[i, 3] = quat_wxyz[0]
+        if q_rad is not None:
+            c.joints[i, :7] = q_rad
+            c.joints[i, 7] = gripper_width_m
+        if self._probe is not None:
+            self._probe.fill(c.body_pos[i], c.body_quat_wxyz[i])
         c.n = i + 1
         if c.n == len(c.sim_s) or c.wall_ns[i] >= self._next_flush_ns:
             self._hand_over()

@@ -15,12 +15,16 @@ import contextlib
 import os
 import sys
 from multiprocessing.connection import Connection
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from telemap.core.recording.config import RecordingConfig
+from telemap.core.recording.scene import SceneSpec
 from telemap.protocol import SITES
+
+if TYPE_CHECKING:
+    from telemap.core.recording.draw import SceneDrawing
 
 WRITER_NICE = 10
 """Nice increment of the writer process: the scheduler favours the control loop."""
@@ -34,8 +38,13 @@ def _writer_main(
     scalar_names: tuple[str, ...],
     vector_names: tuple[str, ...],
     wall_anchor_ns: int,
+    scene: SceneSpec | None,
 ) -> None:
-    """The writer process: owns the Rerun stream, logs what the pipe brings, then flushes."""
+    """The writer process: owns the Rerun stream, logs what the pipe brings, then flushes.
+
+    The robot and the static scene are logged before it answers ``"ready"``; if Rerun
+    cannot load the URDF it answers ``("error", why)`` instead and stops.
+    """
     with contextlib.suppress(OSError):
         os.nice(WRITER_NICE)
     import rerun as rr
@@ -51,6 +60,15 @@ def _writer_main(
     if sinks:
         stream.set_sinks(*sinks, default_blueprint=blueprint())
     writer = _Writer(rr, stream, site, scalar_names, vector_names, wall_anchor_ns)
+    if scene is not None:
+        from telemap.core.recording.draw import SceneDrawing
+
+        try:
+            writer.scene = SceneDrawing(rr, stream, site, scene)
+        except Exception as exc:
+            conn.send(("error", f"cannot load the robot URDF {scene.urdf_path}: {exc}"))
+            conn.close()
+            return
     conn.send("ready")
     while True:
         try:
@@ -87,6 +105,7 @@ class _Writer:
         self.ee = vector_names.index("ee")
         self.wall_anchor_ns = wall_anchor_ns
         self.last_point: np.ndarray | None = None
+        self.scene: SceneDrawing | None = None
         self.rows_sent = 0
         self.errors = 0
 
@@ -103,7 +122,7 @@ class _Writer:
             stream.set_time("sim_time", duration=t)
             stream.log(
                 f"{ws}/world/objects",
-                rr.Points3D(pos, labels=labels, radii=0.02, colors=(40, 180, 90)),
+                rr.Points3D(pos, labels=labels, radii=0.006, colors=(40, 180, 90)),
             )
         elif kind == "lines":
             _, path, strips = item
@@ -121,6 +140,9 @@ class _Writer:
         scalars: np.ndarray,
         vectors: np.ndarray,
         quat_xyzw: np.ndarray,
+        joints: np.ndarray,
+        body_pos: np.ndarray,
+        body_quat_wxyz: np.ndarray,
     ) -> None:
         rr, stream, site = self.rr, self.stream, self.site
         n = len(sim_s)
@@ -146,6 +168,8 @@ class _Writer:
                     f"{site}/world/{name}", indexes=times,
                     columns=rr.Points3D.columns(positions=vectors[:, k].copy()), strict=True,
                 )  # fmt: skip
+        if self.scene is not None:
+            self.scene.columns(times, joints, body_pos, body_quat_wxyz)
         # One strip segment per flush, joined to the previous one: a growing line.
         seg = ee if self.last_point is None else np.vstack([self.last_point, ee])
         self.last_point = ee[-1].copy()
@@ -157,19 +181,26 @@ class _Writer:
         self.rows_sent += n
 
 
-PLOTS: tuple[tuple[str, str], ...] = (
-    ("tracking_error_m", "tracking error [m]"),
-    ("coupling_force_n", "coupling force [N]"),
-    ("latency_ms", "one-way latency [ms]"),
-    ("rtt_ms", "round trip [ms]"),
-    ("age_ms", "message age [ms]"),
-    ("drops", "dropped messages"),
-    ("slack_ms", "loop slack [ms]"),
+PLOT_TABS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("tracking error [m]", ("tracking_error_m",)),
+    ("coupling force [N]", ("coupling_force_n",)),
+    ("link: latency, round trip, age [ms]", ("latency_ms", "rtt_ms", "age_ms")),
+    ("dropped messages", ("drops",)),
+    ("loop slack [ms]", ("slack_ms",)),
+    ("gripper closed", ("gripper_closed",)),
+    ("chart centre", ("chart_n1",)),
 )
+"""The time-series tabs: a title and the ``plots/<name>`` series each shows (both sites)."""
+CAMERA_POSITION_M = (1.55, -1.05, 0.95)
+"""Where the 3-D views' camera starts, in each workspace's frame [m] (front right, above)."""
+CAMERA_TARGET_M = (0.42, 0.0, 0.18)
+"""What it looks at: the middle of the objects' area [m]."""
 
 
 def blueprint() -> Any:
-    """The layout: both workspaces side by side in 3D, time series below, events last."""
+    """The layout: both workspaces large in 3-D on top; the time series in tabs and the
+    events log below. The robots' collision geometry is hidden (the visual meshes show).
+    """
     import rerun.blueprint as rrb
 
     trail = rrb.VisibleTimeRange(
@@ -177,20 +208,34 @@ def blueprint() -> Any:
         start=rrb.TimeRangeBoundary.infinite(),
         end=rrb.TimeRangeBoundary.cursor_relative(),
     )
+    eye = rrb.EyeControls3D(
+        position=CAMERA_POSITION_M, look_target=CAMERA_TARGET_M, eye_up=(0.0, 0.0, 1.0)
+    )
     views_3d = [
-        rrb.Spatial3DView(origin=f"/{site}/world", name=f"{site} workspace", time_ranges=[trail])
+        rrb.Spatial3DView(
+            origin=f"/{site}",
+            contents=["$origin/**", "- $origin/panda/collision_geometries/**"],
+            name=f"{site} workspace",
+            time_ranges=[trail],
+            eye_controls=eye,
+        )
         for site in SITES
     ]
-    plots = [rrb.TimeSeriesView(origin=f"/plots/{name}", name=title) for name, title in PLOTS]
+    tabs = [
+        rrb.TimeSeriesView(origin="/plots", contents=[f"/plots/{n}/**" for n in names], name=title)
+        for title, names in PLOT_TABS
+    ]
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Horizontal(*views_3d),
-            rrb.Grid(*plots),
             rrb.Horizontal(
+                rrb.Tabs(*tabs, active_tab=0),
                 rrb.TextLogView(origin="/events", name="events"),
+                column_shares=[3, 2],
             ),
-            row_shares=[3, 2, 1],
+            row_shares=[3, 1.4],
         ),
+        rrb.TimePanel(timeline="sim_time", state="collapsed"),
         collapse_panels=True,
     )
 
