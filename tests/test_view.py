@@ -53,6 +53,20 @@ def test_headless_view_serves_the_web_viewer(tmp_path: Path) -> None:
         code = proc.wait(timeout=30)
     assert code == 0
     text = log.read_text()
-    assert f"http://127.0.0.1:{web}/?url=rerun+http://127.0.0.1:{grpc}/proxy" in text
+    url = f"http://127.0.0.1:{web}/?url=rerun+http://127.0.0.1:{grpc}/proxy"
+    assert sum(url in line for line in text.splitlines()) == 1  # the one URL, once
+    assert f"forward the web port {web} and the data port {grpc}" in text
+    assert "localhost" not in text  # Rerun's own start-up lines do not bury it
+    assert "analytics" not in text.lower()
     with pytest.raises(urllib.error.URLError):  # the viewer is gone with it
         urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=2)
+
+
+def test_a_wildcard_bind_names_the_host_and_both_ports() -> None:
+    from telemap.cli.view import web_instructions
+
+    text = web_instructions(Path("runs/x"), 2, "0.0.0.0", 9090, 9876)
+    assert "0.0.0.0" not in text.splitlines()[1]  # not an address a browser can open
+    assert "web port 9090, data port 9876" in text
+    local = web_instructions(Path("runs/x"), 2, "127.0.0.1", 9090, 9876)
+    assert "ssh -L 9090:127.0.0.1:9090 -L 9876:127.0.0.1:9876" in local
