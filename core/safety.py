@@ -3,21 +3,40 @@
 Both are pure state machines driven by the caller's monotonic clock, so they are tested
 without processes or networks.
 
-The watchdog judges freshness by the **receiver's** monotonic clock and the peer's
-sequence numbers: a sample counts as new only when its sequence number grows, and the peer
-is stale when no new sample arrived for ``timeout_ns``. Zenoh's session lease takes about
-a second to notice a frozen peer, and the sender's clock need not agree with ours, so
-neither is used here.
+The watchdog judges freshness by the **receiver's** monotonic clock: the caller tells it
+when a new sample was accepted (the link's tracker decides what is new: one tracker, see
+:mod:`telemap.protocol.tracker`), and the peer is stale when no new sample arrived for
+``timeout_ns`` **of time this site was running and able to receive**. A stall of this
+site (its loop did not run: a loaded machine, a SIGSTOP) is excused with
+:meth:`PeerWatchdog.excuse`: the peer's silence is not counted over it, and the site
+records the stall as its own event. Zenoh's session lease takes about a second to notice
+a frozen peer, and the sender's clock need not agree with ours, so neither is used here.
 
 The engagement machine turns freshness into what the controller tracks::
 
-    WAITING ──peer fresh──▶ ENGAGING ──ramp done──▶ ENGAGED
-       ▲                        │  ▲                    │
-       └──── disengage ─────────┘  └──peer fresh── HOLDING ◀──peer stale──┘
+    WAITING ──fresh, peer ready──▶ ENGAGING ──ramp done, peer coupled──▶ ENGAGED
+       ▲                             │  ▲                                  │
+       └──── disengage ──────────────┘  └──fresh, peer ready── HOLDING ◀───┘
+                                                   (stale, or peer not ready)
+
+Coupling is **two-sided**. Each site publishes ``ready`` (it sees the peer fresh and may
+couple: enabled, mapping ready) and ``engaged`` (it is ENGAGING or ENGAGED). A site
+starts ENGAGING only when it is ready and the peer reports ready, stays coupled only
+while both hold, and becomes ENGAGED only once the peer reports engaging or engaged (a
+peer that is ready engages on the tick it sees this site ready). When one
+side holds, it stops reporting ready, and the other holds on the first tick that sees it:
+one one-way latency plus a tick. ``ready`` does not depend on the peer's phase, so two
+waiting sites that see each other both report ready and both start engaging: no
+deadlock at start, nor after a restart of either side.
 
 - ENGAGING ramps the target from the pose held at the start of the ramp to the mapped
-  peer target, with a minimum-jerk blend ``s(t) = 10τ³ − 15τ⁴ + 6τ⁵``, τ = t / ramp, so
-  engaging (the first time, or after a hold) never steps the target.
+  peer target, with a minimum-jerk blend ``s(t) = 10τ³ − 15τ⁴ + 6τ⁵``, τ = t / T, so
+  engaging (the first time, or after a hold) never steps the target. The ramp is long
+  enough for the distance to cover: T = max(``ramp_s``, 15/8 · d / ``approach_speed_m_s``)
+  with d the distance to the mapped target when the ramp starts (15/8 is the peak of
+  ṡ·T), so a robot that comes back to a far operator does so at a bounded speed.
+- :attr:`Engagement.force_scale` (s², 1 once engaged) fades the operator's coupling force
+  in while the remote approaches (the local site scales its spring by it).
 - HOLDING keeps the pose held when the peer went stale (the remote robot stays put with
   damping), and scales the coupling gains by a fade that goes to zero over ``fade_s``
   (the local side: the operator stops feeling a stale peer).
@@ -47,40 +66,46 @@ class Phase(enum.Enum):
 
 
 class PeerWatchdog:
-    """Freshness of the peer's stream on the receiver's clock.
+    """Freshness of the peer's stream on the receiver's clock, over the time it was awake.
 
     Args:
-        timeout_ns: Gap without a new sample after which the peer is stale [ns].
+        timeout_ns: Silence (of time this site was running) after which the peer is
+            stale [ns].
     """
 
     def __init__(self, timeout_ns: int) -> None:
         if timeout_ns <= 0:
             raise ConfigError(f"watchdog timeout must be positive, got {timeout_ns} ns")
         self.timeout_ns = int(timeout_ns)
-        self.last_seq = -1
         self.last_new_ns: int | None = None
+        self.excused_ns = 0
         self.stale_events = 0
         self._fresh = False
 
-    def observe(self, seq: int, receive_ns: int) -> bool:
-        """Note a sample; returns True when it is new (its sequence number grew)."""
-        if seq <= self.last_seq:
-            return False
-        self.last_seq = seq
+    def observe(self, receive_ns: int) -> None:
+        """A new sample (accepted by the link's tracker) arrived at ``receive_ns`` [ns]."""
         self.last_new_ns = receive_ns
-        return True
+        self.excused_ns = 0
+
+    def excuse(self, stalled_ns: int) -> None:
+        """This site did not run for ``stalled_ns`` [ns]: not counted as the peer's silence."""
+        if self.last_new_ns is not None and stalled_ns > 0:
+            self.excused_ns += int(stalled_ns)
 
     def fresh(self, now_ns: int) -> bool:
         """Whether the peer sent a new sample within the timeout, judged at ``now_ns``."""
-        fresh = self.last_new_ns is not None and now_ns - self.last_new_ns <= self.timeout_ns
+        gap = self.gap_ns(now_ns)
+        fresh = gap is not None and gap <= self.timeout_ns
         if self._fresh and not fresh:
             self.stale_events += 1
         self._fresh = fresh
         return fresh
 
     def gap_ns(self, now_ns: int) -> int | None:
-        """Time since the last new sample [ns], None before the first one."""
-        return None if self.last_new_ns is None else now_ns - self.last_new_ns
+        """Awake time since the last new sample [ns], None before the first one."""
+        if self.last_new_ns is None:
+            return None
+        return now_ns - self.last_new_ns - self.excused_ns
 
 
 @dataclass(frozen=True)
@@ -90,23 +115,35 @@ class EngagementConfig:
     Attributes:
         ramp_s: Duration of the blend from the held pose to the mapped target [s].
         fade_s: Duration of the coupling fade-out while holding [s].
+        approach_speed_m_s: Peak speed of the ramp's blend toward a far target [m/s]
+            (the ramp lasts longer than ``ramp_s`` when the distance needs it).
     """
 
     ramp_s: float = 0.5
     fade_s: float = 0.1
+    approach_speed_m_s: float = 0.25
 
     def __post_init__(self) -> None:
+        if not (0.0 < self.approach_speed_m_s <= 2.0):
+            raise ConfigError(
+                f"engagement approach speed {self.approach_speed_m_s} m/s must be in (0, 2]"
+            )
         if not (0.0 < self.ramp_s <= 10.0):
             raise ConfigError(f"engagement ramp {self.ramp_s} s must be in (0, 10]")
         if not (0.0 < self.fade_s <= 10.0):
             raise ConfigError(f"engagement fade {self.fade_s} s must be in (0, 10]")
 
 
+HOLD_REASONS = ("peer_stale", "peer_not_ready")
+"""Why a site holds: the peer fell silent, or the peer reports it is not ready."""
+
+
 class Engagement:
     """The coupling state machine of one site (see the module docstring).
 
-    Call :meth:`update` once per tick with the peer's freshness and the current
-    end-effector position; then :meth:`target` blends the mapped target.
+    Call :meth:`update` once per tick with the peer's freshness, what the peer reports
+    and the current end-effector position; then :meth:`target` blends the mapped target.
+    :attr:`ready` is what this site reports to the peer.
     """
 
     def __init__(self, config: EngagementConfig | None = None) -> None:
@@ -116,38 +153,65 @@ class Engagement:
         self.events: list[str] = []
         self._since_s = 0.0
         self._ramp_from = np.zeros(3)
+        self._ramp_s = self.config.ramp_s
+        self._ramp_sized = False
         self._fade_from = 1.0
         self.gain_scale = 0.0
         self.blend = 0.0
         self.holds = 0
+        self.hold_reasons = dict.fromkeys(HOLD_REASONS, 0)
+        self.ready = False
         self.enabled = True
         self._started = False
 
-    def update(self, time_s: float, peer_fresh: bool, position_m: Vec3) -> Phase:
-        """Advance the machine at ``time_s`` [s]; ``position_m`` is the current EE position."""
+    def update(
+        self,
+        time_s: float,
+        peer_fresh: bool,
+        position_m: Vec3,
+        peer_ready: bool = True,
+        peer_coupled: bool = True,
+    ) -> Phase:
+        """Advance the machine at ``time_s`` [s].
+
+        Args:
+            time_s: Now [s].
+            peer_fresh: The peer's stream is fresh (and this site could map it).
+            position_m: The current end-effector position [m].
+            peer_ready: The peer reports ``ready`` (it sees us and may couple).
+            peer_coupled: The peer reports ``engaged`` (it is engaging or engaged).
+        """
         cfg = self.config
         if not self._started:
             self._started = True
             self.hold_position = position_m.copy()
         phase = self.phase
         if not self.enabled:
+            self.ready = False
             if phase is not Phase.WAITING:
                 self._enter(Phase.WAITING, time_s, position_m, "disengaged")
             self.blend, self.gain_scale = 0.0, 0.0
             return self.phase
-        if phase in (Phase.WAITING, Phase.HOLDING) and peer_fresh:
+        self.ready = peer_fresh
+        both = peer_fresh and peer_ready
+        if phase in (Phase.WAITING, Phase.HOLDING) and both:
             self._ramp_from = position_m.copy()
+            self._ramp_s = cfg.ramp_s
+            self._ramp_sized = False
             self._fade_from = self.gain_scale
-            self._enter(Phase.ENGAGING, time_s, position_m, "peer fresh: engaging")
-        elif phase in (Phase.ENGAGING, Phase.ENGAGED) and not peer_fresh:
+            self._enter(Phase.ENGAGING, time_s, position_m, "peer fresh and ready: engaging")
+        elif phase in (Phase.ENGAGING, Phase.ENGAGED) and not both:
+            reason = "peer_stale" if not peer_fresh else "peer_not_ready"
             self.holds += 1
+            self.hold_reasons[reason] += 1
             self._fade_from = self.gain_scale
-            self._enter(Phase.HOLDING, time_s, position_m, "peer stale: holding")
+            why = "peer stale: holding" if not peer_fresh else "peer not ready: holding"
+            self._enter(Phase.HOLDING, time_s, position_m, why)
         elapsed = time_s - self._since_s
         if self.phase is Phase.ENGAGING:
-            self.blend = min_jerk(elapsed / cfg.ramp_s)[0]
+            self.blend = min_jerk(elapsed / self._ramp_s)[0]
             self.gain_scale = self._fade_from + (1.0 - self._fade_from) * self.blend
-            if self.blend >= 1.0:
+            if self.blend >= 1.0 and peer_coupled:
                 self._enter(Phase.ENGAGED, time_s, position_m, "engaged")
         elif self.phase is Phase.ENGAGED:
             self.blend, self.gain_scale = 1.0, 1.0
@@ -158,12 +222,34 @@ class Engagement:
             self.blend, self.gain_scale = 0.0, 0.0
         return self.phase
 
+    @property
+    def ramp_s(self) -> float:
+        """Duration of the current (or last) engagement ramp [s]."""
+        return self._ramp_s
+
+    @property
+    def force_scale(self) -> float:
+        """Scale of the operator's coupling spring: s² while engaging, 1 once engaged."""
+        if self.phase is Phase.ENGAGED:
+            return 1.0
+        if self.phase is Phase.ENGAGING:
+            return self.blend * self.blend
+        return 0.0
+
     def target(self, mapped_position_m: Vec3, out: Vec3) -> Vec3:
-        """Blend the mapped target: hold pose + s · (mapped − ramp start), into ``out``."""
+        """Blend the mapped target: hold pose + s · (mapped − ramp start), into ``out``.
+
+        The first call of a ramp sizes it to the distance (see the module docstring).
+        """
         if self.phase is Phase.ENGAGED:
             out[:] = mapped_position_m
         elif self.phase is Phase.ENGAGING:
             np.subtract(mapped_position_m, self._ramp_from, out=out)
+            if not self._ramp_sized:
+                self._ramp_sized = True
+                d = float(np.sqrt(out @ out))
+                cfg = self.config
+                self._ramp_s = max(cfg.ramp_s, 1.875 * d / cfg.approach_speed_m_s)
             out *= self.blend
             out += self._ramp_from
         else:

@@ -15,7 +15,9 @@ the two sites are exact inverses of one chart.
 
 Uncoupled (waiting for the peer, or the peer went stale, or clutched), the local arm is
 gravity-compensated and damped, and the coupling force fades out, so the operator never
-feels a stale remote.
+feels a stale remote. Engaging (again), the coupling spring fades in with the ramp
+(:attr:`telemap.core.safety.Engagement.force_scale`) while the remote comes to the
+operator's pose: re-engaging does not yank the operator toward where the remote was.
 """
 
 from __future__ import annotations
@@ -127,8 +129,17 @@ class LocalSite(SiteCore):
             c = m.chart
             self.chart = Chart(c.n1, c.n2, c.c, c.d)
         self.mapped_position[:] = x_d
-        blended = self.engagement.target(x_d, self.target_position)
-        s = self.engagement.blend
+        eng = self.engagement
+        blended = eng.target(x_d, self.target_position)  # sizes the ramp to the distance
+        if eng.phase is Phase.ENGAGING:
+            # Fade the operator's spring in (s², see core.safety) while the remote comes
+            # to the operator's pose: no pull toward where the remote was left.
+            g = eng.force_scale
+            blended = self.target_position
+            np.subtract(x_d, ee.position_m, out=blended)
+            blended *= g
+            blended += ee.position_m
+        s = eng.blend
         self._fade_target[:] = blended
         return CartesianTarget.build(
             blended,

@@ -18,7 +18,8 @@ Modules: :mod:`~protocol.messages` (with the per-field checks of :mod:`~protocol
 (key expressions and their QoS), :mod:`~protocol.session`, :mod:`~protocol.injection`
 (the model), :mod:`~protocol.injection_args` (its command-line options),
 :mod:`~protocol.scheduler` (real-time delivery thread), :mod:`~protocol.stats`,
-:mod:`~protocol.link`, :mod:`~telemap.cli.router` (the ``telemap router`` subcommand).
+:mod:`~protocol.tracker` (which messages of a stream are accepted), :mod:`~protocol.link`,
+:mod:`~telemap.cli.router` (the ``telemap router`` subcommand).
 Zenoh itself is imported only when a session or link is used.
 """
 
@@ -62,6 +63,7 @@ from telemap.protocol.messages import (
     Message,
     ObjectSet,
     Site,
+    new_incarnation,
 )
 from telemap.protocol.scheduler import DelayedSender
 from telemap.protocol.session import (
@@ -111,6 +113,7 @@ __all__ = [
     "injection_config_from_args",
     "injection_config_from_strings",
     "liveliness_key",
+    "new_incarnation",
     "objects_key",
     "open_session",
     "parse_outage",

@@ -166,7 +166,7 @@ def _refusal(
         return ProtocolError(cause.reason, f"decode: {cause}")
     raw = _raw(data)
     version = raw.get("v") if isinstance(raw, dict) else None
-    if version is not None and version != SCHEMA_VERSION:
+    if type(version) is int and version != SCHEMA_VERSION:  # a bool "v" is a schema error
         return ProtocolError(
             "version",
             f"decode: unsupported schema version {version!r} (this build speaks {SCHEMA_VERSION})",

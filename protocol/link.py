@@ -34,10 +34,19 @@ Threading model:
       :class:`~protocol.injection.TickClock`) there is no thread: due payloads are put by
       ``publish_*`` and :meth:`flush`, so call :meth:`flush` once per tick.
 
-Sequence numbers: a state, object set or command whose ``seq`` is not greater than the
-last accepted one from that sender is dropped (``"duplicate"`` or ``"out_of_order"``).
-When the peer's liveliness token disappears the trackers reset, so a restarted peer
-(starting again from seq 0) is accepted.
+Sequence numbers and incarnations: one :class:`~protocol.tracker.SequenceTracker` per
+stream and sender decides what is accepted (its module docstring has the rule: ordered
+within an incarnation; a far jump or a new incarnation is a candidate until the stream
+confirms it, so no single message locks a stream). When the peer's liveliness token
+disappears its trackers reset, so a restarted peer is accepted from its first message.
+Every message this link sends carries its :attr:`Link.incarnation` (the sites build
+their messages with it).
+
+Commands are reliable from the start: a command sent while no subscriber of the peer's
+command key is matched (the peer not up yet, or its declaration not yet propagated) is
+kept, in order, and put as soon as Zenoh reports a match (the publisher's matching
+listener); beyond :data:`MAX_UNMATCHED_COMMANDS` the oldest is dropped and counted
+(``cmd_unmatched_overflow``).
 """
 
 from __future__ import annotations
@@ -69,9 +78,10 @@ from telemap.protocol.keys import (
     state_key,
     validate_session_name,
 )
-from telemap.protocol.messages import SITES, Command, EEState, ObjectSet
+from telemap.protocol.messages import SITES, Command, EEState, ObjectSet, new_incarnation
 from telemap.protocol.scheduler import DelayedSender
 from telemap.protocol.stats import LinkStats
+from telemap.protocol.tracker import SequenceTracker
 
 if TYPE_CHECKING:
     import zenoh
@@ -81,6 +91,8 @@ PeerCallback = Callable[[bool], object]
 _IDENTITY = InjectionConfig()
 MAX_PENDING_COMMANDS = 1024
 """Commands kept until :meth:`Link.drain_commands`; beyond, the oldest is dropped and counted."""
+MAX_UNMATCHED_COMMANDS = 4096
+"""Commands kept for the peer while no subscriber of its command key is matched."""
 _monotonic_ns = time.monotonic_ns
 
 
@@ -96,6 +108,8 @@ class Link:
         clock: None for real time (monotonic ns); a :class:`TickClock` for simulated ticks.
         on_peer_change: Called with True/False when the peer's liveliness token appears or
             disappears (on a Zenoh thread; keep it short).
+        incarnation: This process's incarnation (default: drawn by
+            :func:`~protocol.messages.new_incarnation`); read it as :attr:`incarnation`.
 
     Raises:
         ProtocolError: Bad site names or session name.
@@ -111,6 +125,7 @@ class Link:
         clock: TickClock | None = None,
         *,
         on_peer_change: PeerCallback | None = None,
+        incarnation: int | None = None,
     ) -> None:
         validate_session_name(session_name)
         if injection is not None and not isinstance(injection, InjectionConfig):
@@ -138,8 +153,17 @@ class Link:
         self._state_slot: tuple[EEState, int] | None = None
         self._objects_slot: tuple[ObjectSet, int] | None = None
         self._commands: deque[Command] = deque(maxlen=MAX_PENDING_COMMANDS)
-        self._last_seq: dict[str, int] = {}  # objects and commands, per sender
-        self._state_seq = -1  # the newest accepted state seq (written by its callback)
+        self.incarnation = new_incarnation() if incarnation is None else int(incarnation)
+        self._state_tracker = SequenceTracker()  # only the state callback checks it
+        self._objects_tracker = SequenceTracker()
+        self._cmd_trackers = {  # per sender; operator tools come and go without liveliness
+            "local": SequenceTracker(),
+            "remote": SequenceTracker(),
+            "operator": SequenceTracker(rebind_freely=True),
+        }
+        self._cmd_lock = threading.Lock()
+        self._cmd_matched = False
+        self._unmatched: deque[bytes] = deque()
         self._peer_present = threading.Event()
         self.peer_alive = False
 
@@ -177,6 +201,9 @@ class Link:
                     command_key(session_name, peer_site), **COMMAND_QOS.publisher_options()
                 )
             )
+            self._keep(self._cmd_pub.declare_matching_listener(self._on_matching))
+            if self._cmd_pub.matching_status.matching:
+                self._on_matching(self._cmd_pub.matching_status)
             self._keep(
                 session.declare_subscriber(state_key(session_name, peer_site), self._on_state)
             )
@@ -304,8 +331,30 @@ class Link:
         self._sent["objects"] += 1
 
     def _put_command(self, payload: bytes) -> None:
-        self._cmd_pub.put(payload)
-        self._sent["cmd"] += 1
+        with self._cmd_lock:
+            if not self._cmd_matched or self._unmatched:
+                if len(self._unmatched) >= MAX_UNMATCHED_COMMANDS:
+                    self._unmatched.popleft()
+                    self._count_drop("cmd_unmatched_overflow")
+                self._unmatched.append(payload)
+                return
+            self._cmd_pub.put(payload)
+            self._sent["cmd"] += 1
+
+    def _on_matching(self, status: Any) -> None:
+        """Zenoh's matching listener of the command publisher: put what waited for a match."""
+        with self._cmd_lock:
+            self._cmd_matched = bool(status.matching)
+            while self._cmd_matched and self._unmatched and not self._closed:
+                with contextlib.suppress(Exception):  # must not kill Zenoh's thread
+                    self._cmd_pub.put(self._unmatched[0])
+                    self._sent["cmd"] += 1
+                self._unmatched.popleft()
+
+    @property
+    def unmatched_commands(self) -> int:
+        """Commands waiting for a matching subscriber of the peer's command key."""
+        return len(self._unmatched)
 
     # ---------------------------------------------------------------- receiving
 
@@ -330,19 +379,18 @@ class Link:
         return self._peer_present.wait(timeout_s)
 
     def reset_peer(self) -> None:
-        """Forget the peer's sequence numbers (accept a restarted peer from seq 0)."""
+        """Forget the peer's incarnation and sequence numbers (its next message binds)."""
         with self.stats.lock:
-            self._last_seq.clear()
-            self._state_seq = -1
+            self._state_tracker.reset()
+            self._objects_tracker.reset()
+            self._cmd_trackers[self.peer_site].reset()
 
-    def _accept(self, stream: str, sender: str, seq: int) -> bool:
-        """Sequence check under ``stats.lock``: count and refuse duplicates/out-of-order."""
-        key = f"{stream}/{sender}"
-        last = self._last_seq.get(key)
-        if last is not None and seq <= last:
-            self.stats.incoming.dropped["duplicate" if seq == last else "out_of_order"] += 1
+    def _accept(self, stream: str, tracker: SequenceTracker, incarnation: int, seq: int) -> bool:
+        """The tracker's rule under ``stats.lock``: count what it refuses, and why."""
+        reason = tracker.check(incarnation, seq)
+        if reason is not None:
+            self.stats.incoming.dropped[reason] += 1
             return False
-        self._last_seq[key] = seq
         self.stats.incoming.received[stream] += 1
         return True
 
@@ -361,12 +409,10 @@ class Link:
         # the mailbox and the state statistics (Zenoh runs one subscriber's callbacks one
         # at a time, on that subscriber's own thread), and each of its stores is atomic
         # under the GIL. Drops share a Counter with the other callbacks: under the lock.
-        seq = msg.seq
-        last = self._state_seq
-        if seq <= last:
-            self._count_incoming_drop("duplicate" if seq == last else "out_of_order")
+        reason = self._state_tracker.check(msg.incarnation, msg.seq)
+        if reason is not None:
+            self._count_incoming_drop(reason)
             return
-        self._state_seq = seq
         self._state_slot = (msg, now)
         self._incoming.record_state(now, msg.stamp_ns, msg.echo_stamp_ns, msg.echo_age_ns)
 
@@ -385,7 +431,7 @@ class Link:
             if msg.site != self.peer_site:
                 self.stats.incoming.dropped["wrong_site"] += 1
                 return
-            if not self._accept("objects", msg.site, msg.seq):
+            if not self._accept("objects", self._objects_tracker, msg.incarnation, msg.seq):
                 return
             self._objects_slot = (msg, now)
 
@@ -396,7 +442,8 @@ class Link:
             self._count_incoming_drop(exc.reason)
             return
         with self.stats.lock:
-            if not self._accept("cmd", msg.site, msg.seq):
+            tracker = self._cmd_trackers[msg.site]
+            if not self._accept("cmd", tracker, msg.incarnation, msg.seq):
                 return
             if len(self._commands) == self._commands.maxlen:  # nobody drains: oldest goes
                 self.stats.incoming.dropped["cmd_overflow"] += 1
@@ -414,8 +461,9 @@ class Link:
                 self.stats.peer_appeared += 1
             else:
                 self.stats.peer_disappeared += 1
-                self._last_seq.clear()
-                self._state_seq = -1
+                self._state_tracker.reset()
+                self._objects_tracker.reset()
+                self._cmd_trackers[self.peer_site].reset()
         if alive:
             self._peer_present.set()
         else:
@@ -431,6 +479,9 @@ class Link:
         """Statistics as plain data (see :meth:`LinkStats.snapshot`), plus the injection."""
         snap = self.stats.snapshot()
         snap["peer_alive"] = self.peer_alive
+        snap["incarnation"] = self.incarnation
+        snap["peer_incarnation"] = self._state_tracker.incarnation
+        snap["unmatched_commands"] = len(self._unmatched)
         inj = self.injection
         snap["injection"] = {
             "delay_ms": inj.delay_s * 1e3,
@@ -479,12 +530,19 @@ class Link:
 
 
 def publish_command(
-    session: zenoh.Session, session_name: str, target_site: str, cmd: Command
-) -> None:
+    session: zenoh.Session,
+    session_name: str,
+    target_site: str,
+    cmd: Command,
+    *,
+    match_timeout_s: float = 2.0,
+) -> bool:
     """Send one command to ``target_site`` from a tool that is not a site (e.g. the demo).
 
     Uses the command QoS (reliable, blocking); declares and undeclares a publisher, so
-    it is for occasional use, not for a loop.
+    it is for occasional use, not for a loop. A fresh publisher has no matched subscriber
+    yet, and what it puts before the match is lost: it waits up to ``match_timeout_s``
+    [s] for one, then puts anyway. Returns whether a subscriber was matched.
     """
     if type(cmd) is not Command:
         raise ProtocolError("type", f"publish_command: expected a Command, got {cmd!r}")
@@ -492,6 +550,10 @@ def publish_command(
         command_key(session_name, target_site), **COMMAND_QOS.publisher_options()
     )
     try:
+        deadline = time.monotonic() + match_timeout_s
+        while not (matched := pub.matching_status.matching) and time.monotonic() < deadline:
+            time.sleep(0.005)
         pub.put(encode(cmd))
+        return matched
     finally:
         pub.undeclare()

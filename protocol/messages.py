@@ -32,13 +32,21 @@ Conventions (the same everywhere in telemap):
 
 Schema: every message carries ``v`` (:data:`SCHEMA_VERSION`) and, on the wire, a ``type``
 tag (``"ee_state"``, ``"object_set"``, ``"command"``). Any change to a field bumps the
-version; receivers refuse versions they do not speak.
+version; receivers refuse versions they do not speak (a counted drop, reason ``version``).
+Version 2 added ``incarnation`` to every message and ``ready`` to the state.
+
+Incarnation: each sending process draws a random 63-bit id at start
+(:func:`new_incarnation`; int64 on the wire) and puts it in every message it sends;
+sequence numbers are ordered **within** an incarnation, so a restarted peer (seq from 0
+again) is told apart from a replay of an old one. ``0`` is the incarnation of tools and
+tests that do not draw one.
 """
 
 from __future__ import annotations
 
 import enum
 import math
+import secrets
 from collections.abc import Sequence
 from typing import Any, Literal, NamedTuple
 
@@ -61,8 +69,14 @@ _isfinite = math.isfinite
 _hypot = math.hypot
 
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 """Version of the message schema written in every message's ``v`` field."""
+
+
+def new_incarnation() -> int:
+    """A random incarnation id in [1, 2**63-1]: drawn once per process (see the module doc)."""
+    return secrets.randbits(63) or 1
+
 
 QUATERNION_TOLERANCE = 1e-6
 """Largest accepted | ‖q‖ − 1 | of an orientation quaternion."""
@@ -159,8 +173,11 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
         gripper_closed: Gripper state (or command, for the local site): closed when True.
         gripper_width_m: Gripper opening [m], >= 0.
         chart: Mapping chart used by the sender (see :class:`Chart`).
-        engaged: Coupling engaged (the site follows its peer).
+        engaged: Coupling engaged or engaging (the site follows its peer).
         holding: The site is holding its pose (watchdog or peer lost).
+        ready: The sender sees this receiver fresh and may couple: the peer's half of the
+            two-sided engagement rule (:mod:`telemap.core.safety`).
+        incarnation: The sending process's random id (see the module docstring).
         clutched: Clutch pressed (direct mapping re-anchors on release).
         sim_time_s: Sender's simulated time [s], >= 0.
         passivity_energy_j: Sender's passivity energy tank [J] (0 when unused).
@@ -182,8 +199,10 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
     engaged: bool = False
     holding: bool = False
     clutched: bool = False
+    ready: bool = False
     sim_time_s: float = 0.0
     passivity_energy_j: float = 0.0
+    incarnation: int = 0
     v: int = SCHEMA_VERSION
 
     def replace(self, **changes: Any) -> EEState:
@@ -220,6 +239,7 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
         st = self.stamp_ns
         es = self.echo_stamp_ns
         ea = self.echo_age_ns
+        inc = self.incarnation
         gw = self.gripper_width_m
         sim = self.sim_time_s
         en = self.passivity_energy_j
@@ -251,12 +271,14 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
             and type(st) is int
             and type(es) is int
             and type(ea) is int
+            and type(inc) is int
             # for ints, a | b | ... is >= 0 iff all are, and <= 2**63-1 iff all are
-            and 0 <= seq | st | es | ea <= MAX_INT
+            and 0 <= seq | st | es | ea | inc <= MAX_INT
             and type(self.gripper_closed) is bool
             and type(self.engaged) is bool
             and type(self.holding) is bool
             and type(self.clutched) is bool
+            and type(self.ready) is bool
             and (
                 ch is NO_CHART
                 or (
@@ -303,7 +325,7 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
         _version(o, self.v)
         check_choice(o, "site", self.site, SITES)
         set_ = force_setattr
-        for name in ("seq", "stamp_ns", "echo_stamp_ns", "echo_age_ns"):
+        for name in ("seq", "stamp_ns", "echo_stamp_ns", "echo_age_ns", "incarnation"):
             set_(self, name, as_integer(o, name, getattr(self, name)))
         set_(self, "position_m", as_vector(o, "position_m", self.position_m, 3))
         set_(
@@ -335,7 +357,7 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
             "passivity_energy_j",
             as_scalar(o, "passivity_energy_j", self.passivity_energy_j),
         )
-        for name in ("gripper_closed", "engaged", "holding", "clutched"):
+        for name in ("gripper_closed", "engaged", "holding", "clutched", "ready"):
             set_(self, name, as_flag(o, name, getattr(self, name)))
         chart = self.chart
         if isinstance(chart, (str, bytes)) or not isinstance(chart, (Sequence, np.ndarray)):
@@ -363,6 +385,7 @@ class ObjectSet(msgspec.Struct, tag="object_set", **_STRUCT_OPTIONS):
         ids: Object names, unique, 1..:data:`MAX_ID_LENGTH` characters each.
         positions_m: (N, 3) object positions [m], one row per id.
         orientations_wxyz: Optional (N, 4) unit quaternions (w, x, y, z).
+        incarnation: The sending process's random id (see the module docstring).
         v: Schema version, :data:`SCHEMA_VERSION`.
     """
 
@@ -372,6 +395,7 @@ class ObjectSet(msgspec.Struct, tag="object_set", **_STRUCT_OPTIONS):
     ids: tuple[str, ...]
     positions_m: tuple[Vec3, ...]
     orientations_wxyz: tuple[Quat, ...] | None = None
+    incarnation: int = 0
     v: int = SCHEMA_VERSION
 
     def replace(self, **changes: Any) -> ObjectSet:
@@ -384,6 +408,7 @@ class ObjectSet(msgspec.Struct, tag="object_set", **_STRUCT_OPTIONS):
         check_choice(o, "site", self.site, SITES)
         as_integer(o, "seq", self.seq)
         as_integer(o, "stamp_ns", self.stamp_ns)
+        force_setattr(self, "incarnation", as_integer(o, "incarnation", self.incarnation))
         ids = self.ids
         if isinstance(ids, (str, bytes)) or not isinstance(ids, (Sequence, np.ndarray)):
             raise fail("type", f"ObjectSet.ids must be a sequence of strings, got {ids!r}")
@@ -443,6 +468,7 @@ class Command(msgspec.Struct, tag="command", **_STRUCT_OPTIONS):
         seq: Sequence number, strictly increasing per sender from 0.
         stamp_ns: Sender's ``time.monotonic_ns()`` when the command was issued [ns].
         reason: Free text for logs, at most 200 characters (e.g. why a STOP was sent).
+        incarnation: The sending process's random id (see the module docstring).
         v: Schema version, :data:`SCHEMA_VERSION`.
     """
 
@@ -451,6 +477,7 @@ class Command(msgspec.Struct, tag="command", **_STRUCT_OPTIONS):
     seq: int
     stamp_ns: int
     reason: str = ""
+    incarnation: int = 0
     v: int = SCHEMA_VERSION
 
     def replace(self, **changes: Any) -> Command:
@@ -473,6 +500,7 @@ class Command(msgspec.Struct, tag="command", **_STRUCT_OPTIONS):
         check_choice(o, "site", self.site, ("local", "remote", "operator"))
         as_integer(o, "seq", self.seq)
         as_integer(o, "stamp_ns", self.stamp_ns)
+        force_setattr(self, "incarnation", as_integer(o, "incarnation", self.incarnation))
         if type(self.reason) is not str or len(self.reason) > 200:
             raise fail(
                 "value",

@@ -139,7 +139,7 @@ def test_a_state_from_another_msgpack_writer_is_accepted() -> None:
             "stamp_ns": 10,
             "position_m": [1, 2, 3],  # integers are fine for float fields
             "orientation_wxyz": [0.0, 0.0, 0.0, 1.0],
-            "v": 1,
+            "v": 2,
         }
     )
     s = decode(payload)
@@ -177,7 +177,7 @@ def _valid_state_dict() -> dict[str, Any]:
         ({"engaged": 1}, "schema"),
         ({"extra_field": 1}, "schema"),
         ({"type": "teleport"}, "schema"),
-        ({"v": 2}, "version"),
+        ({"v": 1}, "version"),
         ({"v": 0, "position_m": "changed in v0"}, "version"),
         ({"chart": [1, 2, 3]}, "schema"),
     ],

@@ -51,7 +51,7 @@ def _payload(**change: Any) -> bytes:
         ("angular_velocity_rad_s", [0.0, -math.inf, 0.0], "non_finite"),
         ("orientation_wxyz", [math.nan, 0.0, 0.0, 1.0], "non_finite"),
         ("orientation_wxyz", [0.6, 0.5, 0.5, 0.5], "quaternion"),
-        ("v", 2, "version"),
+        ("v", 1, "version"),
         ("v", True, "schema"),
         ("engaged", 0, "schema"),
         ("chart", [0, 0, 0, 1.5], "schema"),
@@ -112,7 +112,7 @@ def test_valid_constructions_are_normalised_and_round_trip(change: dict[str, Any
         ({"chart": (0, 0, 0, 0.5)}, "type"),
         ({"gripper_width_m": -0.1}, "range"),
         ({"site": "mars"}, "value"),
-        ({"v": 2}, "version"),
+        ({"v": 1}, "version"),
     ],
 )
 def test_bad_constructions_are_refused_with_their_reason(

@@ -154,6 +154,7 @@ def test_bad_input_is_dropped_counted_and_the_last_valid_state_kept(
     a, b = sessions
     with Link(b, "t3", "remote", "local") as remote:
         raw = a.declare_publisher(state_key("t3", "local"))
+        assert _until(lambda: raw.matching_status.matching)  # what is put before is lost
         try:
             raw.put(encode(_state("local", 5)))
             assert _until(lambda: remote.latest_state() is not None)

@@ -131,7 +131,7 @@ def test_replace_validates_again() -> None:
         ({"chart": (1, 2, 3, -2)}, "range", "chart"),
         ({"chart": (1, 2, 3, 0.5)}, "type", "chart"),
         ({"chart": Chart(1, 2, 3, 0.5)}, "type", "chart"),  # type: ignore[arg-type]
-        ({"v": 2}, "version", "version"),
+        ({"v": 1}, "version", "version"),
     ],
 )
 def test_bad_state_fields_are_refused_with_their_reason(

@@ -12,20 +12,89 @@ from telemap.robot.min_jerk import min_jerk
 MS = 1_000_000
 
 
-def test_watchdog_goes_stale_after_the_gap_and_ignores_old_sequence_numbers() -> None:
+def test_watchdog_goes_stale_after_the_gap_and_fresh_on_a_new_sample() -> None:
     wd = PeerWatchdog(50 * MS)
     assert not wd.fresh(0)
-    assert wd.observe(seq=1, receive_ns=0)
+    wd.observe(receive_ns=0)
     assert wd.fresh(50 * MS)
     assert not wd.fresh(51 * MS)
     assert wd.stale_events == 1
-    # A duplicate or older sample does not refresh the peer.
-    assert not wd.observe(seq=1, receive_ns=60 * MS)
-    assert not wd.observe(seq=0, receive_ns=60 * MS)
-    assert not wd.fresh(60 * MS)
-    assert wd.observe(seq=2, receive_ns=70 * MS)
+    wd.observe(receive_ns=70 * MS)
     assert wd.fresh(70 * MS)
     assert wd.gap_ns(80 * MS) == 10 * MS
+
+
+def test_an_own_stall_is_not_counted_as_the_peers_silence() -> None:
+    wd = PeerWatchdog(50 * MS)
+    wd.excuse(500 * MS)  # before the first sample: nothing to excuse
+    assert wd.gap_ns(0) is None
+    wd.observe(receive_ns=0)
+    # This site did not run from 10 ms to 210 ms: its first tick after is at 211 ms.
+    wd.excuse(200 * MS)
+    assert wd.gap_ns(211 * MS) == 11 * MS
+    assert wd.fresh(211 * MS)
+    assert not wd.fresh(261 * MS)  # silence after the stall still counts
+    wd.observe(receive_ns=262 * MS)  # a new sample forgets the excuse
+    assert wd.gap_ns(263 * MS) == 1 * MS
+
+
+def _pair_step(a: Engagement, b: Engagement, t: float, a_sees_b: bool, b_sees_a: bool) -> None:
+    """One tick of two sites exchanging what they report (zero latency)."""
+    ra, ca, rb, cb = a.ready, a.coupled, b.ready, b.coupled
+    a.update(t, a_sees_b, np.zeros(3), peer_ready=rb, peer_coupled=cb)
+    b.update(t, b_sees_a, np.zeros(3), peer_ready=ra, peer_coupled=ca)
+
+
+def test_two_waiting_sites_both_engage_and_a_hold_is_followed_by_the_other() -> None:
+    cfg = EngagementConfig(ramp_s=0.05)
+    a, b = Engagement(cfg), Engagement(cfg)
+    for k in range(100):  # both start waiting: no deadlock
+        _pair_step(a, b, k * 1e-3, True, True)
+    assert a.phase is b.phase is Phase.ENGAGED
+    # a stops hearing b: a holds (stale); b holds on the next tick (a not ready).
+    _pair_step(a, b, 0.1, False, True)
+    assert a.phase is Phase.HOLDING
+    assert a.hold_reasons["peer_stale"] == 1
+    assert b.phase is Phase.ENGAGED
+    _pair_step(a, b, 0.101, False, True)
+    assert b.phase is Phase.HOLDING
+    assert b.hold_reasons == {"peer_stale": 0, "peer_not_ready": 1}
+    for k in range(102, 300):  # heard again: both re-engage
+        _pair_step(a, b, k * 1e-3, True, True)
+    assert a.phase is b.phase is Phase.ENGAGED
+
+
+def test_a_site_is_not_engaged_while_the_peer_is_not_coupled() -> None:
+    a = Engagement(EngagementConfig(ramp_s=0.05))
+    for k in range(200):  # the peer reports ready but never engaging
+        a.update(k * 1e-3, True, np.zeros(3), peer_ready=True, peer_coupled=False)
+    assert a.phase is Phase.ENGAGING
+    a.update(0.2, True, np.zeros(3), peer_ready=True, peer_coupled=True)
+    assert a.phase is Phase.ENGAGED
+    # A peer that never reports ready is never coupled to.
+    b = Engagement()
+    for k in range(100):
+        b.update(k * 1e-3, True, np.zeros(3), peer_ready=False, peer_coupled=False)
+    assert b.phase is Phase.WAITING
+    assert b.ready
+
+
+def test_a_far_target_is_approached_at_the_bounded_speed_and_the_force_fades_in() -> None:
+    cfg = EngagementConfig(ramp_s=0.5, approach_speed_m_s=0.25)
+    eng = Engagement(cfg)
+    out = np.zeros(3)
+    mapped = np.array([0.4, 0.0, 0.0])  # 0.4 m away: T = 1.875 * 0.4 / 0.25 = 3 s
+    targets, scales = [], []
+    for k in range(4000):
+        eng.update(k * 1e-3, True, np.zeros(3))
+        targets.append(eng.target(mapped, out).copy())
+        scales.append(eng.force_scale)
+    assert eng.ramp_s == pytest.approx(3.0)
+    speed = np.linalg.norm(np.diff(np.array(targets), axis=0), axis=1) / 1e-3
+    assert speed.max() <= 0.25 + 1e-6
+    assert eng.phase is Phase.ENGAGED
+    assert all(b >= a for a, b in itertools.pairwise(scales))  # fades in, monotone
+    assert scales[1500] < 0.5**2 + 1e-6  # s² at mid-ramp: a quarter of the spring
 
 
 def test_min_jerk_is_monotone_from_zero_to_one() -> None:
@@ -46,7 +115,7 @@ def _run(eng: Engagement, fresh: list[bool], x: np.ndarray, mapped: np.ndarray, 
 
 
 def test_engaging_ramps_without_a_step_and_holding_keeps_the_pose() -> None:
-    eng = Engagement(EngagementConfig(ramp_s=0.2, fade_s=0.05))
+    eng = Engagement(EngagementConfig(ramp_s=0.2, fade_s=0.05, approach_speed_m_s=2.0))
     x = np.array([0.4, 0.0, 0.3])
     mapped = np.array([0.5, 0.1, 0.3])
     fresh = [False] * 10 + [True] * 400 + [False] * 100
