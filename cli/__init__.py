@@ -27,6 +27,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "telemap.cli.plot_mapping",
         "draw the paper's Figure 3: grids under each mapping",
     ),
+    "experiment": ("telemap.cli.experiment", "run a sweep of trials: rows, statistics, report"),
 }
 
 

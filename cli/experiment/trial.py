@@ -1,0 +1,216 @@
+"""One trial of a sweep: a router and both sites as processes on loopback, and its row.
+
+The processes are started with ``telemap demo``'s machinery (:mod:`telemap.cli.demo`):
+the same command lines, environment and summary merge. The remote site runs with
+``--stop-after-task SETTLE``, so a trial ends ``settle_s`` after its task completed, or at
+the scenario's time limit (the sites' ``--duration``: a failure). Then the local site is
+stopped by SIGINT and the router too. The site processes run in their own sessions, so a
+Ctrl-C reaches them only through this module (which stops them in ``finally``).
+
+Run as ``python -m telemap.cli.experiment.trial OUT_DIR [--record]`` with the trial's
+configuration as JSON on stdin, it prints the row as one JSON line (the local pool runs
+each trial that way; a Ray task calls :func:`run_trial` directly).
+
+Only the real-time clock exists so far: the simulation runs at wall-clock pace.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from telemap.errors import ConfigError
+
+STARTUP_MARGIN_S = 60.0
+"""Wall time [s] a trial may take beyond its time limit (process start-up) before it is
+stopped."""
+
+
+class TrialInterrupted(Exception):  # noqa: N818 (not an error: a stop)
+    """The trial was stopped from outside (Ctrl-C); it has no row."""
+
+
+def demo_args(config: dict[str, Any], record: bool) -> argparse.Namespace:
+    """The trial as ``telemap demo`` options, parsed by the demo's own parser (so every
+    option the demo has gets its default), for :func:`telemap.cli.demo.site_argv`."""
+    from telemap.cli import demo
+
+    argv = [
+        "--scenario", config["scenario"],
+        "--mapping", config["mapping"],
+        "--duration", f"{config['time_limit_s']:g}s",
+        "--seed", str(config["seed"]),
+        "--watchdog", f"{config['watchdog_ms']:g}ms",
+        "--jitter-dist", config["jitter_dist"],
+    ]  # fmt: skip
+    for flag, value in (
+        ("--latency-l2r", config["latency_l2r_ms"]),
+        ("--latency-r2l", config["latency_r2l_ms"]),
+        ("--jitter", config["jitter_ms"]),
+    ):
+        if value > 0:
+            argv += [flag, f"{value:g}ms"]
+    if config["loss"] > 0:
+        argv += ["--loss", f"{config['loss'] * 100:g}%"]
+    if not record:
+        argv += ["--no-record"]
+    parser = argparse.ArgumentParser(prog="telemap experiment (trial)")
+    demo.add_arguments(parser)
+    return parser.parse_args(argv)
+
+
+def trial_dir(out_dir: Path, config: dict[str, Any], record: bool) -> Path:
+    """Where a trial's site summaries (and recording) go: ``DIR/<cell>`` for the recorded
+    first trial of a cell (so ``telemap view DIR/<cell>`` opens it), else
+    ``DIR/trials/<key>``."""
+    if record and config["trial"] == 0:
+        return out_dir / config["cell"]
+    return out_dir / "trials" / config["key"]
+
+
+def run_trial(config: dict[str, Any], out_dir: str | Path, record: bool = False) -> dict[str, Any]:
+    """Run one trial to its end and return its result row (see :func:`row_of`).
+
+    Args:
+        config: A trial configuration from :func:`telemap.cli.experiment.sweep.trial_config`.
+        out_dir: The sweep's output directory.
+        record: Record the first trial of the cell with Rerun.
+
+    Raises:
+        ConfigError: The configuration asks for something not available (a clock).
+        TrialInterrupted: Stopped from outside before its end.
+    """
+    from telemap.cli.demo import (
+        STARTUP_TIMEOUT_S,
+        _wait_ready,
+        child_env,
+        free_port,
+        merge_summaries,
+        site_argv,
+        stop_process,
+    )
+
+    if config["clock"] != "realtime":
+        raise ConfigError(f"clock: {config['clock']!r} is not available yet; use 'realtime'")
+    run_dir = trial_dir(Path(out_dir), config, record)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    for stale in ("local.json", "remote.json"):
+        (run_dir / stale).unlink(missing_ok=True)
+    args = demo_args(config, record and config["trial"] == 0)
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    session = f"x{config['key']}"
+    env = child_env()
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    codes: dict[str, int] = {}
+    t0 = time.monotonic()
+    with open(run_dir / "sites.log", "wb") as log:
+        popen: dict[str, Any] = {
+            "env": env,
+            "stdout": log,
+            "stderr": log,
+            "start_new_session": True,
+        }
+        try:
+            procs["router"] = subprocess.Popen(
+                [sys.executable, "-m", "telemap", "router", "--listen", endpoint], **popen
+            )
+            _wait_ready(procs["router"], port, STARTUP_TIMEOUT_S)
+            run_id = f"{config['cell']}-{config['key']}"
+            remote = site_argv(args, "remote", endpoint, run_dir, run_id, session)
+            remote += ["--stop-after-task", f"{config['settle_s']:g}s"]
+            procs["remote"] = subprocess.Popen(remote, **popen)
+            local = site_argv(args, "local", endpoint, run_dir, run_id, session)
+            procs["local"] = subprocess.Popen(local, **popen)
+            deadline = t0 + config["time_limit_s"] + STARTUP_MARGIN_S
+            while procs["remote"].poll() is None and procs["local"].poll() is None:
+                if time.monotonic() > deadline:
+                    break
+                time.sleep(0.05)
+        except KeyboardInterrupt:
+            raise TrialInterrupted(config["key"]) from None
+        finally:
+            for site in ("local", "remote", "router"):
+                if site in procs:
+                    codes[site] = stop_process(procs[site])
+    wall_s = time.monotonic() - t0
+    summary = merge_summaries(run_dir, args, codes)
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return row_of(config, summary, wall_s)
+
+
+def _num(value: Any) -> float:
+    return float(value) if isinstance(value, (int, float)) and value is not None else math.nan
+
+
+def row_of(config: dict[str, Any], summary: dict[str, Any], wall_s: float) -> dict[str, Any]:
+    """A trial's result row: its configuration, then its metrics (see the README).
+
+    Sim-time figures come from the site summaries; ``channel_energy_j`` is the work both
+    coupling wrenches did on their arms while coupled (> 0: the channel generated energy);
+    the coupling force is the local one (what the operator feels); the oscillation index
+    is the remote end effector's (:func:`telemap.core.summary.oscillation_index`).
+    """
+    local = summary["sites"].get("local", {})
+    remote = summary["sites"].get("remote", {})
+    lm, rm = local.get("motion", {}), remote.get("motion", {})
+    task = summary.get("task") or {}
+    duration = _num(task.get("duration_s"))
+    success = bool(task.get("completed")) and duration <= config["time_limit_s"]
+    sim_s = _num(summary.get("duration_s"))
+    osc = rm.get("oscillation", {})
+    lat = summary.get("latency_ms", {})
+    row = dict(config)
+    row.update(
+        success=success,
+        task_duration_s=duration if success else math.nan,
+        progress=_num(task.get("progress")),
+        clutches=int(local.get("clutches", 0)),
+        path_length_local_m=_num(lm.get("path_length_m")),
+        path_length_remote_m=_num(rm.get("path_length_m")),
+        tracking_error_rms_m=_num(summary.get("tracking_error_rms_m")),
+        tracking_error_max_m=_num(summary.get("tracking_error_max_m")),
+        coupling_force_peak_n=_num(lm.get("coupling_force_max_n")),
+        coupling_force_rms_n=_num(lm.get("coupling_force_rms_n")),
+        channel_energy_j=_num(lm.get("coupling_work_j")) + _num(rm.get("coupling_work_j")),
+        oscillation_index=_num(osc.get("share_above_2hz")),
+        oscillation_growth=_num(osc.get("envelope_growth")),
+        latency_l2r_p50_ms=_num(lat.get("local_to_remote", {}).get("p50")),
+        latency_r2l_p50_ms=_num(lat.get("remote_to_local", {}).get("p50")),
+        round_trip_p50_ms=_num(summary.get("round_trip_ms", {}).get("p50")),
+        drops=int(sum(summary.get("dropped", {}).values())),
+        holds=int(sum(summary.get("holds", {}).values())),
+        clean_exit=all(summary.get("exit_codes", {}).get(s) == 0 for s in ("local", "remote")),
+        sim_time_s=sim_s,
+        wall_time_s=wall_s,
+        real_time_factor=sim_s / wall_s if wall_s > 0 else math.nan,
+    )
+    return row
+
+
+def main() -> int:
+    """``python -m telemap.cli.experiment.trial OUT_DIR [--record]``, config on stdin."""
+    parser = argparse.ArgumentParser(description="run one trial (config as JSON on stdin)")
+    parser.add_argument("out_dir", type=Path)
+    parser.add_argument("--record", action="store_true")
+    ns = parser.parse_args()
+    config = json.loads(sys.stdin.read())
+    try:
+        row = run_trial(config, ns.out_dir, ns.record)
+    except TrialInterrupted:
+        return 130
+    except ConfigError as exc:
+        print(f"telemap experiment: error: {exc}", file=sys.stderr)
+        return 2
+    sys.stdout.write(json.dumps(row) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
