@@ -199,20 +199,20 @@ class Engagement:
             self._ramp_s = cfg.ramp_s
             self._ramp_sized = False
             self._fade_from = self.gain_scale
-            self._enter(Phase.ENGAGING, time_s, position_m, "peer fresh and ready: engaging")
+            self._enter(Phase.ENGAGING, time_s, position_m, "peer fresh and ready")
         elif phase in (Phase.ENGAGING, Phase.ENGAGED) and not both:
             reason = "peer_stale" if not peer_fresh else "peer_not_ready"
             self.holds += 1
             self.hold_reasons[reason] += 1
             self._fade_from = self.gain_scale
-            why = "peer stale: holding" if not peer_fresh else "peer not ready: holding"
+            why = "peer stale" if not peer_fresh else "peer not ready"
             self._enter(Phase.HOLDING, time_s, position_m, why)
         elapsed = time_s - self._since_s
         if self.phase is Phase.ENGAGING:
             self.blend = min_jerk(elapsed / self._ramp_s)[0]
             self.gain_scale = self._fade_from + (1.0 - self._fade_from) * self.blend
             if self.blend >= 1.0 and peer_coupled:
-                self._enter(Phase.ENGAGED, time_s, position_m, "engaged")
+                self._enter(Phase.ENGAGED, time_s, position_m, "ramp done, peer coupled")
         elif self.phase is Phase.ENGAGED:
             self.blend, self.gain_scale = 1.0, 1.0
         elif self.phase is Phase.HOLDING:

@@ -51,6 +51,8 @@ SCALARS = (
     "chart_n1",
 )
 """The time series a site records, in the order :meth:`SiteCore._statistics` fills them."""
+MAX_STALL_EVENTS = 50
+"""Own stalls written as events; the summary counts all of them."""
 REENGAGE_TAIL_S = 0.5
 """A re-engagement's figures run until this long after it is engaged again [s]."""
 VECTORS = ("ee", "target")
@@ -245,12 +247,13 @@ class SiteCore:
             self.on_engage(ee, self.peer_state)
         gap = self.watchdog.gap_ns(now_ns)
         if phase is not before:
+            cause = self.engagement.events[-1] if self.engagement.events else ""
             if gap is None:
-                why = ""
+                why = f" ({cause})"
             else:
                 why = (
-                    f" (last new peer sample {max(gap, 0) * 1e-6:.3f} ms ago, previous tick "
-                    f"{max(self._prev_gap_ns, 0) * 1e-6:.3f} ms)"
+                    f" ({cause}; last new peer sample {max(gap, 0) * 1e-6:.3f} ms ago, "
+                    f"previous tick {max(self._prev_gap_ns, 0) * 1e-6:.3f} ms)"
                 )
             self.event(f"{before.value} -> {phase.value}{why}")
         self._prev_gap_ns = gap if gap is not None else 0
@@ -279,11 +282,14 @@ class SiteCore:
         self.stalls += 1
         self.stall_total_ns += stalled
         self.stall_max_ns = max(self.stall_max_ns, stalled)
+        if self.stalls > MAX_STALL_EVENTS:
+            return  # counted in the summary; the events keep the first ones
         moved_mm = float(np.linalg.norm(ee.position_m - self._prev_position)) * 1e3
+        more = " (further stalls are only counted)" if self.stalls == MAX_STALL_EVENTS else ""
         self.event(
             f"own stall: the loop did not run for {stalled * 1e-6:.1f} ms (excused from the "
             f"peer's silence; {self.engagement.phase.value}, the robot moved {moved_mm:.1f} mm "
-            f"meanwhile)",
+            f"meanwhile){more}",
             "WARN",
         )
 

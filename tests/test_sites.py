@@ -201,7 +201,7 @@ def test_silence_is_held_within_the_gap_and_resumed_without_a_jump(tmp_path: Pat
         for proc in procs:
             stop(proc)
         router.stop()
-    holds = [e for e in _events(tmp_path, "remote") if "engaged -> holding" in e]
+    holds = [e for e in _events(tmp_path, "remote") if "engaged -> holding (peer stale" in e]
     assert holds, _events(tmp_path, "remote")
     for line in holds:
         gap, prev = map(
