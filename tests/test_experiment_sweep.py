@@ -1,0 +1,155 @@
+"""Sweep files and flags of ``telemap experiment``: validation, seeds, keys, statistics."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from telemap.cli import main
+from telemap.cli.experiment.stats import WALL_CLOCK, cell_stats, write_summary
+from telemap.cli.experiment.store import TrialStore
+from telemap.cli.experiment.sweep import QUICK, build_sweep, load_sweep
+from telemap.core.summary import oscillation_index
+from telemap.errors import ConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(tmp_path: Path, text: str, capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
+    f = tmp_path / "sweep.toml"
+    f.write_text(text)
+    code = main(["experiment", str(f), "--out", str(tmp_path / "out")])
+    return code, capsys.readouterr().err.strip()
+
+
+@pytest.mark.parametrize(
+    ("text", "key"),
+    [
+        ('trials = 2\nmapings = ["direct"]\n', "mapings"),
+        ('[[grid]]\nmappings = ["directt"]\n', "grid[0].mappings[0]"),
+        ('[[grid]]\nlatency = ["20 parsecs"]\n', "grid[0].latency[0]"),
+        ('[[grid]]\nscenarios = ["pick"]\n', "grid[0].scenarios[0]"),
+        ('[[grid]]\nlatency = ["0ms"]\n[[grid]]\nloss = ["150%"]\n', "grid[1].loss[0]"),
+        ('[[grid]]\nlayers = ["passivity"]\n', "grid[0].layers[0]"),
+        ('clock = "lockstep"\n', "clock"),
+        ("trials = 0\n", "trials"),
+        ('[time_limit]\npick-and-place = "soon"\n', "time_limit.pick-and-place"),
+        ('[[grid]]\nlatency = [["20ms"]]\n', "grid[0].latency[0]"),
+        ("trials = [\n", "not valid TOML"),
+    ],
+)
+def test_a_bad_sweep_file_gets_one_error_line_naming_the_key(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], text: str, key: str
+) -> None:
+    code, err = _run(tmp_path, text, capsys)
+    assert code == 2
+    assert len(err.splitlines()) == 1, err
+    assert key in err
+    assert not (tmp_path / "out" / "trials.parquet").exists()
+
+
+def test_the_future_clock_and_layer_are_refused_as_not_available_yet() -> None:
+    with pytest.raises(ConfigError, match="not available yet"):
+        build_sweep({"clock": "lockstep"})
+    with pytest.raises(ConfigError, match="not available yet"):
+        build_sweep({"layers": ["passivity"]})
+
+
+def test_the_shipped_sweeps_hold_the_papers_grid_and_the_latency_range() -> None:
+    fig7 = load_sweep(ROOT / "experiments" / "fig7.toml")
+    assert len(fig7.trials) == 200
+    pairs = {(t["scenario"], t["mapping"]) for t in fig7.trials}
+    assert pairs == {
+        ("pick-and-place", "locally-linear"), ("pick-and-place", "diffeomorphic"),
+        *((s, m) for s in ("moving-balls", "valves-c1", "valves-c2", "valves-c3")
+          for m in ("locally-linear", "direct")),
+    }  # fmt: skip
+    lat = load_sweep(ROOT / "experiments" / "latency.toml")
+    one_way = sorted({t["latency_l2r_ms"] for t in lat.trials})
+    assert one_way[0] == 0.0
+    assert one_way[-1] == 400.0
+
+
+def test_seeds_and_keys_are_derived_from_the_base_seed_cell_and_index() -> None:
+    a = build_sweep(dict(QUICK))
+    again = build_sweep(dict(QUICK))
+    other = build_sweep({**QUICK, "seed": 7})
+    assert [t["key"] for t in a.trials] == [t["key"] for t in again.trials]
+    assert len({t["seed"] for t in a.trials}) == len(a.trials)
+    assert not {t["key"] for t in a.trials} & {t["key"] for t in other.trials}
+    assert len(a.cells) == 2
+    assert len(a.trials) == 4
+
+
+def test_per_direction_latencies_make_a_product_of_the_two_directions() -> None:
+    s = build_sweep({"grid": [{"latency_l2r": ["10ms", "20ms"], "latency_r2l": ["80ms"]}]})
+    assert [(t["latency_l2r_ms"], t["latency_r2l_ms"]) for t in s.trials] == [
+        (10.0, 80.0), (20.0, 80.0)
+    ]  # fmt: skip
+    s = build_sweep({"grid": [{"latency": [["5ms", "50ms"]]}]})
+    assert (s.trials[0]["latency_l2r_ms"], s.trials[0]["latency_r2l_ms"]) == (5.0, 50.0)
+
+
+def _fake_rows() -> list[dict[str, object]]:
+    rows = []
+    for t in build_sweep({**QUICK, "trials": 3}).trials:
+        rng = np.random.default_rng(t["seed"])
+        rows.append(dict(t, success=bool(t["trial"] != 1), task_duration_s=float(rng.normal(9, 1)),
+                         clutches=0, holds=1, wall_time_s=float(rng.uniform(10, 20)),
+                         real_time_factor=0.5))  # fmt: skip
+    return rows
+
+
+def test_summary_json_is_byte_identical_for_the_same_rows_and_has_no_wall_clock(
+    tmp_path: Path,
+) -> None:
+    rows = _fake_rows()
+    a = (
+        write_summary(tmp_path / "a", rows, "quick", 0)
+        if (tmp_path / "a").mkdir() is None
+        else None
+    )
+    b = write_summary(tmp_path / "b", list(reversed(rows)), "quick", 0) if (
+        tmp_path / "b"
+    ).mkdir() is None else None  # fmt: skip
+    assert a is not None
+    assert b is not None
+    assert a.read_bytes() == b.read_bytes()
+    text = a.read_text()
+    assert not any(w in text for w in WALL_CLOCK)
+    cell = next(iter(json.loads(text)["cells"].values()))
+    assert cell["trials"] == 3
+    assert math.isclose(cell["success_rate"], 2 / 3, rel_tol=1e-6)
+    d = cell["metrics"]["task_duration_s"]
+    assert d["n"] == 3
+    assert d["ci95"] > d["std"] > 0
+
+
+def test_the_store_keeps_rows_across_reopening_and_skips_a_key_it_has(tmp_path: Path) -> None:
+    rows = _fake_rows()
+    store = TrialStore(tmp_path)
+    for r in rows[:2]:
+        store.append(r)
+    store.append(rows[0])
+    again = TrialStore(tmp_path)
+    assert [r["key"] for r in again.rows] == [r["key"] for r in rows[:2]]
+    assert rows[1]["key"] in again
+    assert rows[2]["key"] not in again
+    assert len((tmp_path / "trials.csv").read_text().splitlines()) == 3
+    assert cell_stats(again.rows)
+
+
+def test_the_oscillation_index_is_small_for_slow_motion_and_large_for_a_growing_5hz_one() -> None:
+    rate = 100.0
+    t = np.arange(0, 20, 1 / rate)
+    slow = np.column_stack([np.sin(2 * np.pi * 0.2 * t), np.cos(2 * np.pi * 0.3 * t), 0 * t])
+    osc = np.column_stack([np.exp(0.1 * t) * np.sin(2 * np.pi * 5 * t), 0 * t, 0 * t])
+    s, o = oscillation_index(slow, rate), oscillation_index(osc, rate)
+    assert s["share_above_2hz"] < 0.05
+    assert o["share_above_2hz"] > 0.9
+    assert o["envelope_growth"] > 2.0
+    assert math.isnan(oscillation_index(slow[:10], rate)["share_above_2hz"])
