@@ -108,16 +108,10 @@ def test_summary_json_is_byte_identical_for_the_same_rows_and_has_no_wall_clock(
     tmp_path: Path,
 ) -> None:
     rows = _fake_rows()
-    a = (
-        write_summary(tmp_path / "a", rows, "quick", 0)
-        if (tmp_path / "a").mkdir() is None
-        else None
-    )
-    b = write_summary(tmp_path / "b", list(reversed(rows)), "quick", 0) if (
-        tmp_path / "b"
-    ).mkdir() is None else None  # fmt: skip
-    assert a is not None
-    assert b is not None
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    a = write_summary(tmp_path / "a", rows, "quick", 0)
+    b = write_summary(tmp_path / "b", list(reversed(rows)), "quick", 0)
     assert a.read_bytes() == b.read_bytes()
     text = a.read_text()
     assert not any(w in text for w in WALL_CLOCK)
