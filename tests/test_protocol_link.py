@@ -481,3 +481,38 @@ def test_a_peer_stops_cleanly_on_sigint_within_a_second() -> None:
     assert peer.returncode == 0, err[-2000:]
     assert json.loads(out.strip().splitlines()[-1])["snapshot"]["remote_to_local"]["sent"]
     assert exit_s < 1.0, f"peer took {exit_s:.2f} s to exit after SIGINT"
+
+
+def test_a_command_sent_before_the_peer_exists_is_delivered_once_it_matches(
+    sessions: tuple[zenoh.Session, zenoh.Session],
+) -> None:
+    a, b = sessions
+    with Link(a, "t9", "local", "remote") as local:
+        local.send_command(Command(kind=CommandKind.STOP, site="local", seq=1, stamp_ns=0))
+        assert local.unmatched_commands == 1  # nobody subscribes yet: kept, not lost
+        with Link(b, "t9", "remote", "local") as remote:
+            assert _until(lambda: remote.stats.incoming.received["cmd"] == 1)
+            assert [c.kind for c in remote.drain_commands()] == [CommandKind.STOP]
+        assert local.unmatched_commands == 0
+
+
+def test_the_tracker_holds_a_far_jump_or_new_incarnation_until_the_stream_confirms_it() -> None:
+    from telemap.protocol.tracker import SequenceTracker
+
+    t = SequenceTracker()
+    assert t.check(7, 0) is None  # unbound: the first message binds
+    assert t.check(7, 1) is None
+    assert t.check(7, 1_000_001) == "seq_jump"  # forged, far ahead: a candidate
+    assert t.check(99, 2) == "incarnation"  # another incarnation: a candidate
+    assert t.check(7, 2) is None  # the genuine stream goes on (and discards them)
+    assert t.check(7, 1) == "out_of_order"
+    # A genuine jump (a long outage) or a restart without liveliness: confirmed by 3.
+    assert t.check(7, 5000) == "seq_jump"
+    assert t.check(7, 5001) == "seq_jump"
+    assert t.check(7, 5002) is None
+    assert t.check(8, 0) == "incarnation"
+    assert t.check(8, 1) == "incarnation"
+    assert t.check(8, 2) is None
+    assert t.incarnation == 8
+    t.reset()  # the peer's liveliness went away: the next incarnation binds at once
+    assert t.check(9, 0) is None
