@@ -91,9 +91,11 @@ DEFAULTS: dict[str, Any] = {
 QUICK: dict[str, Any] = {
     "name": "quick",
     "trials": 2,
+    "time_limit": {"pick-and-place": "20s"},
     "grid": [{"scenarios": ["pick-and-place"], "latency": ["0ms", "50ms"]}],
 }
-"""``--quick``: one scenario, two latencies, two trials each."""
+"""``--quick``: one scenario, two latencies, two trials each, 20 s time limit (the task
+takes about 9 s)."""
 
 
 def _ms(value: Any, key: str) -> float:

@@ -28,8 +28,11 @@ from typing import Any
 from telemap.errors import ConfigError
 
 STARTUP_MARGIN_S = 60.0
-"""Wall time [s] a trial may take beyond its time limit (process start-up) before it is
-stopped."""
+"""Wall time [s] a trial may take beyond :data:`SLOWDOWN_ALLOWED` times its time limit
+(process start-up) before it is stopped as hung."""
+SLOWDOWN_ALLOWED = 4.0
+"""On a loaded machine the sites' loops fall behind the wall clock (they re-anchor and
+never burst): a trial's time limit in sim time may take this many times as long."""
 
 
 class TrialInterrupted(Exception):  # noqa: N818 (not an error: a stop)
@@ -128,7 +131,7 @@ def run_trial(config: dict[str, Any], out_dir: str | Path, record: bool = False)
             procs["remote"] = subprocess.Popen(remote, **popen)
             local = site_argv(args, "local", endpoint, run_dir, run_id, session)
             procs["local"] = subprocess.Popen(local, **popen)
-            deadline = t0 + config["time_limit_s"] + STARTUP_MARGIN_S
+            deadline = t0 + SLOWDOWN_ALLOWED * config["time_limit_s"] + STARTUP_MARGIN_S
             while procs["remote"].poll() is None and procs["local"].poll() is None:
                 if time.monotonic() > deadline:
                     break
