@@ -30,6 +30,8 @@ from telemap.errors import ConfigError
 STARTUP_MARGIN_S = 60.0
 """Wall time [s] a trial may take beyond :data:`SLOWDOWN_ALLOWED` times its time limit
 (process start-up) before it is stopped as hung."""
+PEER_GRACE_S = 15.0
+"""Wall time [s] the remote may still run after the local site exited."""
 SLOWDOWN_ALLOWED = 4.0
 """On a loaded machine the sites' loops fall behind the wall clock (they re-anchor and
 never burst): a trial's time limit in sim time may take this many times as long."""
@@ -132,9 +134,11 @@ def run_trial(config: dict[str, Any], out_dir: str | Path, record: bool = False)
             local = site_argv(args, "local", endpoint, run_dir, run_id, session)
             procs["local"] = subprocess.Popen(local, **popen)
             deadline = t0 + SLOWDOWN_ALLOWED * config["time_limit_s"] + STARTUP_MARGIN_S
-            while procs["remote"].poll() is None and procs["local"].poll() is None:
-                if time.monotonic() > deadline:
-                    break
+            # The remote ends the trial (task done + settle, or its duration); a local that
+            # ends first (its duration too, or a crash) leaves the remote a grace to finish.
+            while procs["remote"].poll() is None and time.monotonic() < deadline:
+                if procs["local"].poll() is not None:
+                    deadline = min(deadline, time.monotonic() + PEER_GRACE_S)
                 time.sleep(0.05)
         except KeyboardInterrupt:
             raise TrialInterrupted(config["key"]) from None
