@@ -196,6 +196,7 @@ def latency_curves(cells: dict[str, Any], fig_dir: Path) -> list[Block]:
                 _fmt(_m(st, "oscillation_index"), digits=3), _fmt(_m(st, "channel_energy_j")),
                 _fmt(_m(st, "latency_l2r_p50_ms")), _fmt(_m(st, "holds"), digits=1),
             ])  # fmt: skip
+    axes[0].set_ylim(-0.05, 1.05)
     axes[0].legend(fontsize="small")
     fig.suptitle("latency curves (error bars: 95 % CI; dotted: instability boundary)")
     fig.tight_layout()
