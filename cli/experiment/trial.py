@@ -17,6 +17,7 @@ Only the real-time clock exists so far: the simulation runs at wall-clock pace.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import subprocess
@@ -32,6 +33,8 @@ STARTUP_MARGIN_S = 60.0
 (process start-up) before it is stopped as hung."""
 PEER_GRACE_S = 15.0
 """Wall time [s] the remote may still run after the local site exited."""
+LOCAL_GRACE_S = 2.0
+"""Wall time [s] the local site may take to exit by itself after the remote did."""
 SLOWDOWN_ALLOWED = 4.0
 """On a loaded machine the sites' loops fall behind the wall clock (they re-anchor and
 never burst): a trial's time limit in sim time may take this many times as long."""
@@ -140,6 +143,9 @@ def run_trial(config: dict[str, Any], out_dir: str | Path, record: bool = False)
                 if procs["local"].poll() is not None:
                     deadline = min(deadline, time.monotonic() + PEER_GRACE_S)
                 time.sleep(0.05)
+            # a local that reached its duration too is in its teardown: let it finish
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                procs["local"].wait(timeout=LOCAL_GRACE_S)
         except KeyboardInterrupt:
             raise TrialInterrupted(config["key"]) from None
         finally:
