@@ -92,11 +92,17 @@ class Lab:
         self.run(site, "iptables", *rule)
 
     def cut(self, site: str) -> None:
-        """Drop every packet on ``site``'s link, both ways (the cable pulled)."""
-        for chain in ("INPUT", "OUTPUT"):
-            self.iptables(
-                site, "-A", chain, "-i" if chain == "INPUT" else "-o", "eth0", "-j", "DROP"
-            )
+        """Drop every packet on ``site``'s link, both ways at once (the cable pulled).
+
+        One ``iptables-restore`` transaction: with two ``iptables`` calls the link would
+        be cut one way for as long as the second call takes to start (tens of ms under
+        load), and a site could tell its peer that it holds before the cut is whole.
+        """
+        rules = "*filter\n-A INPUT -i eth0 -j DROP\n-A OUTPUT -o eth0 -j DROP\nCOMMIT\n"
+        subprocess.run(
+            self.cmd(site, ["iptables-restore", "--noflush"]), input=rules, check=True,
+            capture_output=True, text=True,
+        )  # fmt: skip
 
     def restore(self, site: str) -> None:
         """Remove every rule of ``site``'s namespace (cut or loss)."""
