@@ -32,6 +32,8 @@ def parse_duration_s(
         value, unit = float(text), default_unit
     else:
         m = _DURATION.match(str(text))
+        if m is None and _DURATION.match(str(text).strip().removeprefix("-")):
+            raise ConfigError(f"{name}: {text!r} is negative; durations cannot be negative")
         if m is None:
             raise ConfigError(
                 f"{name}: cannot read {text!r} as a duration (examples: 20ms, 0.02s, 500us)"
@@ -43,6 +45,17 @@ def parse_duration_s(
     if not math.isfinite(seconds) or seconds < 0:
         raise ConfigError(f"{name}: {text!r} must be a finite, non-negative duration")
     return seconds
+
+
+def format_duration(seconds: float) -> str:
+    """A duration [s] for a message, in the unit that shows it best: ``1 µs``, ``50 ms``."""
+    if not math.isfinite(seconds):
+        return str(seconds)
+    size = abs(seconds)
+    for unit, scale in (("s", 1.0), ("ms", 1e-3), ("µs", 1e-6)):
+        if size >= scale:
+            return f"{seconds / scale:.4g} {unit}"
+    return f"{seconds / 1e-9:.4g} ns" if size else "0 s"
 
 
 def parse_fraction(text: str | float, *, name: str = "fraction") -> float:

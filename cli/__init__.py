@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 from collections.abc import Sequence
 from types import ModuleType
-from typing import Any
+from typing import Any, NoReturn
 
 from telemap.errors import TelemapError
 
@@ -37,9 +38,56 @@ def _load(name: str) -> Any:
     return module.command(name) if hasattr(module, "command") else module
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line, ``telemap <command>: error: ...``.
+
+    argparse prints the usage first; a bad value on a long command line then hides
+    under it. ``--help`` shows the usage.
+    """
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+_NEGATIVE = re.compile(r"^-\.?[0-9]")
+
+
+def join_negative_values(parser: argparse.ArgumentParser, argv: Sequence[str]) -> list[str]:
+    """``--latency -5ms`` → ``--latency=-5ms``, so that argparse does not read the value
+    ``-5ms`` as an option (and say "expected one argument"); the option's own check then
+    says what is wrong with the value.
+    """
+    takes_value = {
+        o
+        for action in _all_actions(parser)
+        if action.nargs is None and action.option_strings
+        for o in action.option_strings
+    }
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        if argv[i] in takes_value and i + 1 < len(argv) and _NEGATIVE.match(argv[i + 1]):
+            out.append(f"{argv[i]}={argv[i + 1]}")
+            i += 2
+        else:
+            out.append(argv[i])
+            i += 1
+    return out
+
+
+def _all_actions(parser: argparse.ArgumentParser) -> list[argparse.Action]:
+    """The actions of ``parser`` and of its subcommands' parsers (those that were built)."""
+    actions = list(parser._actions)
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                actions += _all_actions(sub)
+    return actions
+
+
 def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
     """Build the parser; only the chosen subcommand's module is imported."""
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="telemap",
         description="Bilateral teleoperation with object-adaptive mapping over Zenoh.",
     )
@@ -56,7 +104,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``telemap`` console script."""
     args_list = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(args_list)
-    args = parser.parse_args(args_list)
+    args = parser.parse_args(join_negative_values(parser, args_list))
     if args.command is None:
         parser.print_help()
         return 2

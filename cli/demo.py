@@ -69,6 +69,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect", default=None, metavar="URL", help="stream to a viewer")
     parser.add_argument("--session", default=None, help="key-expression namespace")
     parser.add_argument("--watchdog", default="50ms", help="peer silence before holding")
+    parser.add_argument(
+        "--realtime",
+        action="store_true",
+        help="run both sites' loops under SCHED_FIFO with memory locked (see telemap local)",
+    )
     parser.add_argument("--quiet", action="store_true", help="print only the summary")
 
 
@@ -77,26 +82,50 @@ def _direction_value(args: argparse.Namespace, name: str, direction: str) -> str
     return value if value is not None else getattr(args, name)
 
 
-def _check(args: argparse.Namespace) -> None:
-    """Validate every value before any process starts (one clear line per bad value)."""
-    duration = parse_duration_s(args.duration, name="--duration")
-    if duration <= 0:
-        raise ConfigError(f"--duration must be positive, got {args.duration!r}")
-    parse_duration_s(args.watchdog, default_unit="ms", name="--watchdog")
+def _option_of(args: argparse.Namespace, name: str, direction: str) -> str:
+    """The demo option that set ``name`` for ``direction`` (for the message)."""
+    own = getattr(args, f"{name}_{direction}") is not None
+    return f"--{name}-{direction}" if own else f"--{name}"
+
+
+def _check(args: argparse.Namespace, run_dir: Path, session: str) -> None:
+    """Validate every value before any process starts (one clear line per bad value).
+
+    The demo's own options first, then both sites' whole command lines through the sites'
+    own parser and checks (:func:`telemap.cli.runner.prepare_site`), so that a value a
+    site would refuse is refused here, before anything runs or is written.
+    """
+    from telemap.cli import build_parser
+    from telemap.cli.runner import prepare_site
+
+    parse_duration_s(args.duration, name="--duration")
     for direction in DIRECTIONS.values():
         for name in ("latency", "jitter"):
             v = _direction_value(args, name, direction)
             if v is not None:
-                parse_duration_s(v, default_unit="ms", name=f"--{name}")
+                parse_duration_s(v, default_unit="ms", name=_option_of(args, name, direction))
         loss = _direction_value(args, "loss", direction)
         if loss is not None:
-            parse_fraction(loss, name="--loss")
+            parse_fraction(loss, name=_option_of(args, "loss", direction))
     if args.spawn_viewer:
         require_viewer_display("--connect URL")
+    if args.connect is not None and not args.connect.startswith(
+        ("rerun://", "rerun+http://", "rerun+https://")
+    ):
+        raise ConfigError(
+            f"--connect {args.connect!r}: expected a Rerun gRPC URL such as "
+            "rerun+http://127.0.0.1:9876/proxy"
+        )
     if args.name is not None and (not args.name or "/" in args.name or args.name.startswith(".")):
         raise ConfigError(f"--name {args.name!r}: use a plain directory name")
     if args.session is not None and not args.session.replace("-", "").replace("_", "").isalnum():
         raise ConfigError(f"--session {args.session!r}: use letters, digits, - and _")
+    for option, path in (("--runs-dir", args.runs_dir), ("--record", args.record)):
+        if path is not None and path.exists() and not path.is_dir():
+            raise ConfigError(f"{option} {str(path)!r}: exists and is not a directory")
+    for site in DIRECTIONS:
+        argv = site_argv(args, site, "tcp/127.0.0.1:7447", run_dir, "check", session)[3:]
+        prepare_site(build_parser(argv).parse_args(argv), site)
 
 
 def child_env() -> dict[str, str]:
@@ -127,23 +156,24 @@ def site_argv(
         sys.executable, "-m", "telemap", site,
         "--scenario", args.scenario,
         "--mapping", args.mapping,
-        "--duration", str(args.duration),
+        f"--duration={args.duration}",
         "--seed", str(args.seed),
-        "--session", session,
-        "--mode", "peer",
-        "--connect", endpoint,
+        f"--session={session}",
+        "--connect", endpoint,  # client mode: everything goes through the router
         "--run-dir", str(run_dir),
         "--run-id", run_id,
-        "--watchdog", str(args.watchdog),
+        f"--watchdog={args.watchdog}",
         "--jitter-dist", args.jitter_dist,
         "--injection-seed", str(2 * args.seed + (0 if site == "local" else 1)),
     ]  # fmt: skip
     for name in ("latency", "jitter", "loss"):
         value = _direction_value(args, name, direction)
         if value is not None:
-            argv += [f"--{name}", value]
+            argv += [f"--{name}={value}"]
     if args.outage:
-        argv += ["--outage", args.outage]
+        argv += [f"--outage={args.outage}"]
+    if args.realtime:
+        argv += ["--realtime"]
     if args.no_record:
         argv += ["--no-record"]
     elif args.record is not None:
@@ -184,14 +214,21 @@ def _wait_ready(proc: subprocess.Popen[bytes], port: int, timeout_s: float) -> N
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the demo; returns 0 when both sites ran and exited cleanly."""
-    _check(args)
+    """Run the demo; returns 0 when both sites ran and exited cleanly.
+
+    Every value is checked first (exit 2, one line, nothing started and nothing written).
+    """
+    from telemap.core.options import make_dir
+
     duration_s = parse_duration_s(args.duration, name="--duration")
     name = args.name or time.strftime(f"{args.scenario}-{args.mapping}-%Y%m%d-%H%M%S")
     run_dir = args.runs_dir / name
-    run_dir.mkdir(parents=True, exist_ok=True)
-    run_id = f"{name}-{uuid.uuid4().hex[:8]}"
     session = args.session or f"demo{uuid.uuid4().hex[:6]}"
+    _check(args, run_dir, session)
+    make_dir(run_dir, "--runs-dir")
+    if args.record is not None:
+        make_dir(args.record, "--record")
+    run_id = f"{name}-{uuid.uuid4().hex[:8]}"
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     env = child_env()
@@ -200,10 +237,10 @@ def run(args: argparse.Namespace) -> int:
     codes: dict[str, int] = {}
     with stop_on_signals() as stop:
         try:
+            router = [sys.executable, "-m", "telemap", "router", "--listen", endpoint]
             procs["router"] = subprocess.Popen(
-                [sys.executable, "-m", "telemap", "router", "--listen", endpoint],
-                env=env, stdout=out,
-            )  # fmt: skip
+                router + (["--realtime"] if args.realtime else []), env=env, stdout=out
+            )
             _wait_ready(procs["router"], port, STARTUP_TIMEOUT_S)
             for site in ("remote", "local"):
                 argv = site_argv(args, site, endpoint, run_dir, run_id, session)

@@ -82,8 +82,6 @@ def _objects(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
             ) from None
         return X, Y
     if args.seed is not None:
-        if args.objects < 4:
-            raise ConfigError(f"--objects must be >= 4, got {args.objects}")
         rng = np.random.default_rng(args.seed)
         for _ in range(10_000):
             X, Y = random_objects(args.objects, rng, 0.03)
@@ -97,6 +95,31 @@ def _objects(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
     return paper_objects()
 
 
+def _check(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
+    """Validate every option before anything is drawn or written; the objects X, Y [m]."""
+    from telemap.core.options import make_dir
+    from telemap.mapping import LocallyLinearMapping, MappingError
+
+    if not (np.isfinite(args.grid) and 1e-3 <= args.grid <= 1.0):
+        raise ConfigError(f"--grid {args.grid}: must be a spacing in [0.001, 1] m")
+    if not (np.isfinite(args.margin) and 0.0 <= args.margin <= 1.0):
+        raise ConfigError(f"--margin {args.margin}: must be in [0, 1] m")
+    if not 4 <= args.objects <= 100:
+        raise ConfigError(f"--objects {args.objects}: must be in 4..100")
+    X, Y = _objects(args)
+    if args.points is not None:
+        try:
+            LocallyLinearMapping(X, Y)
+        except MappingError as exc:
+            raise ConfigError(f"--points {args.points!r}: {exc}") from None
+    for option, path in (("--out", args.out), ("--rrd", args.rrd)):
+        if path is not None:
+            if path.is_dir():
+                raise ConfigError(f"{option} {str(path)!r}: is a directory, expected a file")
+            make_dir(path.parent, option, path)
+    return X, Y
+
+
 def run(args: argparse.Namespace) -> int:
     """Build both mappings, draw the PNG, write the recording."""
     import matplotlib
@@ -107,12 +130,8 @@ def run(args: argparse.Namespace) -> int:
     from telemap.mapping import DiffeomorphicMapping, LocallyLinearMapping
     from telemap.mapping.grid import grid_lines, map_lines
 
-    if not (np.isfinite(args.grid) and args.grid > 0):
-        raise ConfigError(f"--grid must be a positive spacing in [m], got {args.grid}")
-    if not (np.isfinite(args.margin) and args.margin >= 0):
-        raise ConfigError(f"--margin must be >= 0 [m], got {args.margin}")
-    X, Y = _objects(args)
-    ll = LocallyLinearMapping(X, Y)  # MappingError (a TelemapError) names a bad set
+    X, Y = _check(args)
+    ll = LocallyLinearMapping(X, Y)
     dm = DiffeomorphicMapping(X, Y)
     lines = grid_lines(X.min(0) - args.margin, X.max(0) + args.margin, args.grid)
     panels = {
@@ -139,7 +158,6 @@ def run(args: argparse.Namespace) -> int:
         f"mean object error {dm.object_error_m * 1e3:.2f} mm"
     )
     fig.tight_layout()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=110)
     plt.close(fig)
     print(f"wrote {args.out}")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import signal
+import sys
 import threading
 from types import FrameType
 
@@ -24,6 +25,12 @@ from telemap.protocol.session import (
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``telemap router``: ``--listen --connect --config --lease --scouting``."""
     add_session_arguments(parser, router=True)
+    parser.add_argument(
+        "--realtime",
+        action="store_true",
+        help="run the router's threads under SCHED_FIFO with memory locked (it is on the "
+        "sites' data path); a warning where not permitted",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -43,6 +50,12 @@ def run(args: argparse.Namespace) -> int:
         with open_session(cfg) as session:
             for endpoint in cfg.listen:
                 print(f"telemap router: listening on {endpoint}", flush=True)
+            if getattr(args, "realtime", False):
+                from telemap.realtime import NETWORK_PRIORITY, enter_realtime
+
+                status = enter_realtime(NETWORK_PRIORITY, other_threads=NETWORK_PRIORITY)
+                if (warning := status.warning()) is not None:
+                    print(f"telemap router: warning: {warning}", file=sys.stderr, flush=True)
             print(f"telemap router: zid {session.zid()}, stop with Ctrl-C", flush=True)
             while not stop.wait(0.1):
                 pass

@@ -267,7 +267,7 @@ def command(site: str) -> Any:
         if opts.run_dir is not None:
             make_dir(Path(opts.run_dir), "--run-dir")
         if opts.record_path is not None:
-            make_dir(Path(opts.record_path).parent, "--record")
+            make_dir(Path(opts.record_path).parent, "--record", Path(opts.record_path))
         return run_site(opts, session_cfg, injection)
 
     return SimpleNamespace(add_arguments=add_arguments, run=run)

@@ -5,10 +5,11 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from telemap.core.options import monotonic_ns
-from telemap.core.summary import Percentiles
+from telemap.core.histogram import LogHistogram
+from telemap.core.options import log, monotonic_ns
 from telemap.core.tick import SiteCore
 from telemap.rate import RateLimiter, tighten_timer_slack
+from telemap.realtime import enter_realtime, leave_realtime
 from telemap.signals import StopFlag
 
 WARMUP_S = 3.0
@@ -28,13 +29,14 @@ def run_loop(
     """
     opts = core.opts
     tighten_timer_slack()
+    realtime = enter_realtime() if opts.realtime else None
+    if realtime is not None and (warning := realtime.warning()) is not None:
+        log(opts.site, f"warning: {warning}")
     rate = RateLimiter(opts.rate_hz)
     max_ticks = None if opts.duration_s is None else round(opts.duration_s * opts.rate_hz)
-    capacity = (1 << 20) if max_ticks is None else min(max_ticks + 1, 1 << 20)
-    work = Percentiles(capacity)
-    jitter = Percentiles(capacity)
-    periods = Percentiles(capacity)
-    late_after_warmup = 0
+    # constant memory however long the session (a sample store grew 24 kB/s)
+    work, jitter, periods, jitter_after_warmup = (LogHistogram() for _ in range(4))
+    late_after_warmup = longest_after_warmup = 0
     nominal_ms = 1e3 / opts.rate_hz
     warmup = round(WARMUP_S * opts.rate_hz)
     streak = longest = 0
@@ -49,21 +51,28 @@ def run_loop(
         period_ms = timing.period_ns * 1e-6
         periods.add(period_ms)
         jitter.add(abs(period_ms - nominal_ms))
-        if timing.slack_ns < 0 and core.ticks > warmup:
-            late_after_warmup += 1
         streak = streak + 1 if timing.slack_ns < 0 else 0
         longest = max(longest, streak)
+        if core.ticks > warmup:
+            jitter_after_warmup.add(abs(period_ms - nominal_ms))
+            if timing.slack_ns < 0:
+                late_after_warmup += 1
+                longest_after_warmup = max(longest_after_warmup, streak)
+    if realtime is not None:
+        leave_realtime()  # teardown (flushing, closing) need not preempt anybody
     timing_summary = {
         "rate_hz": opts.rate_hz,
+        "realtime": None if realtime is None else realtime.as_dict(),
         "period_ms": periods.summary(),
         "work_ms": work.summary(),
         "jitter_ms": jitter.summary(),
         # Steady state: without the first seconds, while the peer process starts up
         # (on a shared 2-core machine its imports take the CPU from this loop).
         "warmup_s": WARMUP_S,
-        "jitter_ms_after_warmup": jitter.summary(start=warmup),
+        "jitter_ms_after_warmup": jitter_after_warmup.summary(),
         "overruns_after_warmup": late_after_warmup,
         "longest_overrun_streak": longest,
+        "longest_overrun_streak_after_warmup": longest_after_warmup,
         "overruns": rate.overruns,
         "stopped_by": "signal" if stop.stop else "duration",
     }

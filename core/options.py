@@ -11,8 +11,12 @@ from pathlib import Path
 
 from telemap.core.mappings import MAPPINGS
 from telemap.core.recording.config import require_viewer_display
-from telemap.errors import ConfigError
-from telemap.units import parse_duration_s, parse_length_m
+from telemap.errors import ConfigError, TelemapError
+from telemap.units import format_duration, parse_duration_s, parse_length_m
+
+MAX_DURATION_S = 1e7
+"""Longest ``--duration`` [s] (the loop's statistics are preallocated from it)."""
+_VIEWER_URLS = ("rerun://", "rerun+http://", "rerun+https://")
 
 
 @dataclass(frozen=True)
@@ -39,6 +43,8 @@ class SiteOptions:
         objects_period_s: Period of the object-set publication [s].
         operator: Local site only: ``virtual`` (headless operator), ``viewer`` (drag the
             arm in MuJoCo's viewer) or ``none``.
+        realtime: Run the loop under SCHED_FIFO with its memory locked
+            (:func:`telemap.realtime.enter_realtime`), with a warning where refused.
         stop_after_task_s: Remote site only: stop this long [s] after the task completed
             (``--stop-after-task``), or None to run the whole duration.
     """
@@ -61,6 +67,7 @@ class SiteOptions:
     sample_every: int = 5
     objects_period_s: float = 1.0 / 30.0
     operator: str = "virtual"
+    realtime: bool = False
     stop_after_task_s: float | None = None
 
     def __post_init__(self) -> None:
@@ -68,13 +75,17 @@ class SiteOptions:
             raise ConfigError(f"site must be 'local' or 'remote', got {self.site!r}")
         if self.mapping not in MAPPINGS:
             raise ConfigError(f"--mapping {self.mapping!r}: choose one of {', '.join(MAPPINGS)}")
-        if self.duration_s is not None and not (0.0 < self.duration_s < 1e7):
-            raise ConfigError(f"--duration must be positive, got {self.duration_s} s")
+        if self.duration_s is not None and not (0.0 < self.duration_s < MAX_DURATION_S):
+            raise ConfigError(
+                f"--duration {format_duration(self.duration_s)}: must be more than 0 and "
+                f"less than {MAX_DURATION_S:.0e} s (about 115 days)"
+            )
         if not (10.0 <= self.rate_hz <= 10_000.0):
             raise ConfigError(f"--rate must be in [10, 10000] Hz, got {self.rate_hz}")
         if not (2.0 / self.rate_hz <= self.watchdog_s <= 10.0):
             raise ConfigError(
-                f"--watchdog must be in [2 ticks, 10 s], got {self.watchdog_s * 1e3:.1f} ms"
+                f"--watchdog must be in [2 ticks ({format_duration(2.0 / self.rate_hz)}), "
+                f"10 s], got {format_duration(self.watchdog_s)}"
             )
         if not (0.0 < self.threshold_m < 1.0):
             raise ConfigError(f"--threshold must be in (0, 1) m, got {self.threshold_m}")
@@ -86,6 +97,13 @@ class SiteOptions:
             raise ConfigError(f"--operator {self.operator!r}: choose virtual, viewer or none")
         if self.spawn_viewer:
             require_viewer_display("--connect-viewer URL")
+        if self.connect_viewer is not None and not self.connect_viewer.startswith(_VIEWER_URLS):
+            raise ConfigError(
+                f"--connect-viewer {self.connect_viewer!r}: expected a Rerun gRPC URL such as "
+                "rerun+http://127.0.0.1:9876/proxy"
+            )
+        if not self.run_id.strip():
+            raise ConfigError("--run-id '': must not be empty (any text shared by both sites)")
         if self.stop_after_task_s is not None and not (0.0 <= self.stop_after_task_s < 1e7):
             raise ConfigError(f"--stop-after-task must be >= 0, got {self.stop_after_task_s} s")
 
@@ -132,6 +150,12 @@ def add_site_arguments(parser: argparse.ArgumentParser, site: str) -> None:
             "--stop-after-task", default=None, metavar="SETTLE",
             help="stop SETTLE (e.g. 1s) after the task completed (default: run --duration)",
         )  # fmt: skip
+    g.add_argument(
+        "--realtime",
+        action="store_true",
+        help="run the loop under SCHED_FIFO with its memory locked (mlockall), as "
+        "libfranka's realtime mode; a warning where not permitted",
+    )
     g = parser.add_argument_group("recording")
     g.add_argument("--run-dir", type=Path, default=None, help="where <site>.json (and .rrd) go")
     g.add_argument("--run-id", default=None, help="recording id shared by both sites")
@@ -150,8 +174,23 @@ def add_site_arguments(parser: argparse.ArgumentParser, site: str) -> None:
 
 
 def options_from_args(args: argparse.Namespace, site: str) -> SiteOptions:
-    """Build validated :class:`SiteOptions` from parsed command-line arguments."""
+    """Build validated :class:`SiteOptions` from parsed command-line arguments.
+
+    Raises:
+        ConfigError: One line naming the option, the value as given and what is accepted.
+    """
     duration = None if args.duration is None else parse_duration_s(args.duration, name="--duration")
+    if duration is not None and not 0.0 < duration < MAX_DURATION_S:
+        raise ConfigError(
+            f"--duration {args.duration!r}: must be more than 0 and less than "
+            f"{MAX_DURATION_S:.0e} s (about 115 days)"
+        )
+    watchdog_s = parse_duration_s(args.watchdog, default_unit="ms", name="--watchdog")
+    if not 2.0 / args.rate <= watchdog_s <= 10.0 and 10.0 <= args.rate <= 10_000.0:
+        raise ConfigError(
+            f"--watchdog {args.watchdog!r}: must be in [2 ticks "
+            f"({format_duration(2.0 / args.rate)}), 10 s], got {format_duration(watchdog_s)}"
+        )
     record: Path | None = None
     if not args.no_record:
         if args.record is not None:
@@ -165,10 +204,10 @@ def options_from_args(args: argparse.Namespace, site: str) -> SiteOptions:
         duration_s=duration,
         seed=args.seed,
         rate_hz=args.rate,
-        watchdog_s=parse_duration_s(args.watchdog, default_unit="ms", name="--watchdog"),
+        watchdog_s=watchdog_s,
         session=args.session,
         run_dir=args.run_dir,
-        run_id=args.run_id or uuid.uuid4().hex,
+        run_id=uuid.uuid4().hex if args.run_id is None else args.run_id,
         record_path=record,
         connect_viewer=args.connect_viewer,
         spawn_viewer=args.spawn_viewer,
@@ -181,7 +220,65 @@ def options_from_args(args: argparse.Namespace, site: str) -> SiteOptions:
             if getattr(args, "stop_after_task", None) is None
             else parse_duration_s(args.stop_after_task, name="--stop-after-task")
         ),
+        realtime=args.realtime,
     )
+
+
+def check_scenario(opts: SiteOptions) -> None:
+    """Refuse at start a scene whose two object sets give no mapping of the chosen kind.
+
+    The same construction the sites run on the objects' initial positions: a set the
+    mapping refuses (e.g. collinear objects) would otherwise be refused at every
+    perception update and the sites would never couple.
+
+    Raises:
+        ConfigError: The scene cannot be read, or the mapping refuses its objects (with
+            the mapping's reason).
+    """
+    from telemap.core.mappings import build_mapping
+    from telemap.mapping import MappingError
+    from telemap.robot.scene import load_scenario
+
+    try:
+        scenario = load_scenario(opts.scenario)
+    except TelemapError as exc:
+        raise ConfigError(f"--scenario {opts.scenario!r}: {exc}") from None
+    if opts.mapping == "direct":  # the relative mapping takes any objects
+        return
+    try:
+        build_mapping(
+            opts.mapping,
+            scenario.workspace("local").positions_m,
+            scenario.workspace("remote").positions_m,
+            threshold_m=opts.threshold_m,
+            neighbors=opts.neighbors,
+        )
+    except MappingError as exc:
+        raise ConfigError(
+            f"--scenario {opts.scenario!r}: its objects give no {opts.mapping} mapping: {exc}"
+        ) from None
+
+
+def make_dir(path: Path, option: str, value: Path | None = None) -> None:
+    """Create directory ``path`` (and its parents) for ``option``, or refuse in one line.
+
+    Args:
+        path: The directory.
+        option: The option it comes from, for the message.
+        value: The option's value when ``path`` is only its folder (``--record x/y.rrd``).
+
+    Raises:
+        ConfigError: ``path`` is a file, or cannot be created (the reason from the OS).
+    """
+    shown = f"{option} {str(value if value is not None else path)!r}: "
+    if value is not None:
+        shown += f"its folder {str(path)!r} "
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"{shown}exists and is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"{shown}cannot create the directory ({exc.strerror})") from None
 
 
 def log(site: str, text: str) -> None:

@@ -75,7 +75,9 @@ def parse_outage(text: str) -> tuple[float, float]:
     m = _OUTAGE.match(raw)
     if m is None:
         raise ProtocolError(
-            "value", f"--outage: cannot read {text!r} (examples: 200ms/5s, '200ms every 5s', none)"
+            "value",
+            f"--outage {text!r}: expected DURATION/PERIOD "
+            "(examples: 200ms/5s, '200ms every 5s', none)",
         )
     try:
         duration = parse_duration_s(m.group(1), name="--outage duration")

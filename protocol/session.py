@@ -3,9 +3,19 @@
 Every telemap process opens its session through :func:`open_session`, which applies, in
 this order: the optional Zenoh JSON5 config file (for everything telemap does not expose:
 TLS, authentication, access control, ...), then the explicit options (mode, endpoints,
-multicast scouting, lease). Multicast scouting is off unless asked for, so processes only
-meet through explicit endpoints (loopback in tests). The lease is ~1 s: a frozen peer is
-declared dead after about that long, a killed one as soon as its TCP link closes.
+multicast scouting, lease). The lease is ~1 s: a frozen peer is declared dead after about
+that long, a killed one as soon as its TCP link closes.
+
+Network defaults (where the JSON5 file leaves Zenoh's own default):
+
+1. A process listens on nothing unless given ``--listen`` (Zenoh's peer default is every
+   interface, ``tcp/[::]:0``); the router listens on :data:`DEFAULT_ROUTER_ENDPOINT`.
+2. Multicast and gossip scouting are off: processes only meet through explicit endpoints,
+   so two sites connected to a router talk *through* it (a site given ``--connect`` runs
+   in client mode unless ``--mode peer`` is asked for) and a policy on the router holds.
+3. A lost connection is retried after 50 ms, then every 1.2× longer up to 200 ms
+   (:data:`CONNECT_RETRY`; Zenoh's default is 1 s doubling up to 4 s), so sites are
+   coupled again well within 1 s after a restarted router is back.
 
 A zenoh-python process with an open session and a Python callback subscriber may never
 exit, so a session is always used as a context manager (``with open_session(cfg) as s:``)
@@ -15,8 +25,10 @@ or closed in ``finally``.
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import json
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
@@ -33,10 +45,49 @@ _PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream", "serial")
 
 DEFAULT_SESSION_NAME = "default"
 DEFAULT_ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
+CONNECT_RETRY = {"period_init_ms": 50, "period_max_ms": 200, "period_increase_factor": 1.2}
+"""Zenoh ``connect/retry``: how soon a lost router (or peer) is tried again."""
+_IP_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
+_HOSTNAME = re.compile(r"^(?=.{1,253}$)[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?"
+                       r"(?:\.[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*$")  # fmt: skip
+_SHAPE = "tcp/127.0.0.1:7447"
 
 
-def validate_endpoint(endpoint: str) -> str:
-    """Return ``endpoint`` if it looks like a Zenoh locator ``<proto>/<address>``.
+def _check_ip_address(endpoint: str, address: str, name: str) -> None:
+    """Refuse ``host:port`` addresses that cannot exist (bad IPv4 octet, port > 65535)."""
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit() or int(port) > 65535:
+        raise ProtocolError(
+            "value", f"{name} {endpoint!r}: the port must be 0..65535, as in {_SHAPE}"
+        )
+    if host.startswith("[") and host.endswith("]"):
+        try:
+            ipaddress.IPv6Address(host[1:-1].split("%")[0])
+        except ValueError:
+            raise ProtocolError(
+                "value", f"{name} {endpoint!r}: {host} is not an IPv6 address"
+            ) from None
+        return
+    if re.fullmatch(r"[0-9.]+", host):
+        try:
+            ipaddress.IPv4Address(host)
+        except ValueError:
+            raise ProtocolError(
+                "value", f"{name} {endpoint!r}: {host!r} is not an IPv4 address, as in {_SHAPE}"
+            ) from None
+        return
+    if not _HOSTNAME.match(host):
+        raise ProtocolError(
+            "value", f"{name} {endpoint!r}: {host!r} is neither an IP address nor a host name"
+        )
+
+
+def validate_endpoint(endpoint: str, name: str = "endpoint") -> str:
+    """Return ``endpoint`` if it is a Zenoh locator ``<proto>/<address>[?meta][#config]``.
+
+    For the IP protocols the address must be ``host:port`` with a real IPv4 address (every
+    octet ≤ 255), a bracketed IPv6 address or a host name, and a port ≤ 65535: an address
+    that cannot exist is refused here, before any connection is attempted.
 
     Raises:
         ProtocolError: Naming the endpoint and showing an accepted form.
@@ -45,9 +96,11 @@ def validate_endpoint(endpoint: str) -> str:
     if not sep or proto not in _PROTOCOLS or not address:
         raise ProtocolError(
             "value",
-            f"endpoint {endpoint!r} must look like tcp/127.0.0.1:7447 "
+            f"{name} {endpoint!r} must look like {_SHAPE} "
             f"(protocol one of {', '.join(_PROTOCOLS)})",
         )
+    if proto in _IP_PROTOCOLS:
+        _check_ip_address(endpoint, re.split(r"[?#]", address, maxsplit=1)[0], name)
     return endpoint
 
 
@@ -58,9 +111,10 @@ class SessionConfig:
     Attributes:
         mode: ``"peer"``, ``"client"`` (connects to a router only) or ``"router"``.
         connect: Endpoints to connect to, e.g. ``("tcp/127.0.0.1:7447",)``.
-        listen: Endpoints to listen on; empty means Zenoh's default for the mode
-            (a peer listens on a random TCP port, a router on port 7447).
-        multicast_scouting: Discover peers by UDP multicast (off by default).
+        listen: Endpoints to listen on; empty means none (unless the JSON5 file says).
+        multicast_scouting: Discover peers by UDP multicast (off by default); gossip
+            scouting (peers learning of each other through the router) is always off
+            unless the JSON5 file turns it on.
         lease_s: Session lease [s]: how long a silent peer is considered alive.
         config_file: Optional Zenoh JSON5 configuration file applied first.
         session_name: Namespace of the key expressions (``telemap/<session_name>/...``).
@@ -111,12 +165,21 @@ class SessionConfig:
                 ) from None
         else:
             conf = zenoh.Config()
+        default = zenoh.Config()
         conf.insert_json5("mode", json.dumps(self.mode))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        # telemap's network defaults, where the file leaves Zenoh's (see the module docstring)
+        for key, value in (
+            ("listen/endpoints", list(self.listen)),
+            ("scouting/gossip/enabled", False),
+            ("connect/retry", CONNECT_RETRY),
+        ):
+            if (self.listen and key == "listen/endpoints") or (
+                conf.get_json(key) == default.get_json(key)
+            ):
+                conf.insert_json5(key, json.dumps(value))
         if self.connect:
             conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
-        if self.listen:
-            conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
         conf.insert_json5("transport/link/tx/lease", json.dumps(int(self.lease_s * 1000)))
         return conf
 
@@ -140,14 +203,11 @@ def open_session(cfg: SessionConfig) -> zenoh.Session:
         ) from None
 
 
-def add_session_arguments(
-    parser: argparse.ArgumentParser, *, default_mode: Mode = "peer", router: bool = False
-) -> None:
+def add_session_arguments(parser: argparse.ArgumentParser, *, router: bool = False) -> None:
     """Add the Zenoh session options to ``parser``, for a site, a tool or the router.
 
     Args:
         parser: The parser to extend.
-        default_mode: Default of ``--mode`` (``"peer"``, ``"client"`` or ``"router"``).
         router: For ``telemap router``, which *is* the router: no ``--mode`` (the mode is
             ``"router"``) and no ``--session`` (a router relays every key); ``--listen``
             says it defaults to :data:`DEFAULT_ROUTER_ENDPOINT` (which the router passes to
@@ -161,8 +221,9 @@ def add_session_arguments(
         g.add_argument(
             "--mode",
             choices=MODES,
-            default=default_mode,
-            help=f"Zenoh mode (default: {default_mode})",
+            default=None,
+            help="Zenoh mode (default: client when given --connect, so that all traffic "
+            "goes through the router; otherwise peer)",
         )
     g.add_argument(
         "--connect",
@@ -236,8 +297,22 @@ def session_config_from_args(
         lease_s = parse_duration_s(args.lease, name="--lease")
     except ConfigError as exc:
         raise ProtocolError("value", str(exc)) from None
+    if not 0.1 <= lease_s <= 3600.0:
+        raise ProtocolError("value", f"--lease {args.lease!r}: must be in [100ms, 3600s]")
+    for option, endpoints in (("--connect", args.connect), ("--listen", args.listen)):
+        for endpoint in endpoints:
+            validate_endpoint(endpoint, option)
+    if args.config is not None and not Path(args.config).is_file():
+        raise ProtocolError(
+            "value", f"--config {str(args.config)!r}: no such file (expected a Zenoh JSON5 file)"
+        )
+    try:
+        validate_session_name(args.session)
+    except ProtocolError as exc:
+        raise ProtocolError("value", f"--session: {exc}") from None
+    mode = args.mode or ("client" if args.connect else "peer")
     return SessionConfig(
-        mode=args.mode,
+        mode=mode,
         connect=tuple(args.connect),
         listen=tuple(args.listen) or default_listen,
         multicast_scouting=bool(args.scouting),
