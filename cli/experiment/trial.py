@@ -17,9 +17,9 @@ Only the real-time clock exists so far: the simulation runs at wall-clock pace.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
+import signal
 import subprocess
 import sys
 import time
@@ -33,8 +33,9 @@ STARTUP_MARGIN_S = 60.0
 (process start-up) before it is stopped as hung."""
 PEER_GRACE_S = 15.0
 """Wall time [s] the remote may still run after the local site exited."""
-LOCAL_GRACE_S = 2.0
-"""Wall time [s] the local site may take to exit by itself after the remote did."""
+LOCAL_EXTRA_S = 30.0
+"""The local site runs this much longer [s] than the time limit: the remote always ends a
+trial, and the local is stopped in its loop, never in its own teardown."""
 SLOWDOWN_ALLOWED = 4.0
 """On a loaded machine the sites' loops fall behind the wall clock (they re-anchor and
 never burst): a trial's time limit in sim time may take this many times as long."""
@@ -71,6 +72,17 @@ def demo_args(config: dict[str, Any], record: bool) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="telemap experiment (trial)")
     demo.add_arguments(parser)
     return parser.parse_args(argv)
+
+
+def _default_signals() -> None:
+    """In a child before exec: SIGINT/SIGTERM at their defaults and unblocked.
+
+    A Ray worker ignores or blocks them, and a child inherits both; the router and the
+    sites must see the SIGINT that stops them.
+    """
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
 
 
 def trial_dir(out_dir: Path, config: dict[str, Any], record: bool) -> Path:
@@ -124,6 +136,7 @@ def run_trial(config: dict[str, Any], out_dir: str | Path, record: bool = False)
             "stdout": log,
             "stderr": log,
             "start_new_session": True,
+            "preexec_fn": _default_signals,
         }
         try:
             procs["router"] = subprocess.Popen(
@@ -135,6 +148,7 @@ def run_trial(config: dict[str, Any], out_dir: str | Path, record: bool = False)
             remote += ["--stop-after-task", f"{config['settle_s']:g}s"]
             procs["remote"] = subprocess.Popen(remote, **popen)
             local = site_argv(args, "local", endpoint, run_dir, run_id, session)
+            local[local.index("--duration") + 1] = f"{config['time_limit_s'] + LOCAL_EXTRA_S:g}s"
             procs["local"] = subprocess.Popen(local, **popen)
             deadline = t0 + SLOWDOWN_ALLOWED * config["time_limit_s"] + STARTUP_MARGIN_S
             # The remote ends the trial (task done + settle, or its duration); a local that
@@ -143,9 +157,6 @@ def run_trial(config: dict[str, Any], out_dir: str | Path, record: bool = False)
                 if procs["local"].poll() is not None:
                     deadline = min(deadline, time.monotonic() + PEER_GRACE_S)
                 time.sleep(0.05)
-            # a local that reached its duration too is in its teardown: let it finish
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                procs["local"].wait(timeout=LOCAL_GRACE_S)
         except KeyboardInterrupt:
             raise TrialInterrupted(config["key"]) from None
         finally:
@@ -176,7 +187,7 @@ def row_of(config: dict[str, Any], summary: dict[str, Any], wall_s: float) -> di
     task = summary.get("task") or {}
     duration = _num(task.get("duration_s"))
     success = bool(task.get("completed")) and duration <= config["time_limit_s"]
-    sim_s = _num(summary.get("duration_s"))
+    sim_s = _num(remote.get("duration_s"))
     osc = rm.get("oscillation", {})
     lat = summary.get("latency_ms", {})
     row = dict(config)
