@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
 
 from telemap.errors import ConfigError
 
@@ -46,6 +47,26 @@ class LoopTiming:
     slack_ns: int
     overruns: int
     ticks: int
+
+
+@runtime_checkable
+class TickSource(Protocol):
+    """Where a paced loop takes its tick from: one verb, :meth:`wait`.
+
+    The default is the wall clock (:class:`RateLimiter` behind
+    :class:`telemap.core.clock.WallClock`); a robot with a clock of its own (libfranka's
+    ``readOnce`` returns at the robot's 1 kHz packets) is another; a lockstep clock would be
+    a third. The loop calls :meth:`wait` once after every tick.
+
+    Attributes:
+        overruns: Ticks so far whose work did not fit in the period.
+    """
+
+    overruns: int
+
+    def wait(self) -> LoopTiming:
+        """Block until the next tick; return what the tick that just ended measured."""
+        ...
 
 
 class RateLimiter:

@@ -1,14 +1,22 @@
-"""The paced loop that runs a site: ticks at the configured rate, and its timing figures."""
+"""The paced loop that runs a site: ticks at the configured rate, and its timing figures.
+
+The tick comes from a :class:`telemap.rate.TickSource` (:func:`telemap.core.clock.tick_source`):
+the wall clock at ``--rate`` for the simulator, the robot's own clock for a real Franka.
+A backend with a ``fault`` attribute (a real robot's reflex) puts the site on hold: the
+loop logs the reason as an event, and when the operator has recovered the robot the
+controller restarts from g + c (no torque step).
+"""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from typing import Any
 
+from telemap.core.clock import tick_source
 from telemap.core.histogram import LogHistogram
 from telemap.core.options import log, monotonic_ns
 from telemap.core.tick import SiteCore
-from telemap.rate import RateLimiter, tighten_timer_slack
+from telemap.rate import tighten_timer_slack
 from telemap.realtime import enter_realtime, leave_realtime
 from telemap.signals import StopFlag
 
@@ -32,7 +40,9 @@ def run_loop(
     realtime = enter_realtime() if opts.realtime else None
     if realtime is not None and (warning := realtime.warning()) is not None:
         log(opts.site, f"warning: {warning}")
-    rate = RateLimiter(opts.rate_hz)
+    clock = tick_source(core.robot, opts.rate_hz)
+    has_faults = hasattr(core.robot, "fault")
+    fault: str | None = None
     max_ticks = None if opts.duration_s is None else round(opts.duration_s * opts.rate_hz)
     # constant memory however long the session (a sample store grew 24 kB/s)
     work, jitter, periods, jitter_after_warmup = (LogHistogram() for _ in range(4))
@@ -46,7 +56,9 @@ def run_loop(
         work.add((monotonic_ns() - t0) * 1e-6)
         if on_tick is not None and not on_tick(core.ticks):
             break
-        timing = rate.sleep()
+        timing = clock.wait()
+        if has_faults and core.robot.fault != fault:
+            fault = _on_fault(core, fault, core.robot.fault)
         core.slack_ms = timing.slack_ns * 1e-6
         period_ms = timing.period_ns * 1e-6
         periods.add(period_ms)
@@ -73,7 +85,17 @@ def run_loop(
         "overruns_after_warmup": late_after_warmup,
         "longest_overrun_streak": longest,
         "longest_overrun_streak_after_warmup": longest_after_warmup,
-        "overruns": rate.overruns,
+        "overruns": clock.overruns,
         "stopped_by": "signal" if stop.stop else "duration",
     }
     return timing_summary
+
+
+def _on_fault(core: SiteCore, before: str | None, now: str | None) -> str | None:
+    """The robot stopped (hold, with the reason) or was recovered (restart from g + c)."""
+    if now is not None:
+        core.event(f"robot fault, holding: {now}", "WARN")
+    else:
+        core.ctl.reset()
+        core.event(f"robot recovered after: {before}; the controller restarts from g + c")
+    return now

@@ -14,6 +14,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from telemap.rate import TickSource
 from telemap.robot.errors import RobotError
 from telemap.robot.mjcf import ARM_ACTUATORS, FINGER_ACTUATORS, TCP_SITE, panda_spec
 from telemap.robot.model import FINGER_JOINT_NAMES, PANDA_JOINT_NAMES, Q_HOME
@@ -42,6 +43,11 @@ class MujocoBackend:
         q0: Initial arm posture [rad] (default :data:`telemap.robot.model.Q_HOME`).
         gripper_closed: Initial gripper state.
     """
+
+    #: No time of its own: the site paces the simulator on the wall clock at ``--rate``.
+    clock: TickSource | None = None
+    #: MuJoCo applies exactly the torque written: the law includes g(q) + c(q, q̇).
+    robot_adds_gravity = False
 
     def __init__(
         self,

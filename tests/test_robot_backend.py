@@ -11,6 +11,8 @@ from telemap.robot.types import JointState
 
 class _Recorder:
     dt_s = 0.001
+    clock = None  # paced on the wall clock, like the simulator
+    robot_adds_gravity = False
 
     def __init__(self) -> None:
         self.tau = np.zeros(7)
