@@ -19,6 +19,12 @@ MAX_DURATION_S = 1e7
 _VIEWER_URLS = ("rerun://", "rerun+http://", "rerun+https://")
 
 
+ROBOTS = ("sim", "franka")
+"""What ``--robot`` chooses: the MuJoCo simulator or a real Franka (pylibfranka)."""
+ROBOT_MODELS = ("pinocchio", "franka")
+"""What ``--robot-model`` chooses: the URDF's Pinocchio model or the robot's own."""
+
+
 @dataclass(frozen=True)
 class SiteOptions:
     """Everything a site process is configured with, validated once, before the loop.
@@ -47,6 +53,10 @@ class SiteOptions:
             (:func:`telemap.realtime.enter_realtime`), with a warning where refused.
         stop_after_task_s: Remote site only: stop this long [s] after the task completed
             (``--stop-after-task``), or None to run the whole duration.
+        robot: ``sim`` (MuJoCo) or ``franka`` (a real Panda through pylibfranka).
+        robot_host: The Franka's address (``--robot franka`` only).
+        robot_model: The controller's model with a Franka: ``pinocchio`` (the URDF) or
+            ``franka`` (the robot's own ``Model``).
     """
 
     site: str
@@ -69,6 +79,9 @@ class SiteOptions:
     operator: str = "virtual"
     realtime: bool = False
     stop_after_task_s: float | None = None
+    robot: str = "sim"
+    robot_host: str | None = None
+    robot_model: str = "pinocchio"
 
     def __post_init__(self) -> None:
         if self.site not in ("local", "remote"):
@@ -106,6 +119,32 @@ class SiteOptions:
             raise ConfigError("--run-id '': must not be empty (any text shared by both sites)")
         if self.stop_after_task_s is not None and not (0.0 <= self.stop_after_task_s < 1e7):
             raise ConfigError(f"--stop-after-task must be >= 0, got {self.stop_after_task_s} s")
+        self._check_robot()
+
+    def _check_robot(self) -> None:
+        """``--robot``, ``--robot-host``, ``--robot-model`` and what a real robot rules out."""
+        if self.robot not in ROBOTS:
+            raise ConfigError(f"--robot {self.robot!r}: choose one of {', '.join(ROBOTS)}")
+        if self.robot_model not in ROBOT_MODELS:
+            raise ConfigError(
+                f"--robot-model {self.robot_model!r}: choose one of {', '.join(ROBOT_MODELS)}"
+            )
+        if self.robot == "sim":
+            if self.robot_host is not None:
+                raise ConfigError("--robot-host needs --robot franka (the simulator has no host)")
+            if self.robot_model != "pinocchio":
+                raise ConfigError("--robot-model franka needs --robot franka")
+            return
+        host = self.robot_host
+        if not host or any(c.isspace() or c in "/\\" for c in host):
+            raise ConfigError(f"--robot franka needs --robot-host HOST (an address), got {host!r}")
+        if self.rate_hz != 1000.0:
+            raise ConfigError(f"--rate {self.rate_hz:g}: a Franka runs at its own 1000 Hz")
+        if self.operator != "none" and self.site == "local":
+            raise ConfigError(
+                f"--operator {self.operator}: with --robot franka the operator is a person at "
+                "the robot (--operator none)"
+            )
 
     @property
     def dt_s(self) -> float:
@@ -136,10 +175,11 @@ def add_site_arguments(parser: argparse.ArgumentParser, site: str) -> None:
     if site == "local":
         g.add_argument(
             "--operator",
-            default="virtual",
+            default=None,
             choices=("virtual", "viewer", "none"),
-            help="who moves the local arm: a virtual operator, you in MuJoCo's "
-            "viewer (needs a display), or nobody",
+            help="who moves the local arm: a virtual operator (the default in "
+            "simulation), you in MuJoCo's viewer (needs a display), or nobody (the "
+            "default with --robot franka: a person at the robot)",
         )
     g = parser.add_argument_group("loop")
     g.add_argument("--duration", default=None, help="run time, e.g. 30s (default: until Ctrl-C)")
@@ -155,6 +195,21 @@ def add_site_arguments(parser: argparse.ArgumentParser, site: str) -> None:
         action="store_true",
         help="run the loop under SCHED_FIFO with its memory locked (mlockall), as "
         "libfranka's realtime mode; a warning where not permitted",
+    )
+    g = parser.add_argument_group("robot")
+    g.add_argument(
+        "--robot",
+        default="sim",
+        choices=ROBOTS,
+        help="sim: MuJoCo; franka: a real Panda through pylibfranka (telemap[franka])",
+    )
+    g.add_argument("--robot-host", default=None, metavar="HOST", help="the Franka's address")
+    g.add_argument(
+        "--robot-model",
+        default="pinocchio",
+        choices=ROBOT_MODELS,
+        help="the controller's model with --robot franka: the URDF's (checked against the "
+        "robot's at start) or the robot's own",
     )
     g = parser.add_argument_group("recording")
     g.add_argument("--run-dir", type=Path, default=None, help="where <site>.json (and .rrd) go")
@@ -214,14 +269,25 @@ def options_from_args(args: argparse.Namespace, site: str) -> SiteOptions:
         threshold_m=parse_length_m(args.threshold, name="--threshold"),
         neighbors=args.neighbors,
         sample_every=args.sample_every,
-        operator=getattr(args, "operator", "none"),
+        operator=_operator(args),
         stop_after_task_s=(
             None
             if getattr(args, "stop_after_task", None) is None
             else parse_duration_s(args.stop_after_task, name="--stop-after-task")
         ),
         realtime=args.realtime,
+        robot=args.robot,
+        robot_host=args.robot_host,
+        robot_model=args.robot_model,
     )
+
+
+def _operator(args: argparse.Namespace) -> str:
+    """``--operator``, by default the virtual one in simulation and nobody at a real robot."""
+    operator = getattr(args, "operator", "none")
+    if operator is None:
+        return "virtual" if args.robot == "sim" else "none"
+    return str(operator)
 
 
 def check_scenario(opts: SiteOptions) -> None:
