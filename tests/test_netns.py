@@ -90,11 +90,12 @@ def test_netns_round_trip_reflects_the_proxy_delay(tmp_path: Path) -> None:
     """20 ms each way on both links (a delay proxy in front of the router on each link):
     every sample crosses four delayed hops per round trip and two per one-way trip.
 
-    Tolerance: the round trip's minimum and p50 are at least 80 ms (the proxy never
-    releases a byte early, so no sample can be faster) and the p50 at most 80 + 10 ms (the
-    no-delay round trip here is 1–3 ms p50 on two loaded cores; 10 ms leaves room for the
-    load, and is far below one more 20 ms hop). One way (same host, one clock): at least
-    40 ms, p50 at most 40 + 8 ms.
+    Tolerance: no sample is faster than the configured delay (the proxy never releases a
+    byte early): round trip min ≥ 80 ms, one way min ≥ 40 ms. The fastest sample shows
+    the delay plus the path's own cost (a round trip of 0.8–1.7 ms at best here with
+    proxies adding nothing or none): round trip min ≤ 80 + 5 ms, one way min ≤ 40 + 5 ms.
+    The p50 adds the load's queueing in the proxies' and sites' threads (4–10 ms on two
+    cores loaded 10–20 deep): below 80 + 20 ms and 40 + 10 ms, less than one more hop.
     """
     delay_ms = 20.0
     with netlab.lab("d") as lab:
@@ -105,8 +106,8 @@ def test_netns_round_trip_reflects_the_proxy_delay(tmp_path: Path) -> None:
                 rig.procs[f"proxy-{site}"] = lab.delay_proxy(site, 7500 + k, rig.port, delay_ms)
                 rig.start_site(site, "--duration", "4s", port=7500 + k)
             assert [rig.wait_exit(site) for site in SITES] == [0, 0]
-            for site in SITES:
-                assert rig.logs[site].find("-> engaged") is not None, rig.logs[site].texts()
+            for site in SITES:  # coupled or not (the load's holds): the round trip counts
+                assert rig.logs[site].find("appeared") is not None, rig.logs[site].texts()
         finally:
             for site in SITES:
                 proxy = rig.procs.pop(f"proxy-{site}", None)
@@ -121,10 +122,10 @@ def test_netns_round_trip_reflects_the_proxy_delay(tmp_path: Path) -> None:
               f"{rtt['p99']:.2f}, n {rtt['count']}), one way p50 {one_way['p50']:.2f} ms "
               f"(min {one_way['min']:.2f})")  # fmt: skip
         assert rtt["count"] > 1000, rtt
-        assert rtt["min"] >= 4 * delay_ms - 0.1, rtt
-        assert 4 * delay_ms <= rtt["p50"] <= 4 * delay_ms + 10.0, rtt
-        assert one_way["min"] >= 2 * delay_ms - 0.1, one_way
-        assert 2 * delay_ms <= one_way["p50"] <= 2 * delay_ms + 8.0, one_way
+        assert 4 * delay_ms - 0.1 <= rtt["min"] <= 4 * delay_ms + 5.0, rtt
+        assert rtt["p50"] < 4 * delay_ms + 20.0, rtt
+        assert 2 * delay_ms - 0.1 <= one_way["min"] <= 2 * delay_ms + 5.0, one_way
+        assert one_way["p50"] < 2 * delay_ms + 10.0, one_way
 
 
 def _gap_ms(cause_line: str) -> float:
