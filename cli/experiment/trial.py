@@ -31,6 +31,9 @@ from telemap.errors import ConfigError
 STARTUP_MARGIN_S = 60.0
 """Wall time [s] a trial may take beyond :data:`SLOWDOWN_ALLOWED` times its time limit
 (process start-up) before it is stopped as hung."""
+STOP_TIMEOUT_S = 30.0
+"""Wall time [s] a process may take to exit after its SIGINT (a loaded machine slows a
+site's teardown down to seconds) before it is killed."""
 PEER_GRACE_S = 15.0
 """Wall time [s] the remote may still run after the local site exited."""
 LOCAL_EXTRA_S = 30.0
@@ -147,8 +150,9 @@ def run_trial(config: dict[str, Any], out_dir: str | Path, record: bool = False)
             remote = site_argv(args, "remote", endpoint, run_dir, run_id, session)
             remote += ["--stop-after-task", f"{config['settle_s']:g}s"]
             procs["remote"] = subprocess.Popen(remote, **popen)
-            local = site_argv(args, "local", endpoint, run_dir, run_id, session)
-            local[local.index("--duration") + 1] = f"{config['time_limit_s'] + LOCAL_EXTRA_S:g}s"
+            longer = f"{config['time_limit_s'] + LOCAL_EXTRA_S:g}s"
+            local_args = argparse.Namespace(**{**vars(args), "duration": longer})
+            local = site_argv(local_args, "local", endpoint, run_dir, run_id, session)
             procs["local"] = subprocess.Popen(local, **popen)
             deadline = t0 + SLOWDOWN_ALLOWED * config["time_limit_s"] + STARTUP_MARGIN_S
             # The remote ends the trial (task done + settle, or its duration); a local that
@@ -162,7 +166,7 @@ def run_trial(config: dict[str, Any], out_dir: str | Path, record: bool = False)
         finally:
             for site in ("local", "remote", "router"):
                 if site in procs:
-                    codes[site] = stop_process(procs[site])
+                    codes[site] = stop_process(procs[site], STOP_TIMEOUT_S)
     wall_s = time.monotonic() - t0
     summary = merge_summaries(run_dir, args, codes)
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
