@@ -30,7 +30,7 @@ from telemap.robot.gains import SafetyLimits
 from tests import netlab
 
 _WHY = netlab.unavailable()
-needs_netns = pytest.mark.skipif(_WHY is not None, reason=f"network namespaces: {_WHY}")
+needs_netns = pytest.mark.skipif(_WHY is not None, reason=f"netns: {_WHY}")
 
 SITES = ("local", "remote")
 WATCHDOG_MS = 50.0  # the sites' default --watchdog
