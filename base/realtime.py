@@ -9,9 +9,11 @@ limits of ``/etc/security/limits.conf``); where one is refused the loop runs on 
 and the result says why, in one line, for the site to print as a warning.
 
 The process's other threads (Zenoh's runtime, started with the session, which carry the
-peer's states to the loop's mailbox) can be put under SCHED_FIFO too, at a lower priority
-than the loop (:data:`NETWORK_PRIORITY`): on a loaded machine a normal-priority network
-thread would otherwise wait behind every other process, and the peer's states with it.
+peer's states to the loop's mailbox) get a higher normal priority (nice
+:data:`NETWORK_NICE`), not SCHED_FIFO: on a loaded machine a nice-0 network thread would
+wait behind every other process, and the peer's states with it; under SCHED_FIFO Zenoh's
+threads used up the kernel's realtime budget (95 % of each second) and every realtime
+thread, the loops too, was then throttled for 50 ms each second (measured here).
 """
 
 from __future__ import annotations
@@ -25,8 +27,8 @@ from dataclasses import dataclass
 DEFAULT_PRIORITY = 80
 """SCHED_FIFO priority of the loop (libfranka's default is 80; 1..99, 99 highest)."""
 
-NETWORK_PRIORITY = 60
-"""SCHED_FIFO priority of the process's other (Zenoh) threads, and of the router's."""
+NETWORK_NICE = -10
+"""Nice value of the process's other (Zenoh) threads, and of the router's threads."""
 
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
 
@@ -66,30 +68,33 @@ class RealtimeStatus:
 
 
 def enter_realtime(
-    priority: int = DEFAULT_PRIORITY, *, other_threads: int | None = NETWORK_PRIORITY
+    priority: int | None = DEFAULT_PRIORITY, *, other_threads: int | None = NETWORK_NICE
 ) -> RealtimeStatus:
     """Make the calling thread SCHED_FIFO at ``priority`` and lock all memory.
 
     Args:
-        priority: SCHED_FIFO priority, 1..99.
-        other_threads: SCHED_FIFO priority of the process's other threads that exist now,
-            or None to leave them alone.
+        priority: SCHED_FIFO priority, 1..99, or None to lock memory only.
+        other_threads: Nice value of the process's other threads that exist now (all of
+            them when ``priority`` is None), or None to leave them alone.
 
     Returns:
         What worked; never raises for a refused privilege.
     """
-    if not 1 <= priority <= 99:
+    if priority is not None and not 1 <= priority <= 99:
         raise ValueError(f"SCHED_FIFO priority must be in 1..99, got {priority}")
     problems: list[str] = []
     fifo: int | None = None
-    if not hasattr(os, "sched_setscheduler"):
+    if priority is None:
+        if other_threads is not None:
+            problems += _other_threads_nice(other_threads, include_me=True)
+    elif not hasattr(os, "sched_setscheduler"):
         problems.append(f"SCHED_FIFO is not available on {sys.platform}")
     else:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
             fifo = priority
             if other_threads is not None:
-                _other_threads_fifo(other_threads)
+                problems += _other_threads_nice(other_threads)
         except OSError as exc:
             problems.append(
                 f"SCHED_FIFO priority {priority} refused ({exc.strerror}; needs root, "
@@ -114,15 +119,20 @@ def enter_realtime(
     return RealtimeStatus(fifo, locked, tuple(problems))
 
 
-def _other_threads_fifo(priority: int) -> None:
+def _other_threads_nice(nice: int, include_me: bool = False) -> list[str]:
     import threading
 
     me = threading.get_native_id()
     for entry in os.listdir("/proc/self/task"):
         tid = int(entry)
-        if tid != me:
-            with contextlib.suppress(OSError):  # a thread may end meanwhile
-                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+        if tid != me or include_me:
+            try:
+                os.setpriority(os.PRIO_PROCESS, tid, nice)
+            except PermissionError:
+                return [f"nice {nice} for the network threads refused (needs CAP_SYS_NICE)"]
+            except OSError:  # the thread ended meanwhile
+                pass
+    return []
 
 
 def leave_realtime() -> None:

@@ -28,8 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--realtime",
         action="store_true",
-        help="run the router's threads under SCHED_FIFO with memory locked (it is on the "
-        "sites' data path); a warning where not permitted",
+        help="lock the router's memory and raise its threads' priority (nice -10; it is on "
+        "the sites' data path); a warning where not permitted",
     )
 
 
@@ -51,9 +51,9 @@ def run(args: argparse.Namespace) -> int:
             for endpoint in cfg.listen:
                 print(f"telemap router: listening on {endpoint}", flush=True)
             if getattr(args, "realtime", False):
-                from telemap.realtime import NETWORK_PRIORITY, enter_realtime
+                from telemap.realtime import enter_realtime
 
-                status = enter_realtime(NETWORK_PRIORITY, other_threads=NETWORK_PRIORITY)
+                status = enter_realtime(None)  # memory locked, its threads at nice -10
                 if (warning := status.warning()) is not None:
                     print(f"telemap router: warning: {warning}", file=sys.stderr, flush=True)
             print(f"telemap router: zid {session.zid()}, stop with Ctrl-C", flush=True)

@@ -38,8 +38,8 @@ def run_demo(runs_dir: Path, name: str, *args: str, timeout_s: float = 240) -> t
 class Router:
     """A ``telemap router`` on a free loopback port."""
 
-    def __init__(self) -> None:
-        self.port = free_port()
+    def __init__(self, port: int | None = None) -> None:
+        self.port = free_port() if port is None else port
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.proc = subprocess.Popen(
             telemap("router", "--listen", self.endpoint), env=env(),

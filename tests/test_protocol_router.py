@@ -90,7 +90,7 @@ def test_router_refuses_a_bad_endpoint_with_a_one_line_error() -> None:
     )
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
-        "telemap router: error: endpoint '127.0.0.1:7447' must look like tcp/127.0.0.1:7447 "
+        "telemap router: error: --listen '127.0.0.1:7447' must look like tcp/127.0.0.1:7447 "
         "(protocol one of tcp, udp, tls, quic, ws, unixsock-stream, serial)"
     ]
 
@@ -109,3 +109,53 @@ def test_router_on_a_taken_port_fails_with_the_port_in_the_error() -> None:
         )
     assert proc.returncode == 2
     assert endpoint in proc.stderr
+
+
+def _count(path: Path, text: str) -> int:
+    return path.read_text(errors="replace").count(text) if path.exists() else 0
+
+
+def _wait_for_more(path: Path, text: str, than: int, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while _count(path, text) <= than:
+        assert time.monotonic() < deadline, f"{text!r} not seen again:\n{path.read_text()}"
+        time.sleep(0.05)
+
+
+@pytest.mark.slow
+def test_sites_hold_and_recouple_by_themselves_when_the_router_restarts(tmp_path: Path) -> None:
+    """Client mode puts the router on the data path: killed, both sites hold; restarted on
+    the same loopback port, both re-engage by themselves, and then stop cleanly."""
+    import json
+
+    from site_procs import Router, start_site, stop
+
+    router = Router()
+    args = ("--duration", "90s", "--no-record")
+    sites = {s: start_site(s, router, tmp_path, "restart", *args) for s in ("remote", "local")}
+    logs = {s: tmp_path / f"{s}.log" for s in sites}
+    try:
+        for site in sites:
+            _wait_for_more(logs[site], "engaging -> engaged", 0, timeout_s=90)
+        time.sleep(1.0)
+        before = {s: _count(logs[s], "engaging -> engaged") for s in sites}
+        router.proc.kill()  # no goodbye: its links just close
+        router.proc.wait()
+        for site in sites:
+            _wait_for_more(logs[site], "engaged -> holding", 0, timeout_s=30)
+        time.sleep(1.0)
+        router = Router(port=router.port)
+        for site in sites:
+            _wait_for_more(logs[site], "engaging -> engaged", before[site], timeout_s=30)
+        codes = {s: stop(p)[0] for s, p in sites.items()}
+    finally:
+        for p in sites.values():
+            stop(p)
+        router.stop()
+    assert codes == {"local": 0, "remote": 0}
+    for site in sites:
+        summary = json.loads((tmp_path / f"{site}.json").read_text())
+        phases = [e.split("] ", 1)[1] for e in summary["events"] if " -> " in e]
+        held = max(i for i, e in enumerate(phases) if e.startswith("engaged -> holding"))
+        assert any(e.startswith("engaging -> engaged") for e in phases[held:]), phases
+        assert summary["holds"] >= 1

@@ -19,15 +19,59 @@ from telemap.protocol import (
     open_session,
     session_config_from_args,
 )
+from telemap.protocol.session import CONNECT_RETRY, validate_endpoint
 
 
-def test_defaults_are_a_peer_without_multicast_and_a_one_second_lease() -> None:
+def test_defaults_listen_on_nothing_scout_not_and_retry_fast() -> None:
     cfg = SessionConfig()
     conf = cfg.to_zenoh()
     assert cfg.mode == "peer"
     assert json.loads(conf.get_json("mode")) == "peer"
+    assert json.loads(conf.get_json("listen/endpoints")) == []  # Zenoh's: every interface
     assert json.loads(conf.get_json("scouting/multicast/enabled")) is False
+    assert json.loads(conf.get_json("scouting/gossip/enabled")) is False
+    assert json.loads(conf.get_json("connect/retry")) == CONNECT_RETRY
+    assert CONNECT_RETRY["period_max_ms"] <= 250
     assert json.loads(conf.get_json("transport/link/tx/lease")) == 1000
+
+
+def test_a_json5_file_keeps_its_listen_gossip_and_retry(tmp_path: Path) -> None:
+    path = tmp_path / "zenoh.json5"
+    path.write_text(
+        '{ listen: { endpoints: ["tcp/127.0.0.1:7999"] }, scouting: { gossip: { enabled: true } },'
+        " connect: { retry: { period_init_ms: 500 } } }"
+    )
+    conf = SessionConfig(config_file=path).to_zenoh()
+    assert json.loads(conf.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7999"]
+    assert json.loads(conf.get_json("scouting/gossip/enabled")) is True
+    assert json.loads(conf.get_json("connect/retry"))["period_init_ms"] == 500
+
+
+@pytest.mark.parametrize(
+    "endpoint",
+    ["tcp/999.1.1.1:7447", "tcp/127.0.0.1:99999", "tcp/127.0.0.1", "udp/[::zz]:7447",
+     "tcp/bad host:1"],
+)  # fmt: skip
+def test_endpoints_that_cannot_exist_are_refused_before_any_connection(endpoint: str) -> None:
+    with pytest.raises(ProtocolError, match="--connect"):
+        validate_endpoint(endpoint, "--connect")
+
+
+@pytest.mark.parametrize(
+    "endpoint",
+    ["tcp/127.0.0.1:7447", "tcp/[::1]:7447", "tcp/localhost:7447", "tls/router.lab:7447"],
+)
+def test_real_endpoints_are_accepted(endpoint: str) -> None:
+    assert validate_endpoint(endpoint) == endpoint
+
+
+def test_connect_means_client_mode_unless_peer_is_asked_for() -> None:
+    parser = argparse.ArgumentParser()
+    add_session_arguments(parser)
+    e = ["--connect", "tcp/127.0.0.1:7447"]
+    assert session_config_from_args(parser.parse_args(e)).mode == "client"
+    assert session_config_from_args(parser.parse_args([*e, "--mode", "peer"])).mode == "peer"
+    assert session_config_from_args(parser.parse_args([])).mode == "peer"
 
 
 def test_options_reach_the_zenoh_config() -> None:

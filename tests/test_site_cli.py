@@ -23,11 +23,19 @@ def _run(*args: str) -> subprocess.CompletedProcess[str]:
     ("args", "message"),
     [
         (["demo", "--latency", "fast"], "--latency: cannot read 'fast' as a duration"),
-        (["demo", "--duration", "0"], "--duration must be positive"),
+        (["demo", "--duration", "0"], "--duration '0': must be more than 0"),
+        (["demo", "--duration", "1e9"], "--duration '1e9': must be more than 0 and less than"),
+        (
+            ["demo", "--watchdog", "1us"],
+            "--watchdog '1us': must be in [2 ticks (2 ms), 10 s], got 1 µs",
+        ),
+        (["demo", "--latency", "-5ms"], "--latency: '-5ms' is negative"),
+        (["demo", "--outage", "300ms"], "--outage '300ms': expected DURATION/PERIOD"),
         (["demo", "--loss-l2r", "150%"], "--loss: '150%' is outside [0, 1]"),
         (["demo", "--name", "../escape"], "--name '../escape': use a plain directory name"),
         (["demo", "--spawn-viewer"], "--spawn-viewer needs a display"),
-        (["local", "--watchdog", "0.1ms"], "--watchdog must be in [2 ticks, 10 s]"),
+        (["local", "--watchdog", "0.1ms"], "--watchdog '0.1ms': must be in [2 ticks (2 ms), 10 s]"),
+        (["local", "--connect", "tcp/999.1.1.1:99999"], "--connect 'tcp/999.1.1.1:99999'"),
         (["local", "--rate", "5"], "--rate must be in [10, 10000] Hz"),
         (["local", "--threshold", "wide"], "--threshold: cannot read 'wide' as a length"),
         (["local", "--spawn-viewer"], "--spawn-viewer needs a display"),
@@ -56,8 +64,9 @@ def test_help_names_every_option(command: str, capsys: pytest.CaptureFixture[str
               "--loss", "--session"]  # fmt: skip
     site = ["--connect", "--listen", "--mode", "--config", "--watchdog", "--run-dir",
             "--record", "--connect-viewer", "--spawn-viewer", "--outage",
-            "--threshold"]  # fmt: skip
-    demo = ["--record", "--spawn-viewer", "--connect", "--name", "--latency-l2r", "--loss-r2l"]
+            "--threshold", "--realtime"]  # fmt: skip
+    demo = ["--record", "--spawn-viewer", "--connect", "--name", "--latency-l2r", "--loss-r2l",
+            "--realtime"]  # fmt: skip
     for option in common + (demo if command == "demo" else site):
         assert option in out, option
 

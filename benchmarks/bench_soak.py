@@ -1,0 +1,193 @@
+"""Soak: a router and both sites for ten minutes, with and without ``--realtime``.
+
+Runs ``telemap demo`` (pick-and-place, locally linear mapping, 20 ms each way, recording
+on) and, while it runs, samples the resident memory (``VmRSS`` of ``/proc/PID/status``) of
+every process of the demo: the router, both sites and each site's recording writer. At the
+end it reads the sites' timing figures from their summaries.
+
+Targets (issue 11): p99 period jitter ≤ 0.5 ms, overruns ≤ 0.1 % of ticks, longest overrun
+streak ≤ 5, no hold (with ``--realtime``), and < 5 MB RSS growth per process after the
+first minute.
+
+    python -m benchmarks.bench_soak [--duration 600] [--mode both|realtime|plain]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from benchmarks._common import print_table, write_results
+
+JITTER_P99_TARGET_MS = 0.5
+OVERRUN_FRACTION_TARGET = 0.001
+STREAK_TARGET = 5
+GROWTH_TARGET_MB = 5.0
+SAMPLE_EVERY_S = 5.0
+SETTLE_S = 60.0
+"""Growth is measured from this far into the run [s] (imports, buffers, caches settle)."""
+
+
+def _children() -> dict[int, list[int]]:
+    tree: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            stat = Path(f"/proc/{entry}/stat").read_text()
+        except OSError:
+            continue
+        ppid = int(stat.rpartition(")")[2].split()[1])
+        tree.setdefault(ppid, []).append(int(entry))
+    return tree
+
+
+def _descendants(pid: int) -> list[int]:
+    tree, out, todo = _children(), [], [pid]
+    while todo:
+        p = todo.pop()
+        for c in tree.get(p, []):
+            out.append(c)
+            todo.append(c)
+    return out
+
+
+def _rss_mb(pid: int) -> float | None:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
+
+
+def _label(pid: int, labels: dict[int, str]) -> str | None:
+    """``router``, ``local``, ``remote``, ``local-writer``, ``remote-writer`` or None."""
+    try:
+        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        ppid = int(Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[1])
+    except OSError:
+        return None
+    words = [a.decode(errors="replace") for a in argv]
+    for name in ("router", "local", "remote"):
+        if len(words) > 3 and words[1:4] == ["-m", "telemap", name]:
+            return name
+    if ppid in labels and labels[ppid] in ("local", "remote"):
+        return f"{labels[ppid]}-writer"
+    return None
+
+
+def run(duration_s: float, realtime: bool) -> dict[str, Any]:
+    """One soak; returns the timing figures of both sites and the RSS of every process."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [
+            sys.executable, "-m", "telemap", "demo", "--duration", f"{duration_s}s",
+            "--latency", "20ms", "--runs-dir", tmp, "--name", "soak", "--quiet",
+        ]  # fmt: skip
+        if realtime:
+            cmd.append("--realtime")
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        t0 = time.monotonic()
+        labels: dict[int, str] = {}
+        series: dict[str, list[tuple[float, float]]] = {}
+        while proc.poll() is None:
+            for pid in _descendants(proc.pid):
+                if pid not in labels:
+                    name = _label(pid, labels)
+                    if name is None:
+                        continue
+                    labels[pid] = name
+                rss = _rss_mb(pid)
+                if rss is not None:
+                    series.setdefault(labels[pid], []).append((time.monotonic() - t0, rss))
+            time.sleep(SAMPLE_EVERY_S)
+        err = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
+        if proc.returncode != 0:
+            raise SystemExit(f"the demo exited with {proc.returncode}:\n{err}")
+        summary = json.loads((Path(tmp) / "soak" / "summary.json").read_text())
+    out: dict[str, Any] = {"realtime": realtime, "holds": summary["holds"], "rss_mb": {}}
+    out["realtime_warnings"] = [line for line in err.splitlines() if "realtime" in line]
+    for site in ("local", "remote"):
+        t = summary["sites"][site]["timing"]
+        ticks = t["period_ms"]["n"]
+        out[site] = {
+            "ticks": ticks,
+            "jitter_p99_ms": t["jitter_ms"]["p99"],
+            "jitter_p99_after_warmup_ms": t["jitter_ms_after_warmup"]["p99"],
+            "overruns": t["overruns"],
+            "overruns_after_warmup": t["overruns_after_warmup"],
+            "overrun_fraction_after_warmup": t["overruns_after_warmup"] / max(ticks, 1),
+            "longest_overrun_streak": t["longest_overrun_streak"],
+            "realtime": t.get("realtime"),
+        }
+    for name, samples in sorted(series.items()):
+        settled = [rss for ts, rss in samples if ts >= min(SETTLE_S, duration_s / 2)]
+        settled = settled or [rss for _, rss in samples]
+        out["rss_mb"][name] = {
+            "first": samples[0][1],
+            "settled": settled[0],
+            "last": samples[-1][1],
+            "growth_after_settle": samples[-1][1] - settled[0],
+            "samples": [(round(ts, 1), round(rss, 2)) for ts, rss in samples],
+        }
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--duration", type=float, default=600.0, help="seconds per soak")
+    parser.add_argument("--mode", choices=("both", "realtime", "plain"), default="both")
+    args = parser.parse_args()
+    modes = {"both": (True, False), "realtime": (True,), "plain": (False,)}[args.mode]
+    results: dict[str, Any] = {"duration_s": args.duration}
+    timing_rows, rss_rows = [], []
+    for realtime in modes:
+        key = "realtime" if realtime else "plain"
+        r = run(args.duration, realtime)
+        results[key] = r
+        for site in ("local", "remote"):
+            s = r[site]
+            timing_rows.append([
+                key, site, s["jitter_p99_ms"], s["jitter_p99_after_warmup_ms"],
+                f"{s['overruns_after_warmup']}/{s['ticks']}",
+                f"{100 * s['overrun_fraction_after_warmup']:.3f} %",
+                s["longest_overrun_streak"], r["holds"][site],
+            ])  # fmt: skip
+        for name, m in r["rss_mb"].items():
+            rss_rows.append([key, name, m["first"], m["settled"], m["last"],
+                             m["growth_after_settle"]])  # fmt: skip
+        for line in r["realtime_warnings"]:
+            print(f"[{key}] {line}")
+    print_table(
+        f"soak: router + both sites, {args.duration:.0f} s, recording on (targets: p99 jitter "
+        f"<= {JITTER_P99_TARGET_MS} ms, overruns <= {100 * OVERRUN_FRACTION_TARGET} %, "
+        f"streak <= {STREAK_TARGET}, no hold)",
+        ["mode", "site", "jitter p99 ms", "p99 after 3 s", "overruns after 3 s", "fraction",
+         "longest streak", "holds"],
+        timing_rows,
+    )  # fmt: skip
+    print_table(
+        f"resident memory [MB] (target: growth < {GROWTH_TARGET_MB} MB after {SETTLE_S:.0f} s)",
+        ["mode", "process", "first", f"at {SETTLE_S:.0f} s", "last", "growth"],
+        rss_rows,
+    )
+    results["targets"] = {
+        "jitter_p99_ms": JITTER_P99_TARGET_MS,
+        "overrun_fraction": OVERRUN_FRACTION_TARGET,
+        "longest_streak": STREAK_TARGET,
+        "rss_growth_mb": GROWTH_TARGET_MB,
+    }
+    name = "bench_soak" if args.duration >= 600 else "bench_soak_short"
+    write_results(name, results)
+
+
+if __name__ == "__main__":
+    main()

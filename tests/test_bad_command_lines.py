@@ -1,0 +1,264 @@
+"""Every option of every subcommand: a bad value is refused with exit 2 and one line.
+
+The walk iterates the real parser's actions, so an option added without a bad value here
+fails :func:`test_every_option_has_a_bad_value`. Each bad value goes through
+``telemap.cli.main`` in this process, with whatever would start something (a site's loop,
+the demo's processes, a router, a viewer) replaced by a trap: a bad value must be refused
+before any of it, and the demo must leave nothing behind. The few that once ended in a
+traceback also run as real processes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from telemap.cli import COMMANDS, build_parser, main
+
+# option -> a bad value (a string), for every command that has that option. "{file}" is a
+# regular file, "{dir}" a directory.
+BAD: dict[str, str] = {
+    # the sites (and, where the demo has the same option, the demo)
+    "--scenario": "/no/such/scene.toml",
+    "--mapping": "curved",
+    "--threshold": "wide",
+    "--neighbors": "2",
+    "--seed": "many",
+    "--operator": "robot",
+    "--duration": "1e9",
+    "--rate": "5",
+    "--watchdog": "1us",
+    "--run-dir": "{file}",
+    "--run-id": "",
+    "--record": "{file}/x.rrd",
+    "--connect-viewer": "carrier-pigeon",
+    "--sample-every": "0",
+    "--stop-after-task": "soon",
+    "--mode": "server",
+    "--connect": "tcp/999.1.1.1:99999",
+    "--listen": "tcp/127.0.0.1:99999",
+    "--config": "/no/such/zenoh.json5",
+    "--session": "a/b",
+    "--lease": "10ms",
+    "--latency": "-5ms",
+    "--jitter": "fast",
+    "--jitter-dist": "gaussian",
+    "--loss": "150%",
+    "--outage": "300ms",
+    "--injection-seed": "x",
+    "--robot": "kuka",
+    "--robot-host": "999.1.1.1",
+    "--robot-model": "cad",
+    "--secure": "{file}",
+    "--secure-session": "a/b",
+    # certs
+    "directory": "{file}",
+    "--host": "not a host!",
+    # the demo's own
+    "--latency-l2r": "fast",
+    "--latency-r2l": "-1ms",
+    "--jitter-l2r": "fast",
+    "--jitter-r2l": "fast",
+    "--loss-l2r": "2",
+    "--loss-r2l": "lots",
+    "--name": "../escape",
+    "--runs-dir": "{file}",
+    # view
+    "run": "/no/such/run",
+    "--web-port": "0",
+    "--grpc-port": "70000",
+    "--bind": "everywhere",
+    # plot-mapping
+    "--out": "{dir}",
+    "--rrd": "{file}/x.rrd",
+    "--grid": "-1",
+    "--margin": "nan",
+    "--points": '{"local": [[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]], "remote": "x"}',
+    "--objects": "2",
+}
+# per command, where the bad value differs
+BAD_FOR: dict[tuple[str, str], str] = {
+    ("demo", "--scenario"): "juggling",
+    ("demo", "--record"): "{file}",
+    ("demo", "--connect"): "carrier-pigeon",
+    ("demo", "--watchdog"): "0",
+    ("demo", "--outage"): "5s/1s",
+    ("router", "--connect"): "tcp/127.0.0.1:99999",
+    ("router", "--listen"): "tcp/999.1.1.1:7447",
+    ("router", "--lease"): "soon",
+    ("plot-mapping", "--seed"): "many",
+}
+# Refused, but not yet in one line naming the option and the value (other owners' options,
+# reported to them): xfail, so that the walk still covers them and notices when they pass.
+KNOWN_GAPS = {
+    ("local", "--robot-host"): "the message does not name the value",
+    ("remote", "--robot-host"): "the message does not name the value",
+    ("router", "--secure-session"): "not checked without --secure",
+    ("certs", "directory"): "a file as DIR ends in a traceback",
+}
+# options that take no value (flags) or only show help
+FLAGS = {"-h", "--help"}
+# words of the message for an option, where the option's name cannot be in it
+NAMED_AS = {"run": "/no/such/run", "directory": "a-file"}
+
+
+def _value_options(command: str) -> list[tuple[str, argparse.Action]]:
+    parser = build_parser([command])
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    out = []
+    for action in sub.choices[command]._actions:
+        if action.nargs == 0 or set(action.option_strings) & FLAGS:
+            continue
+        long = [o for o in action.option_strings if o.startswith("--")]
+        out.append((long[0] if long else action.dest, action))
+    return out
+
+
+# ``telemap experiment`` (a runner of many trials, with required options of its own) is not
+# walked here yet.
+WALKED = [c for c in COMMANDS if c != "experiment"]
+CASES = [(c, o) for c in WALKED for o, _ in _value_options(c)]
+
+
+def test_every_option_has_a_bad_value() -> None:
+    missing = [(c, o) for c, o in CASES if (c, o) not in BAD_FOR and o not in BAD]
+    assert not missing, f"add a bad value for {missing} to BAD"
+    assert len(CASES) > 60
+
+
+class StartedError(AssertionError):
+    """Something was started although a value was bad."""
+
+
+@pytest.fixture
+def traps(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Path:
+    """Nothing may start; work in an empty directory (the demo's default runs/ lands here)."""
+    import telemap.cli.demo
+    import telemap.cli.router
+    import telemap.cli.runner
+    import telemap.cli.view
+
+    def trap(*args: Any, **kwargs: Any) -> Any:
+        raise StartedError(f"started with {args!r}")
+
+    monkeypatch.setattr(telemap.cli.runner, "run_site", trap)
+    monkeypatch.setattr(telemap.cli.demo.subprocess, "Popen", trap)
+    monkeypatch.setattr(telemap.cli.router, "open_session", trap)
+    monkeypatch.setattr(telemap.cli.view.subprocess, "Popen", trap)
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    return tmp_path
+
+
+def _fill(value: str, tmp: Path) -> str:
+    file = tmp / "a-file"
+    file.write_text("not a directory\n")
+    folder = tmp / "a-dir"
+    folder.mkdir(exist_ok=True)
+    return value.replace("{file}", str(file)).replace("{dir}", str(folder))
+
+
+@pytest.mark.parametrize(("command", "option"), CASES, ids=[f"{c} {o}" for c, o in CASES])
+def test_a_bad_value_gives_exit_2_and_one_line_naming_option_and_value(
+    command: str, option: str, traps: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    if (command, option) in KNOWN_GAPS:
+        pytest.xfail(KNOWN_GAPS[command, option])
+    value = _fill(BAD_FOR.get((command, option), BAD.get(option, "")), traps)
+    argv = [command, value] if not option.startswith("-") else [command, option, value]
+    if command == "view" and option != "run":
+        run = traps / "run"
+        run.mkdir()
+        (run / "local.rrd").write_bytes(b"")
+        argv.insert(1, str(run))
+    if command == "certs" and option != "directory":
+        argv.insert(1, str(traps / "certs"))
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # the parser's own refusals
+        code = exc.code
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert code == 2, err
+    assert len(lines) == 1, err
+    assert lines[0].startswith(f"telemap {command}: error:"), err
+    assert NAMED_AS.get(option, option) in lines[0], err
+    assert (repr(value) if value == "" else value) in lines[0], err
+    assert list((traps / "work").iterdir()) == [], "a refused command left something behind"
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["demo", "--runs-dir", "{file}"], "--runs-dir '{file}': exists and is not a directory"),
+        (["demo", "--runs-dir", "/proc/1/nope"], "--runs-dir '/proc/1/nope/n': cannot create"),
+        (["local", "--run-dir", "{file}"], "--run-dir '{file}': exists and is not a directory"),
+        (["demo", "--watchdog", "1us"], "got 1 µs"),
+        (["demo", "--duration", "1e9"], "less than 1e+07 s"),
+        (["demo", "--latency", "-5ms"], "durations cannot be negative"),
+        (["local", "--connect", "tcp/999.1.1.1:99999"], "--connect 'tcp/999.1.1.1:99999'"),
+        (["remote", "--connect", "tcp/999.1.1.1:7447"], "'999.1.1.1' is not an IPv4 address"),
+    ],
+)
+def test_once_tracebacks_and_silent_acceptances_are_one_line_as_real_processes(
+    args: list[str], message: str, tmp_path: Path
+) -> None:
+    file = tmp_path / "a-file"
+    file.write_text("x\n")
+    argv = [a.replace("{file}", str(file)) for a in args]
+    if argv[0] == "demo":
+        argv += ["--name", "n"]
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    proc = subprocess.run(
+        [sys.executable, "-m", "telemap", *argv], env=env, capture_output=True, text=True,
+        timeout=120, cwd=tmp_path,
+    )  # fmt: skip
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2, proc.stderr
+    assert len(lines) == 1, proc.stderr
+    assert message.replace("{file}", str(file)) in lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]
+
+
+def test_a_scene_whose_objects_are_collinear_is_refused_at_start(tmp_path: Path) -> None:
+    from telemap.robot.scene import SCENARIOS, _scene_path
+
+    text = _scene_path(next(iter(SCENARIOS))).read_text()
+    scene = tmp_path / "collinear.toml"
+    scene.write_text(_make_collinear(text))
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    proc = subprocess.run(
+        [sys.executable, "-m", "telemap", "remote", "--scenario", str(scene), "--no-record"],
+        env=env, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2, proc.stderr
+    assert len(lines) == 1, proc.stderr
+    assert f"--scenario {str(scene)!r}: its objects give no locally-linear mapping" in lines[0]
+
+
+def _make_collinear(toml_text: str) -> str:
+    """The scene with every local landmark moved onto one line (x = 0.3 + 0.1 k, y = z = 0)."""
+    import re
+
+    out, k = [], 0
+    section = ""
+    for line in toml_text.splitlines():
+        if line.strip().startswith("["):
+            section = line.strip()
+        m = re.match(r"^(\s*position_m\s*=\s*)\[.*\]\s*$", line)
+        if m and section.startswith("[[local.objects"):
+            line = f"{m.group(1)}[{0.3 + 0.1 * k:.2f}, 0.0, 0.1]"
+            k += 1
+        out.append(line)
+    assert k >= 4, "the scene's local objects were not found"
+    return "\n".join(out) + "\n"
