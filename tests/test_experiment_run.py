@@ -1,0 +1,127 @@
+"""``telemap experiment`` end to end: the quick sweep, resuming after Ctrl-C, Ray.
+
+Every trial is a router and two site processes on loopback at real-time pace, so these
+tests are slow; the sweeps are as small as the property allows.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+from telemap.cli.experiment.sweep import build_sweep
+
+pytestmark = pytest.mark.slow
+
+ENV = dict(os.environ, PYTHONSAFEPATH="1", PYTHONUNBUFFERED="1")
+
+
+def _experiment(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "telemap", "experiment", *args],
+        capture_output=True, text=True, env=ENV, timeout=600,
+    )  # fmt: skip
+
+
+def _rows(out: Path) -> list[dict[str, object]]:
+    return pq.read_table(out / "trials.parquet").to_pylist()
+
+
+def test_the_quick_sweep_writes_rows_summary_figures_and_report_and_a_rerun_skips_it(
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "quick"
+    done = _experiment("--quick", "--out", str(out))
+    assert done.returncode == 0, done.stderr[-2000:]
+    rows = _rows(out)
+    assert len(rows) == 4
+    assert len({r["key"] for r in rows}) == 4
+    assert {r["latency_l2r_ms"] for r in rows} == {0.0, 50.0}
+    for r in rows:
+        assert r["clean_exit"]
+        assert r["sim_time_s"] > 0
+        assert r["path_length_remote_m"] > 0  # the operator moved the arms
+    csv_lines = (out / "trials.csv").read_text().splitlines()
+    assert len(csv_lines) == 5
+    summary = json.loads((out / "summary.json").read_text())
+    assert len(summary["cells"]) == 2
+    assert "wall_time_s" not in (out / "summary.json").read_text()
+    for png in ("fig7", "latency", "figure3_slice", "figure3_3d"):
+        assert (out / "figures" / f"{png}.png").stat().st_size > 0
+    report = (out / "report.md").read_text()
+    assert "figures/fig7.png" in report
+    assert "The paper's reading" in report
+    assert "<table>" in (out / "report.html").read_text()
+
+    again = _experiment("--quick", "--out", str(out), "--no-report")
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert "4 done, 0 to run" in again.stderr
+    assert [r["key"] for r in _rows(out)] == [r["key"] for r in rows]
+
+
+def test_ctrl_c_keeps_the_finished_trials_and_a_rerun_runs_only_the_others(
+    tmp_path: Path,
+) -> None:
+    sweep = tmp_path / "three.toml"
+    sweep.write_text('trials = 3\n[time_limit]\npick-and-place = "6s"\n')
+    out = tmp_path / "out"
+    argv = [sys.executable, "-m", "telemap", "experiment", str(sweep), "--out", str(out),
+            "--workers", "1", "--no-report"]  # fmt: skip
+    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True, env=ENV)
+    deadline = time.monotonic() + 300
+    while not (out / "trials.parquet").exists():
+        assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+        assert time.monotonic() < deadline
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-2000:]
+    assert "interrupted" in err
+    kept = _rows(out)
+    assert 1 <= len(kept) < 3
+    assert all(r["sim_time_s"] > 0 for r in kept)
+
+    again = subprocess.run(argv, capture_output=True, text=True, env=ENV, timeout=600)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert f"{len(kept)} done, {3 - len(kept)} to run" in again.stderr
+    rows = _rows(out)
+    assert [r["key"] for r in rows[: len(kept)]] == [r["key"] for r in kept]
+    assert len(rows) == 3
+    assert len({r["key"] for r in rows}) == 3
+    assert sorted(r["trial"] for r in rows) == [0, 1, 2]
+
+
+def test_ray_tasks_return_the_rows_the_local_pool_returns(tmp_path: Path) -> None:
+    ray = pytest.importorskip(
+        "ray", reason="Ray is not installed (pip install 'telemap[cluster]'; ~250 MB)"
+    )
+    from telemap.cli.experiment.executors import run_local, run_ray
+
+    trials = build_sweep({"trials": 2, "time_limit": {"pick-and-place": "5s"}}).trials
+    errors: list[str] = []
+    pool_rows: list[dict[str, object]] = []
+    run_local(trials[:1], tmp_path / "pool", False, 1, pool_rows.append,
+              lambda c, why: errors.append(why))  # fmt: skip
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        ray_rows: list[dict[str, object]] = []
+        run_ray(trials, tmp_path / "ray", False, "local", ray_rows.append,
+                lambda c, why: errors.append(why))  # fmt: skip
+    finally:
+        ray.shutdown()
+    assert errors == []
+    assert sorted(r["key"] for r in ray_rows) == sorted(t["key"] for t in trials)
+    by_key = {r["key"]: r for r in ray_rows}
+    p = pool_rows[0]
+    r = by_key[p["key"]]
+    assert list(r) == list(p)  # the same columns in the same order
+    assert {k: r[k] for k in trials[0]} == {k: p[k] for k in trials[0]}
+    assert all(row["clean_exit"] for row in (*ray_rows, p))
