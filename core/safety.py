@@ -35,8 +35,17 @@ deadlock at start, nor after a restart of either side.
   enough for the distance to cover: T = max(``ramp_s``, 15/8 · d / ``approach_speed_m_s``)
   with d the distance to the mapped target when the ramp starts (15/8 is the peak of
   ṡ·T), so a robot that comes back to a far operator does so at a bounded speed.
-- :attr:`Engagement.force_scale` (s², 1 once engaged) fades the operator's coupling force
-  in while the remote approaches (the local site scales its spring by it).
+  The orientation is blended the same way (:func:`rotvec_between`, :func:`rotated`: a
+  slerp from the held orientation, T also long enough for the angle at
+  ``approach_rate_rad_s``), and the blend's rate ṡ (:attr:`Engagement.blend_rate`) lets a
+  site feed the ramp's own velocity forward, so the damping does not hold the arm back
+  from its ramp. A site may size the ramp by a distance of its own (both sites pass the
+  larger of the two workspaces' distances, so both ramps last the same).
+- :attr:`Engagement.force_scale` (s², 1 once engaged) fades the operator's whole coupling
+  wrench in while the remote approaches (the local site scales it by it).
+- A site that is not :attr:`Engagement.settled` (the remote still braking to rest) does
+  not start a ramp and reports not ready: a ramp starts from rest, so the switch from the
+  braking gains to the tracking ones steps nothing.
 - HOLDING keeps the pose held when the peer went stale (the remote robot stays put with
   damping), and scales the coupling gains by a fade that goes to zero over ``fade_s``
   (the local side: the operator stops feeling a stale peer).
@@ -45,6 +54,7 @@ deadlock at start, nor after a restart of either side.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -117,16 +127,22 @@ class EngagementConfig:
         fade_s: Duration of the coupling fade-out while holding [s].
         approach_speed_m_s: Peak speed of the ramp's blend toward a far target [m/s]
             (the ramp lasts longer than ``ramp_s`` when the distance needs it).
+        approach_rate_rad_s: Peak angular speed of the orientation's blend [rad/s].
     """
 
     ramp_s: float = 0.5
     fade_s: float = 0.1
     approach_speed_m_s: float = 0.25
+    approach_rate_rad_s: float = 1.0
 
     def __post_init__(self) -> None:
         if not (0.0 < self.approach_speed_m_s <= 2.0):
             raise ConfigError(
                 f"engagement approach speed {self.approach_speed_m_s} m/s must be in (0, 2]"
+            )
+        if not (0.0 < self.approach_rate_rad_s <= 10.0):
+            raise ConfigError(
+                f"engagement approach rate {self.approach_rate_rad_s} rad/s must be in (0, 10]"
             )
         if not (0.0 < self.ramp_s <= 10.0):
             raise ConfigError(f"engagement ramp {self.ramp_s} s must be in (0, 10]")
@@ -154,14 +170,17 @@ class Engagement:
         self._since_s = 0.0
         self._ramp_from = np.zeros(3)
         self._ramp_s = self.config.ramp_s
-        self._ramp_sized = False
+        self._ramp_tau = 0.0
+        self._ramp_t = 0.0
         self._fade_from = 1.0
         self.gain_scale = 0.0
         self.blend = 0.0
+        self.blend_rate = 0.0
         self.holds = 0
         self.hold_reasons = dict.fromkeys(HOLD_REASONS, 0)
         self.ready = False
         self.enabled = True
+        self.settled = True
         self._started = False
 
     def update(
@@ -193,11 +212,14 @@ class Engagement:
             self.blend, self.gain_scale = 0.0, 0.0
             return self.phase
         self.ready = peer_fresh
-        both = peer_fresh and peer_ready
+        if phase in (Phase.WAITING, Phase.HOLDING) and not self.settled:
+            self.ready = False  # not at rest yet (braking): neither engage nor invite the peer
+        both = self.ready and peer_ready
         if phase in (Phase.WAITING, Phase.HOLDING) and both:
             self._ramp_from = position_m.copy()
             self._ramp_s = cfg.ramp_s
-            self._ramp_sized = False
+            self._ramp_tau = 0.0
+            self._ramp_t = time_s
             self._fade_from = self.gain_scale
             self._enter(Phase.ENGAGING, time_s, position_m, "peer fresh and ready")
         elif phase in (Phase.ENGAGING, Phase.ENGAGED) and not both:
@@ -208,8 +230,16 @@ class Engagement:
             why = "peer stale" if not peer_fresh else "peer not ready"
             self._enter(Phase.HOLDING, time_s, position_m, why)
         elapsed = time_s - self._since_s
+        self.blend_rate = 0.0
         if self.phase is Phase.ENGAGING:
-            self.blend = min_jerk(elapsed / self._ramp_s)[0]
+            # τ advances at 1/T with T sized by target() to the current distance, so the
+            # blend's speed ṡ·d stays bounded while the target moves away (an operator
+            # walking off during the ramp) and s stays continuous.
+            self._ramp_tau += (time_s - self._ramp_t) / self._ramp_s
+            self._ramp_t = time_s
+            s, ds = min_jerk(self._ramp_tau)
+            self.blend = s
+            self.blend_rate = ds / self._ramp_s if s < 1.0 else 0.0
             self.gain_scale = self._fade_from + (1.0 - self._fade_from) * self.blend
             if self.blend >= 1.0 and peer_coupled:
                 self._enter(Phase.ENGAGED, time_s, position_m, "ramp done, peer coupled")
@@ -236,20 +266,38 @@ class Engagement:
             return self.blend * self.blend
         return 0.0
 
-    def target(self, mapped_position_m: Vec3, out: Vec3) -> Vec3:
+    @property
+    def ramp_from(self) -> Vec3:
+        """The position the current (or last) ramp started from [m] (read-only view)."""
+        view = self._ramp_from.view()
+        view.flags.writeable = False
+        return view
+
+    def target(
+        self,
+        mapped_position_m: Vec3,
+        out: Vec3,
+        *,
+        distance_m: float = 0.0,
+        angle_rad: float = 0.0,
+    ) -> Vec3:
         """Blend the mapped target: hold pose + s · (mapped − ramp start), into ``out``.
 
-        The first call of a ramp sizes it to the distance (see the module docstring).
+        Every call while engaging sizes the ramp (see the module docstring) to the larger
+        of the distance to ``mapped_position_m`` and ``distance_m`` [m], and to
+        ``angle_rad``: the next tick's progress uses it.
         """
         if self.phase is Phase.ENGAGED:
             out[:] = mapped_position_m
         elif self.phase is Phase.ENGAGING:
             np.subtract(mapped_position_m, self._ramp_from, out=out)
-            if not self._ramp_sized:
-                self._ramp_sized = True
-                d = float(np.sqrt(out @ out))
-                cfg = self.config
-                self._ramp_s = max(cfg.ramp_s, 1.875 * d / cfg.approach_speed_m_s)
+            d = max(float(np.sqrt(out @ out)), distance_m)
+            cfg = self.config
+            self._ramp_s = max(
+                cfg.ramp_s,
+                1.875 * d / cfg.approach_speed_m_s,
+                1.875 * abs(angle_rad) / cfg.approach_rate_rad_s,
+            )
             out *= self.blend
             out += self._ramp_from
         else:
@@ -267,3 +315,42 @@ class Engagement:
         if phase in (Phase.HOLDING, Phase.WAITING):
             self.hold_position = position_m.copy()
         self.events.append(why)
+
+
+Quat = tuple[float, float, float, float]
+
+
+def rotvec_between(q0_wxyz: Quat, q1_wxyz: Quat) -> tuple[float, float, float]:
+    """Rotation vector r (world frame) with exp(r) R0 = R1, the shorter way [rad] (3,)."""
+    w0, x0, y0, z0 = q0_wxyz
+    w1, x1, y1, z1 = q1_wxyz
+    # q = q1 ⊗ conj(q0)
+    w = w1 * w0 + x1 * x0 + y1 * y0 + z1 * z0
+    x = -w1 * x0 + x1 * w0 - y1 * z0 + z1 * y0
+    y = -w1 * y0 + x1 * z0 + y1 * w0 - z1 * x0
+    z = -w1 * z0 - x1 * y0 + y1 * x0 + z1 * w0
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    n = math.sqrt(x * x + y * y + z * z)
+    if n < 1e-12:
+        return (2.0 * x, 2.0 * y, 2.0 * z)
+    k = 2.0 * math.atan2(n, w) / n
+    return (k * x, k * y, k * z)
+
+
+def rotated(rotvec: tuple[float, float, float], scale: float, q0_wxyz: Quat) -> Quat:
+    """exp(scale · rotvec) ⊗ q0: q0 turned by ``scale`` times ``rotvec`` (world frame)."""
+    rx, ry, rz = rotvec
+    n = math.sqrt(rx * rx + ry * ry + rz * rz)
+    half = 0.5 * scale * n
+    if abs(half) < 1e-12:
+        return q0_wxyz
+    k = math.sin(half) / n
+    a, b, c, d = math.cos(half), k * rx, k * ry, k * rz
+    w0, x0, y0, z0 = q0_wxyz
+    return (
+        a * w0 - b * x0 - c * y0 - d * z0,
+        a * x0 + b * w0 + c * z0 - d * y0,
+        a * y0 - b * z0 + c * w0 + d * x0,
+        a * z0 + b * y0 - c * x0 + d * w0,
+    )

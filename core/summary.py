@@ -207,23 +207,36 @@ class Peaks:
     """Peak coupling force, torque rate and end-effector speed over some of the ticks.
 
     The site keeps one for the re-engagements (from a hold to 0.5 s after engaged again)
-    and one for the fault-free engaged ticks, so a run compares the two (issue: re-engaging
-    must not yank the operator).
+    and one for the fault-free engaged ticks (after a warm-up), so a run compares the two
+    (issue 11.5: re-engaging must not yank the operator). The coupling force is the law's
+    force without the uncoupled arm's own damping that fades out while engaging (the local
+    site's); ``wrench_force_n`` is the law's whole force.
     """
 
-    __slots__ = ("ee_speed_m_per_s", "force_n", "ticks", "torque_rate_nm_per_s")
+    __slots__ = ("ee_speed_m_per_s", "force_n", "ticks", "torque_rate_nm_per_s", "wrench_force_n")
 
     def __init__(self) -> None:
         self.force_n = 0.0
+        self.wrench_force_n = 0.0
         self.torque_rate_nm_per_s = 0.0
         self.ee_speed_m_per_s = 0.0
         self.ticks = 0
 
-    def add(self, force_n: float, torque_rate_nm_per_s: float, ee_speed_m_per_s: float) -> None:
-        """Count one tick: coupling force [N], torque rate [N m/s], EE speed [m/s]."""
+    def add(
+        self,
+        force_n: float,
+        torque_rate_nm_per_s: float,
+        ee_speed_m_per_s: float,
+        wrench_force_n: float | None = None,
+    ) -> None:
+        """Count one tick: coupling force [N], torque rate [N m/s], EE speed [m/s], and the
+        law's whole force [N] (default: the coupling force)."""
         self.ticks += 1
         if force_n > self.force_n:
             self.force_n = force_n
+        w = force_n if wrench_force_n is None else wrench_force_n
+        if w > self.wrench_force_n:
+            self.wrench_force_n = w
         if torque_rate_nm_per_s > self.torque_rate_nm_per_s:
             self.torque_rate_nm_per_s = torque_rate_nm_per_s
         if ee_speed_m_per_s > self.ee_speed_m_per_s:
@@ -235,6 +248,7 @@ class Peaks:
         n = self.ticks
         return {
             "peak_coupling_force_n": self.force_n if n else nan,
+            "peak_wrench_force_n": self.wrench_force_n if n else nan,
             "peak_torque_rate_nm_per_s": self.torque_rate_nm_per_s if n else nan,
             "peak_ee_speed_m_per_s": self.ee_speed_m_per_s if n else nan,
             "ticks": n,

@@ -55,6 +55,9 @@ MAX_STALL_EVENTS = 50
 """Own stalls written as events; the summary counts all of them."""
 REENGAGE_TAIL_S = 0.5
 """A re-engagement's figures run until this long after it is engaged again [s]."""
+WARMUP_S = 1.0
+"""The fault-free reference starts this long after the first engagement [s] (the operator
+starts 0.2 s after it; the first engagement's own transient is not a reference)."""
 VECTORS = ("ee", "target")
 """The 3-vectors a site records: its end effector and its controller's target [m]."""
 
@@ -147,6 +150,10 @@ class SiteCore:
         self.fault_free_peaks = Peaks()
         self._reengaging = False
         self._engaged_at_s = math.inf
+        self._first_engaged_s = math.inf
+        # The part of the law's force that is the uncoupled arm's own damping, fading out
+        # while engaging (the local site sets it): not coupling force (see _peaks).
+        self.uncoupled_force = np.zeros(3)
         self._scalars = np.zeros(len(SCALARS))
         self._vectors = np.zeros((2, 3))
         self.events: list[str] = []
@@ -193,6 +200,10 @@ class SiteCore:
         """Whether this site may couple now (besides a fresh peer): not clutched, say."""
         return True
 
+    def settled(self) -> bool:
+        """Whether an engagement ramp may start now (the remote: not braking any more)."""
+        return True
+
     def _command(self, cmd: Command) -> None:
         if cmd.kind is CommandKind.DISENGAGE:
             # The peer stops in order: uncouple without counting a watchdog hold.
@@ -228,6 +239,7 @@ class SiteCore:
             if alive:
                 self.peer_stopped = False  # a (re)started peer may couple again
         self.engagement.enabled = not self.peer_stopped and self.coupling_allowed()
+        self.engagement.settled = self.settled()
         ready = self.holder.ready
         if ready and not self._grid_logged:
             self._log_grid()
@@ -301,22 +313,34 @@ class SiteCore:
             self._engaged_at_s = math.inf
         elif phase is Phase.ENGAGED:
             self._engaged_at_s = self.time_s
+            self._first_engaged_s = min(self._first_engaged_s, self.time_s)
         elif phase is Phase.HOLDING:
             self._reengaging = False
 
     def _peaks(self) -> None:
-        """Peak coupling force, torque rate and EE speed: re-engaging vs fault-free ticks."""
+        """Peak coupling force, torque rate and EE speed: re-engaging vs fault-free ticks.
+
+        Re-engaging: from the tick a hold ends to :data:`REENGAGE_TAIL_S` after ENGAGED
+        again. Fault-free: every other ENGAGED tick from :data:`WARMUP_S` after the first
+        engagement on (before the first fault and after each re-engagement's tail).
+        """
         fx, fy, fz = self.ctl.last_wrench[:3].tolist()
+        wrench = math.sqrt(fx * fx + fy * fy + fz * fz)
+        ux, uy, uz = self.uncoupled_force.tolist()
+        fx, fy, fz = fx - ux, fy - uy, fz - uz
         force = math.sqrt(fx * fx + fy * fy + fz * fz)
         if self._reengaging and self.time_s > self._engaged_at_s + REENGAGE_TAIL_S:
             self._reengaging = False
         if self._reengaging:
             peaks = self.reengage_peaks
-        elif self.engagement.phase is Phase.ENGAGED:
+        elif (
+            self.engagement.phase is Phase.ENGAGED
+            and self.time_s >= self._first_engaged_s + WARMUP_S
+        ):
             peaks = self.fault_free_peaks
         else:
-            return  # the first engagement
-        peaks.add(force, self.ctl.last_tau_rate_nm_per_s, self.ctl.last_ee_speed_mps)
+            return  # the first engagement and the warm-up
+        peaks.add(force, self.ctl.last_tau_rate_nm_per_s, self.ctl.last_ee_speed_mps, wrench)
 
     def _receive(self, now_ns: int) -> None:
         latest = self.link.latest_state()
@@ -481,7 +505,14 @@ class SiteCore:
             "reengagement": {
                 "count": self.reengagements,
                 **self.reengage_peaks.summary(),
-                "fault_free": self.fault_free_peaks.summary(),
+                "fault_free": {
+                    **self.fault_free_peaks.summary(),
+                    "definition": (
+                        f"engaged ticks from {WARMUP_S:g} s after the first engagement, "
+                        f"outside every re-engagement (hold to {REENGAGE_TAIL_S:g} s after "
+                        "engaged again)"
+                    ),
+                },
                 "torque_rate_limit_nm_per_s": self.ctl.limits.torque_rate_max_nm_per_s,
                 "last_ramp_s": self.engagement.ramp_s,
             },

@@ -22,16 +22,22 @@ operator's pose: re-engaging does not yank the operator toward where the remote 
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
-from telemap.core.safety import Phase
+from telemap.core.safety import Phase, rotated, rotvec_between
 from telemap.core.summary import MotionStats
 from telemap.core.tick import SiteCore
-from telemap.mapping import DirectMapping, LocallyLinearMapping
+from telemap.mapping import DirectMapping, LocallyLinearMapping, MappingError
 from telemap.protocol import NO_CHART, Chart, Command, CommandKind, EEState
 from telemap.robot import CartesianState, CartesianTarget, ControlMode
+
+
+def _quat_tuple(q: np.ndarray) -> tuple[float, float, float, float]:
+    w, x, y, z = q.tolist()
+    return (w, x, y, z)
 
 
 class LocalSite(SiteCore):
@@ -61,6 +67,9 @@ class LocalSite(SiteCore):
         self.action: Any = None
         self._fade_target = np.zeros(3)
         self._zero3 = np.zeros(3)
+        self._ramp_from_peer = np.zeros(3)
+        self._ramp_from_remote = np.zeros(3)
+        self._ramp_quat = (1.0, 0.0, 0.0, 0.0)
 
     def inputs(self, ee: CartesianState, now_ns: int) -> None:
         """Apply the operator's hand wrench and gripper; handle clutching.
@@ -130,23 +139,66 @@ class LocalSite(SiteCore):
             self.chart = Chart(c.n1, c.n2, c.c, c.d)
         self.mapped_position[:] = x_d
         eng = self.engagement
-        blended = eng.target(x_d, self.target_position)  # sizes the ramp to the distance
-        if eng.phase is Phase.ENGAGING:
-            # Fade the operator's spring in (s², see core.safety) while the remote comes
-            # to the operator's pose: no pull toward where the remote was left.
-            g = eng.force_scale
-            blended = self.target_position
-            np.subtract(x_d, ee.position_m, out=blended)
-            blended *= g
-            blended += ee.position_m
-        s = eng.blend
-        self._fade_target[:] = blended
-        return CartesianTarget.build(
-            blended,
-            (v_d if v_d is not None else self._zero3) * s,
-            peer.orientation_wxyz,
-            np.asarray(peer.angular_velocity_rad_s) * s,
-        )
+        v = v_d if v_d is not None else self._zero3
+        if eng.phase is not Phase.ENGAGING:
+            self._fade_target[:] = x_d
+            self.uncoupled_force[:] = 0.0
+            return CartesianTarget.build(x_d, v, peer.orientation_wxyz, peer.angular_velocity_rad_s)
+        return self._ramp_target(m, centre, ee, peer, x_d, v)
+
+    def _ramp_target(
+        self, m: Any, centre: int | None, ee: CartesianState, peer: EEState,
+        x_d: np.ndarray, v_d: np.ndarray,
+    ) -> CartesianTarget:  # fmt: skip
+        """While engaging: the operator feels only the remote's deviation from its ramp.
+
+        The remote's ramp (see :mod:`telemap.remote_site.site`) goes from where it held,
+        x₀ (seen here as Φ⁻¹(x^r) when this ramp starts), toward the operator:
+        x₀ + s (x^l − x₀), and turns from its held orientation toward the operator's. What
+        pulls the operator is the mapped remote's deviation from that expected pose,
+        e = Φ⁻¹(x^r) − (x₀ + s (x^l − x₀)) (and its rate, and the same for the
+        orientation), not the distance still to cover; the whole coupling wrench (spring,
+        damping, orientation) is faded in by g = s², and the uncoupled arm's damping faded
+        out by 1 − g (the law is linear in the target: target = x^l + g e, ẋ_t = g (ė + ẋ^l),
+        R_t = exp(g e_R) R^l, ω_t = g (ė_ω + ω^l)). At s = 1 this is the coupling of
+        eq. 3b, continuously.
+        """
+        eng = self.engagement
+        s, ds, g = eng.blend, eng.blend_rate, eng.force_scale
+        q_l = _quat_tuple(ee.quat_wxyz)
+        if s == 0.0:
+            self._ramp_from_peer[:] = x_d
+            self._ramp_from_remote[:] = peer.position_m
+            self._ramp_quat = peer.orientation_wxyz
+        r_from = rotvec_between(self._ramp_quat, q_l)
+        angle = math.sqrt(r_from[0] ** 2 + r_from[1] ** 2 + r_from[2] ** 2)
+        x_l, v_l = ee.position_m, ee.linear_velocity
+        x0 = self._ramp_from_peer
+        gap = x_l - x0
+        distance = max(float(np.sqrt(gap @ gap)), self._remote_distance(m, centre, ee))
+        eng.target(x_d, self.target_position, distance_m=distance, angle_rad=angle)  # sizes it
+        err = x_d - x0 - s * gap
+        derr = v_d - ds * gap - s * v_l
+        pos = x_l + g * err
+        vel = g * (derr + v_l)
+        q_exp = rotated(r_from, s, self._ramp_quat)
+        e_rot = rotvec_between(q_exp, peer.orientation_wxyz)
+        w_l = ee.angular_velocity
+        w_exp = ds * np.asarray(r_from) + s * w_l
+        w = g * (np.asarray(peer.angular_velocity_rad_s) - w_exp + w_l)
+        self.uncoupled_force[:] = (g - 1.0) * self.ctl.gains.kv * v_l
+        self._fade_target[:] = pos
+        return CartesianTarget.build(pos, vel, rotated(e_rot, g, q_l), w)
+
+    def _remote_distance(self, m: Any, centre: int | None, ee: CartesianState) -> float:
+        """|Φ(x^l) − x₀^r| [m]: what the remote has left to cover, in its workspace (both
+        sites' ramps are sized by the larger of the two workspaces' distances)."""
+        try:
+            y, _ = m.forward(ee.position_m, None, center=centre)
+        except MappingError:
+            return 0.0
+        d = np.asarray(y) - self._ramp_from_remote
+        return float(np.sqrt(d @ d))
 
     def uncoupled(self, ee: CartesianState) -> tuple[CartesianTarget | None, ControlMode]:
         """Free and damped; while holding, the last coupling force fades out."""

@@ -21,9 +21,10 @@ from typing import Any
 
 import numpy as np
 
+from telemap.core.safety import Phase, rotated, rotvec_between
 from telemap.core.summary import MotionStats
 from telemap.core.tick import SiteCore
-from telemap.mapping import DirectMapping
+from telemap.mapping import DirectMapping, MappingError
 from telemap.protocol import EEState
 from telemap.robot import CartesianState, CartesianTarget, ControlMode
 
@@ -37,6 +38,11 @@ MONITOR_EVERY = 10
 """Task progress is evaluated every N-th tick (100 Hz at 1 kHz: ~40 µs a call saved)."""
 BRAKE_KV = 200.0
 """Translational damping while braking to rest [N s/m] (τ = m / kv ≈ 25 ms at 5 kg)."""
+
+
+def _quat_tuple(q: np.ndarray) -> tuple[float, float, float, float]:
+    w, x, y, z = q.tolist()
+    return (w, x, y, z)
 
 
 class RemoteSite(SiteCore):
@@ -58,6 +64,8 @@ class RemoteSite(SiteCore):
         self.objects_m = np.array(initial_objects_m, dtype=float)
         self.holder.set_objects(remote=self.objects_m)
         self._zero3 = np.zeros(3)
+        self._ramp_velocity = np.zeros(3)
+        self._ramp_quat = (1.0, 0.0, 0.0, 0.0)
         self._peer_clutched = False
         self._braking = False
         self.motion = MotionStats.for_options(self.opts)
@@ -104,14 +112,41 @@ class RemoteSite(SiteCore):
         centre = peer.chart.n1 if peer.chart.n1 >= 0 else None
         y_d, v_d = m.forward(peer.position_m, peer.linear_velocity_m_s, center=centre)
         self.mapped_position[:] = y_d
-        blended = self.engagement.target(y_d, self.target_position)
-        s = self.engagement.blend
-        return CartesianTarget.build(
-            blended,
-            (v_d if v_d is not None else self._zero3) * s,
-            peer.orientation_wxyz,
-            np.asarray(peer.angular_velocity_rad_s) * s,
-        )
+        eng = self.engagement
+        v = v_d if v_d is not None else self._zero3
+        if eng.phase is not Phase.ENGAGING:
+            blended = eng.target(y_d, self.target_position)
+            return CartesianTarget.build(
+                blended, v, peer.orientation_wxyz, peer.angular_velocity_rad_s
+            )
+        # Engaging: position and orientation blend from the pose held at the ramp's start
+        # (min-jerk, see core.safety), and the ramp's own velocity is fed forward.
+        s, ds = eng.blend, eng.blend_rate
+        if s == 0.0:
+            self._ramp_quat = _quat_tuple(ee.quat_wxyz)
+        r = rotvec_between(self._ramp_quat, peer.orientation_wxyz)
+        blended = eng.target(
+            y_d, self.target_position,
+            distance_m=self._local_distance(m, eng.ramp_from, peer, centre),
+            angle_rad=math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]),
+        )  # fmt: skip
+        vel = self._ramp_velocity
+        np.subtract(y_d, eng.ramp_from, out=vel)
+        vel *= ds
+        vel += s * v
+        w = np.asarray(peer.angular_velocity_rad_s) * s + np.asarray(r) * ds
+        return CartesianTarget.build(blended, vel, rotated(r, s, self._ramp_quat), w)
+
+    @staticmethod
+    def _local_distance(m: Any, start: np.ndarray, peer: EEState, centre: int | None) -> float:
+        """|Φ⁻¹(x₀) − x^l| [m]: what is left to cover, in the local workspace (both sites'
+        ramps are sized by the larger of the two workspaces' distances)."""
+        try:
+            x_l, _ = m.backward(start, None, center=centre)
+        except MappingError:
+            return 0.0
+        d = np.asarray(x_l) - np.asarray(peer.position_m)
+        return float(np.sqrt(d @ d))
 
     def on_engage(self, ee: CartesianState, peer: EEState) -> None:
         """Direct mapping: re-anchor the offset at the current pair, so nothing jumps."""
@@ -121,6 +156,10 @@ class RemoteSite(SiteCore):
 
     def coupling_allowed(self) -> bool:
         return not self._peer_clutched
+
+    def settled(self) -> bool:
+        """A ramp starts from rest: not while braking (BRAKE's kv would step out)."""
+        return not self._braking
 
     def uncoupled(self, ee: CartesianState) -> tuple[CartesianTarget | None, ControlMode]:
         """Brake to rest with damping, then hold the pose where the arm stopped.

@@ -162,3 +162,54 @@ def test_bad_engagement_configs_are_refused(kwargs: dict[str, float]) -> None:
 def test_bad_watchdog_timeout_is_refused() -> None:
     with pytest.raises(ConfigError, match="timeout"):
         PeerWatchdog(0)
+
+
+def test_a_target_walking_away_during_the_ramp_is_approached_at_the_bounded_speed() -> None:
+    """The ramp is re-sized to the distance every tick: ṡ·d stays below the approach speed."""
+    cfg = EngagementConfig(ramp_s=0.5, approach_speed_m_s=0.25)
+    eng = Engagement(cfg)
+    out = np.zeros(3)
+    blend_speed = []
+    for k in range(6000):
+        mapped = np.array([0.1 + 0.1 * k * 1e-3, 0.0, 0.0])  # walks off at 0.1 m/s
+        eng.update(k * 1e-3, True, np.zeros(3))
+        eng.target(mapped, out)
+        blend_speed.append(eng.blend_rate * float(np.linalg.norm(mapped - eng.ramp_from)))
+    assert max(blend_speed) <= 0.25 + 1e-3
+    assert eng.phase is Phase.ENGAGED
+
+
+def test_a_site_not_at_rest_neither_engages_nor_reports_ready() -> None:
+    eng = Engagement(EngagementConfig(ramp_s=0.05))
+    eng.settled = False
+    for k in range(50):
+        eng.update(k * 1e-3, True, np.zeros(3))
+    assert eng.phase is Phase.WAITING
+    assert not eng.ready
+    eng.settled = True
+    eng.update(0.05, True, np.zeros(3))
+    assert eng.phase is Phase.ENGAGING
+    assert eng.ready
+
+
+def test_the_orientation_blend_turns_by_the_rotation_vector() -> None:
+    import pinocchio as pin
+
+    from telemap.core.safety import rotated, rotvec_between
+    from telemap.robot.rotations import matrix_from_quat
+
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        q0, q1 = (q / np.linalg.norm(q) for q in rng.normal(size=(2, 4)))
+        r = np.array(rotvec_between(tuple(q0), tuple(q1)))
+        R0, R1 = matrix_from_quat(q0), matrix_from_quat(q1)
+        np.testing.assert_allclose(r, pin.log3(R1 @ R0.T), atol=1e-9)
+        full = matrix_from_quat(np.array(rotated(tuple(r), 1.0, tuple(q0))))
+        np.testing.assert_allclose(full, R1, atol=1e-9)
+        half = matrix_from_quat(np.array(rotated(tuple(r), 0.5, tuple(q0))))
+        np.testing.assert_allclose(half, pin.exp3(0.5 * r) @ R0, atol=1e-9)
+    # An angle needs its own time: 1 rad at 1 rad/s lasts 1.875 s.
+    eng = Engagement(EngagementConfig(ramp_s=0.5, approach_rate_rad_s=1.0))
+    eng.update(0.0, True, np.zeros(3))
+    eng.target(np.zeros(3), np.zeros(3), angle_rad=1.0)
+    assert eng.ramp_s == pytest.approx(1.875)
