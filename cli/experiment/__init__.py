@@ -39,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--loss", default=None, help="e.g. 0%%,5%%")
     g.add_argument("--layer", default=None, help="stability layer: none")
     g = parser.add_argument_group("execution")
-    g.add_argument("--workers", type=int, default=None, help="trials at once (default: cores)")
+    g.add_argument("--workers", type=int, default=None, help="trials at once (default: cores / 2)")
     g.add_argument(
         "--ray", default=None, metavar="auto|ADDRESS|local",
         help="run each trial as a Ray task (pip install 'telemap[cluster]')",

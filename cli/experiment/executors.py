@@ -32,9 +32,10 @@ OnError = Callable[[dict[str, Any], str], None]
 
 
 def default_workers() -> int:
-    """Trials run at once by default: one per core (a trial's router and two 1 kHz sites
-    use about 0.6–0.8 of a core together)."""
-    return max(1, os.cpu_count() or 1)
+    """Trials run at once by default: one per two cores (a trial is two 1 kHz site
+    processes; on 2 cores, two trials at once made the loops fall behind and the tasks
+    fail, see ``benchmarks/bench_experiment.py``)."""
+    return max(1, (os.cpu_count() or 1) // 2)
 
 
 def run_local(
