@@ -58,11 +58,12 @@ class TickSource(Protocol):
     ``readOnce`` returns at the robot's 1 kHz packets) is another; a lockstep clock would be
     a third. The loop calls :meth:`wait` once after every tick.
 
-    Attributes:
-        overruns: Ticks so far whose work did not fit in the period.
     """
 
-    overruns: int
+    @property
+    def overruns(self) -> int:
+        """Ticks so far whose work did not fit in the period."""
+        ...
 
     def wait(self) -> LoopTiming:
         """Block until the next tick; return what the tick that just ended measured."""

@@ -23,11 +23,15 @@ import ipaddress
 import os
 import secrets
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from telemap.errors import ConfigError
 
 DEFAULT_HOSTS = ("localhost", "127.0.0.1", "router")
 VALID_DAYS = 365
+
+if TYPE_CHECKING:
+    from cryptography import x509
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -47,10 +51,10 @@ def _write(path: Path, data: bytes, private: bool) -> None:
         f.write(data)
 
 
-def _san(hosts: list[str]) -> list[object]:
+def _san(hosts: list[str]) -> list[x509.GeneralName]:
     from cryptography import x509
 
-    names: list[object] = []
+    names: list[x509.GeneralName] = []
     for host in hosts:
         try:
             names.append(x509.IPAddress(ipaddress.ip_address(host)))
@@ -130,7 +134,7 @@ def make(directory: Path, hosts: list[str], force: bool = False) -> list[Path]:
             .not_valid_before(start).not_valid_after(end)
             .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
             .add_extension(x509.ExtendedKeyUsage([usage]), critical=False)
-            .add_extension(x509.SubjectAlternativeName(_san(names)), critical=False)  # type: ignore[arg-type]
+            .add_extension(x509.SubjectAlternativeName(_san(names)), critical=False)
             .add_extension(
                 x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_key.public_key()), False
             )

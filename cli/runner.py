@@ -42,6 +42,7 @@ def build_robot(opts: SiteOptions) -> tuple[Any, Any, Any, Any]:
 
     scenario = load_scenario(opts.scenario)
     ws = scenario.workspace(opts.site)
+    sim: Any
     if opts.robot == "franka":
         from telemap.robot.franka_site import open_franka
 

@@ -551,7 +551,8 @@ def publish_command(
     )
     try:
         deadline = time.monotonic() + match_timeout_s
-        while not (matched := pub.matching_status.matching) and time.monotonic() < deadline:
+        # zenoh 1.10's stub types matching_status as bool; at run time it is a MatchingStatus
+        while not (matched := pub.matching_status.matching) and time.monotonic() < deadline:  # type: ignore[attr-defined]
             time.sleep(0.005)
         pub.put(encode(cmd))
         return matched

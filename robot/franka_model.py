@@ -213,7 +213,8 @@ def check_models(
         gravity_nm=float(np.max(np.abs(reference.gravity(q) - g_r))),
         jacobian=float(np.max(np.abs(reference.jacobian(q) - J_r))),
         mass_relative=float(
-            np.linalg.norm(reference.mass_matrix(q) - M_r) / max(np.linalg.norm(M_r), 1e-12)
+            float(np.linalg.norm(reference.mass_matrix(q) - M_r))
+            / max(float(np.linalg.norm(M_r)), 1e-12)
         ),
         position_m=float(np.linalg.norm(p_p - p_r)),
         rotation_rad=float(math.acos(min(1.0, max(-1.0, cos)))),
