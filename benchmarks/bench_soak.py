@@ -110,10 +110,12 @@ def run(duration_s: float, realtime: bool) -> dict[str, Any]:
                     series.setdefault(labels[pid], []).append((time.monotonic() - t0, rss))
             time.sleep(SAMPLE_EVERY_S)
         err = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
-        if proc.returncode != 0:
+        path = Path(tmp) / "soak" / "summary.json"
+        if not path.exists():
             raise SystemExit(f"the demo exited with {proc.returncode}:\n{err}")
-        summary = json.loads((Path(tmp) / "soak" / "summary.json").read_text())
+        summary = json.loads(path.read_text())
     out: dict[str, Any] = {"realtime": realtime, "holds": summary["holds"], "rss_mb": {}}
+    out["demo_exit_code"] = proc.returncode  # 1 when a site overran its duration
     out["realtime_warnings"] = [line for line in err.splitlines() if "realtime" in line]
     for site in ("local", "remote"):
         t = summary["sites"][site]["timing"]
