@@ -185,7 +185,7 @@ def test_a_stalled_remote_records_its_stall_and_both_reengage(tmp_path: Path) ->
 
 def test_a_300ms_outage_reengages_without_yanking_the_operator(tmp_path: Path) -> None:
     """Both directions black out for 300 ms every 4 s while the operator moves: both sites
-    hold (the local: peer stale) and re-engage through the ramp; issue 11.5's figures."""
+    hold and re-engage through the ramp; issue 11.5's figures."""
     router = Router()
     session = f"ou{uuid.uuid4().hex[:6]}"
     procs: list[subprocess.Popen[bytes]] = []
@@ -206,6 +206,8 @@ def test_a_300ms_outage_reengages_without_yanking_the_operator(tmp_path: Path) -
             stop(proc)
         router.stop()
     r, loc = _summary(tmp_path, "remote"), _summary(tmp_path, "local")
-    assert loc["holds_by_reason"]["peer_stale"] >= 1, loc["events"]
+    # Either side may see the first blackout first (each one's outages are on its sends).
+    assert loc["holds"] >= 1, loc["events"]
+    assert r["holds"] >= 1, r["events"]
     _check_reengagement(loc)
     _check_reengagement(r)
