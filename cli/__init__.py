@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "local": ("telemap.cli.runner", "run the local site (the operator's robot)"),
     "remote": ("telemap.cli.runner", "run the remote site (the robot in the remote workspace)"),
     "router": ("telemap.cli.router", "run a Zenoh router from Python"),
+    "certs": ("telemap.cli.certs", "make throw-away certificates and passwords for --secure"),
     "view": ("telemap.cli.view", "open a run's Rerun recording in a viewer"),
     "plot-mapping": (
         "telemap.cli.plot_mapping",

@@ -33,6 +33,51 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+REFUSAL_LOG = (
+    "warn,zenoh::net::routing::interceptor::access_control=trace,"
+    "zenoh_transport::unicast::establishment=debug"
+)
+"""Zenoh's log filter of a secured router: access-control decisions and refused logins."""
+REFUSALS = (
+    "is unauthorized to Put",
+    "is unauthorized to Declare/Undeclare Subscriber",
+    "is unauthorized to Declare/Undeclare Liveliness Token",
+    "Invalid password",
+    "Invalid user",
+)
+"""The trace and debug lines a secured router keeps (zenoh decides once per client and key,
+so ``<zid> on ...Username(local)... is unauthorized to Put (ingress) on <key>`` appears the
+first time that client's messages on that key meet a rule); warnings always pass."""
+
+
+def _log_refusals() -> None:
+    """Turn on zenoh's log (stdout) and keep only refusals of its trace and debug lines.
+
+    ``RUST_LOG`` overrides :data:`REFUSAL_LOG`; a thread filters file descriptor 1.
+    """
+    import os
+    import sys
+
+    import zenoh
+
+    sys.stdout.flush()
+    read_fd, write_fd = os.pipe()
+    out_fd = os.dup(1)
+    os.dup2(write_fd, 1)
+    os.close(write_fd)
+
+    def pump() -> None:
+        with os.fdopen(read_fd, "rb") as lines, os.fdopen(out_fd, "wb", buffering=0) as out:
+            for line in lines:
+                text = line.decode(errors="replace")
+                noisy = "TRACE" in text or "DEBUG" in text
+                if not noisy or any(r in text for r in REFUSALS):
+                    out.write(line)
+
+    threading.Thread(target=pump, name="telemap-router-log", daemon=True).start()
+    zenoh.init_log_from_env_or(REFUSAL_LOG)
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the router until SIGINT/SIGTERM; returns 0 on a clean stop.
 
@@ -40,6 +85,8 @@ def run(args: argparse.Namespace) -> int:
         ProtocolError: Bad endpoint, unreadable config, or the port is taken.
     """
     cfg = session_config_from_args(args, default_listen=(DEFAULT_ROUTER_ENDPOINT,))
+    if cfg.security is not None:
+        _log_refusals()
     stop = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
@@ -56,6 +103,14 @@ def run(args: argparse.Namespace) -> int:
                 status = enter_realtime(None)  # memory locked, its threads at nice -10
                 if (warning := status.warning()) is not None:
                     print(f"telemap router: warning: {warning}", file=sys.stderr, flush=True)
+            if cfg.security is not None:
+                sec = cfg.security
+                print(
+                    f"telemap router: secured from {sec.directory}: TLS"
+                    f"{' with client certificates' if sec.mtls else ''}, passwords, "
+                    f"access control deny-by-default (session {sec.session})",
+                    flush=True,
+                )
             print(f"telemap router: zid {session.zid()}, stop with Ctrl-C", flush=True)
             while not stop.wait(0.1):
                 pass

@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING, Literal
 
 from telemap.protocol.errors import ProtocolError
 from telemap.protocol.keys import validate_session_name
+from telemap.protocol.security import Security, check_site_endpoints, secure_dir_from
 
 if TYPE_CHECKING:
     import zenoh
@@ -118,6 +119,9 @@ class SessionConfig:
         lease_s: Session lease [s]: how long a silent peer is considered alive.
         config_file: Optional Zenoh JSON5 configuration file applied first.
         session_name: Namespace of the key expressions (``telemap/<session_name>/...``).
+        security: TLS, user/password and (router) access control from a ``telemap certs``
+            directory (:class:`telemap.protocol.security.Security`), applied last; a
+            secured site must be a client connecting over ``tls/`` with scouting off.
     """
 
     mode: Mode = "peer"
@@ -127,6 +131,7 @@ class SessionConfig:
     lease_s: float = 1.0
     config_file: Path | None = None
     session_name: str = DEFAULT_SESSION_NAME
+    security: Security | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -147,6 +152,10 @@ class SessionConfig:
                 raise ProtocolError("value", f"Zenoh config file {str(path)!r} does not exist")
             object.__setattr__(self, "config_file", path)
         validate_session_name(self.session_name)
+        if self.security is not None and self.security.role != "router":
+            if self.mode != "client":
+                raise ProtocolError("value", "--secure: a secured site runs in client mode")
+            check_site_endpoints(self.connect, self.listen, self.multicast_scouting)
 
     def to_zenoh(self) -> zenoh.Config:
         """Build the ``zenoh.Config``: the JSON5 file first, then these options on top.
@@ -181,6 +190,8 @@ class SessionConfig:
         if self.connect:
             conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
         conf.insert_json5("transport/link/tx/lease", json.dumps(int(self.lease_s * 1000)))
+        if self.security is not None:
+            self.security.apply(conf)
         return conf
 
 
@@ -275,6 +286,26 @@ def add_session_arguments(parser: argparse.ArgumentParser, *, router: bool = Fal
         action="store_true",
         help="enable UDP multicast scouting (off by default: use explicit endpoints)",
     )
+    g.add_argument(
+        "--secure",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="TLS, password and (router) access control from DIR, as written by "
+        "`telemap certs DIR` (default: $TELEMAP_SECURE if set); secrets are never options",
+    )
+    if router:
+        g.add_argument(
+            "--secure-session",
+            default="*",
+            metavar="NAME",
+            help="with --secure: the one session the sites may use (default: any)",
+        )
+        g.add_argument(
+            "--no-mtls",
+            action="store_true",
+            help="with --secure: do not ask clients for a certificate (password only)",
+        )
 
 
 def session_config_from_args(
@@ -310,7 +341,19 @@ def session_config_from_args(
         validate_session_name(args.session)
     except ProtocolError as exc:
         raise ProtocolError("value", f"--session: {exc}") from None
-    mode = args.mode or ("client" if args.connect else "peer")
+    mode: Mode = args.mode or ("client" if args.connect else "peer")
+    security = None
+    secure_dir = secure_dir_from(getattr(args, "secure", None))
+    if secure_dir is not None:
+        role = "router" if mode == "router" else getattr(args, "command", None)
+        if role not in ("router", "local", "remote"):
+            raise ProtocolError("value", "--secure is for telemap router, local and remote")
+        security = Security(
+            secure_dir,
+            role,
+            session=getattr(args, "secure_session", "*"),
+            mtls=not getattr(args, "no_mtls", False),
+        )
     return SessionConfig(
         mode=mode,
         connect=tuple(args.connect),
@@ -319,4 +362,5 @@ def session_config_from_args(
         lease_s=lease_s,
         config_file=args.config,
         session_name=args.session,
+        security=security,
     )
