@@ -103,6 +103,8 @@ class SiteCore:
         self.peer = "remote" if opts.site == "local" else "local"
         self._site_literal: Site = "local" if opts.site == "local" else "remote"
         self.robot = robot
+        # A backend that can stop by itself (a real robot's reflex) says why in ``fault``.
+        self._robot_can_fault = hasattr(robot, "fault")
         self.ctl = controller
         self.link = link
         self.rec = recorder
@@ -238,7 +240,11 @@ class SiteCore:
             self.peer_alive_before = alive
             if alive:
                 self.peer_stopped = False  # a (re)started peer may couple again
-        self.engagement.enabled = not self.peer_stopped and self.coupling_allowed()
+        self.engagement.enabled = (
+            not self.peer_stopped
+            and self.coupling_allowed()
+            and not (self._robot_can_fault and self.robot.fault is not None)
+        )  # a faulted robot holds this site, and (not ready) its peer too
         self.engagement.settled = self.settled()
         ready = self.holder.ready
         if ready and not self._grid_logged:

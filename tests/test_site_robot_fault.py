@@ -1,0 +1,95 @@
+"""A robot that stops by itself (a real Franka's reflex) holds its site, and the peer too.
+
+The two sites are the real ``LocalSite`` and ``RemoteSite`` built as ``telemap local`` and
+``telemap remote`` build them (real MuJoCo arms, real Zenoh sessions on loopback with
+scouting off), ticked in turn in this process. The one stand-in: the remote's simulated
+arm gets the ``fault`` attribute a Franka backend has, set as a reflex would set it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Iterator
+from typing import Any
+
+from site_procs import free_port
+
+from telemap.cli import build_parser
+from telemap.cli.runner import build_robot, operator_factory, perception_of, prepare_site
+from telemap.core.safety import Phase
+from telemap.local_site.site import LocalSite
+from telemap.protocol import Link, open_session
+from telemap.remote_site.site import RemoteSite
+from telemap.robot.monitor import TaskMonitor
+
+
+@contextlib.contextmanager
+def _site(
+    site: str, endpoint: str, session: str, *, listen: bool, can_fault: bool = False
+) -> Iterator[Any]:
+    where = ["--listen", endpoint] if listen else ["--connect", endpoint]
+    argv = [site, "--mode", "peer", *where, "--session", session, "--no-record"]
+    args = build_parser(argv).parse_args(argv)
+    opts, session_cfg, injection = prepare_site(args, site)
+    scenario, ws, sim, ctl = build_robot(opts)
+    if can_fault:
+        sim.fault = None  # what a Franka backend has: None while torque control runs
+    peer = "remote" if site == "local" else "local"
+    try:
+        with open_session(session_cfg) as zs, Link(zs, opts.session, site, peer, injection) as link:
+            common: dict[str, Any] = {
+                "opts": opts, "robot": sim, "controller": ctl, "link": link, "recorder": None,
+                "object_ids": ws.object_ids,
+                "grid_box_local_m": (
+                    scenario.local.workspace_min_m, scenario.local.workspace_max_m
+                ),
+            }  # fmt: skip
+            if site == "local":
+                yield LocalSite(
+                    operator_factory=operator_factory(opts, scenario),
+                    object_positions_m=ws.positions_m,
+                    **common,
+                )
+            else:
+                yield RemoteSite(
+                    perception=perception_of(opts, ws, sim),
+                    monitor=TaskMonitor(scenario, sim),
+                    initial_objects_m=ws.positions_m,
+                    **common,
+                )
+    finally:
+        sim.close()
+
+
+def _run(sites: tuple[Any, Any], until: Any, max_ticks: int) -> None:
+    """Tick both sites in turn at about 1 kHz until ``until()`` or ``max_ticks``."""
+    for _ in range(max_ticks):
+        for s in sites:
+            s.tick(time.monotonic_ns())
+        if until():
+            return
+        time.sleep(5e-4)
+
+
+def test_a_faulted_robot_holds_its_site_and_the_peer_follows() -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    session = f"fault{free_port()}"
+    with (
+        _site("remote", endpoint, session, listen=True, can_fault=True) as remote,
+        _site("local", endpoint, session, listen=False) as local,
+    ):
+        both = (local, remote)
+        _run(both, lambda: all(s.engagement.phase is Phase.ENGAGED for s in both), 20000)
+        assert [s.engagement.phase for s in both] == [Phase.ENGAGED, Phase.ENGAGED]
+
+        remote.robot.fault = "ControlException: cartesian_reflex"
+        _run(both, lambda: local.engagement.phase is Phase.HOLDING, 5000)
+        assert remote.engagement.phase is Phase.WAITING  # not coupled, not ready
+        assert remote.engagement.ready is False
+        assert local.engagement.phase is Phase.HOLDING
+        assert local.engagement.hold_reasons["peer_not_ready"] >= 1
+
+        remote.robot.fault = None  # the operator's recovery command succeeded
+        _run(both, lambda: all(s.engagement.phase is Phase.ENGAGED for s in both), 20000)
+        assert [s.engagement.phase for s in both] == [Phase.ENGAGED, Phase.ENGAGED]
