@@ -77,12 +77,16 @@ def stop(proc: subprocess.Popen[bytes], timeout_s: float = 10.0) -> tuple[int, f
     return stop_process(proc, timeout_s), time.monotonic() - t0
 
 
-def wait_for_line(path: Path, text: str, timeout_s: float = 60.0) -> str:
-    """Wait until ``text`` appears in the log file ``path``; returns the line."""
+def wait_for_line(path: Path, text: str, timeout_s: float = 60.0, after: int = 0) -> str:
+    """Wait until ``text`` appears in the log file ``path``; returns the line.
+
+    ``after``: only lines past the first ``after`` lines count (to wait for a second
+    occurrence, pass the line count at the moment it may start).
+    """
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if path.exists():
-            for line in path.read_text(errors="replace").splitlines():
+            for line in path.read_text(errors="replace").splitlines()[after:]:
                 if text in line:
                     return line
         time.sleep(0.05)

@@ -69,12 +69,16 @@ def test_a_killed_and_restarted_remote_couples_again_on_both_sides(tmp_path: Pat
         first.send_signal(signal.SIGKILL)
         first.wait()
         wait_for_line(log, "peer remote is gone (liveliness)")
+        seen = len(log.read_text(errors="replace").splitlines())
         second_log = tmp_path / "second" / "remote.log"
         second = start_site("remote", router, tmp_path / "second", session, "--no-record",
                             log=second_log)  # fmt: skip
         procs.append(second)
         wait_for_line(second_log, "engaging -> engaged")
-        time.sleep(1.0)
+        # the local's ramp toward the new remote is sized by how far the operator went
+        # meanwhile: wait for it to end, whatever the machine's load
+        wait_for_line(log, "engaging -> engaged", after=seen)
+        time.sleep(0.5)
         second.send_signal(signal.SIGINT)
         assert second.wait(timeout=30) == 0
         assert stop(local)[0] == 0

@@ -31,7 +31,7 @@ def _run(*args: str) -> subprocess.CompletedProcess[str]:
         ),
         (["demo", "--latency", "-5ms"], "--latency: '-5ms' is negative"),
         (["demo", "--outage", "300ms"], "--outage '300ms': expected DURATION/PERIOD"),
-        (["demo", "--loss-l2r", "150%"], "--loss: '150%' is outside [0, 1]"),
+        (["demo", "--loss-l2r", "150%"], "--loss-l2r: '150%' is outside [0, 1]"),
         (["demo", "--name", "../escape"], "--name '../escape': use a plain directory name"),
         (["demo", "--spawn-viewer"], "--spawn-viewer needs a display"),
         (["local", "--watchdog", "0.1ms"], "--watchdog '0.1ms': must be in [2 ticks (2 ms), 10 s]"),

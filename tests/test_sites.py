@@ -48,17 +48,44 @@ def _mapping() -> LocallyLinearMapping:
     return LocallyLinearMapping(sc.local.positions_m, sc.remote.positions_m)
 
 
+def _ramps(run: Path, site: str) -> list[tuple[float, float]]:
+    """The (start, end) sim times [s] of ``site``'s ENGAGING phases, from its events.
+
+    While it ramps in, a site's target is a blend from its held pose toward Φ of the peer,
+    by design; x_d = Φ(x_peer) holds once it is ENGAGED.
+    """
+    windows: list[tuple[float, float]] = []
+    start: float | None = None
+    for line in _events(run, site):
+        m = re.match(r"\[t=\s*([0-9.]+)s\] (\w+) -> (\w+)", line)
+        if m is None:
+            continue
+        t, before, after = float(m.group(1)), m.group(2), m.group(3)
+        if after == "engaging":
+            start = t
+        elif before == "engaging" and start is not None:
+            windows.append((start, t))
+            start = None
+    if start is not None:
+        windows.append((start, float("inf")))
+    return windows
+
+
 def _engaged_samples(run: Path, site: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(wall ns, target, chart centre, message age ms) of the samples where ``site`` was coupled."""
+    """(wall ns, target, chart centre, message age ms) of the samples where ``site`` was engaged."""
     t, target = read_series(run / f"{site}.rrd", f"{site}/world/target", "Points3D:positions",
                             "wall_time")  # fmt: skip
+    t_sim, _ = read_series(run / f"{site}.rrd", f"{site}/world/target", "Points3D:positions")
     tc, n1 = read_series(run / f"{site}.rrd", f"plots/chart_n1/{site}", "Scalars:scalars",
                          "wall_time")  # fmt: skip
     ta, age = read_series(run / f"{site}.rrd", f"plots/age_ms/{site}", "Scalars:scalars",
                           "wall_time")  # fmt: skip
     assert np.array_equal(t, tc)
     assert np.array_equal(t, ta)
-    keep = n1 >= 0
+    assert len(t_sim) == len(t)
+    keep = n1 >= 0  # coupled: engaging or engaged
+    for a, b in _ramps(run, site):
+        keep &= ~((t_sim >= a) & (t_sim < b + 0.01))  # a sample period past the ramp's end
     return t[keep], target[keep], n1[keep].astype(int), age[keep]
 
 
