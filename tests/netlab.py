@@ -22,7 +22,6 @@ import json
 import os
 import re
 import shutil
-import signal
 import subprocess
 import sys
 import threading
@@ -31,6 +30,8 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from telemap.cli.demo import stop_process
 
 PREFIX = "tmlab"
 HERE = Path(__file__).resolve().parent
@@ -308,15 +309,7 @@ class Rig:
 
     def stop(self, name: str, timeout_s: float = 20.0) -> int:
         """SIGINT ``name`` and wait (SIGKILL after ``timeout_s``); its exit code."""
-        proc = self.procs[name]
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-        return int(proc.returncode)
+        return stop_process(self.procs[name], timeout_s)
 
     def summary(self, site: str) -> Any:
         """The site's summary, ``<run_dir>/<site>.json``."""
