@@ -233,13 +233,17 @@ def test_simulated_ticks_delay_by_whole_ticks_deterministically(
                 assert due == k + 20
                 dues.append(due)
             # exactly the kept messages due at or before this tick have been put
-            assert local.stats.outgoing.sent["state"] == sum(d <= k for d in dues)
+            sent = local.stats.outgoing.sent["state"]
+            assert sent == sum(d <= k for d in dues)
+            # state samples are latest-value (congestion: drop): let each one arrive before
+            # the next is put, however loaded the machine
+            assert _until(lambda sent=sent: remote.stats.incoming.received["state"] == sent)
             clock.advance()
-            time.sleep(2e-4)  # paced: state samples are latest-value (congestion: drop)
         for _ in range(25):
             local.flush()
+            sent = local.stats.outgoing.sent["state"]
+            assert _until(lambda sent=sent: remote.stats.incoming.received["state"] == sent)
             clock.advance()
-            time.sleep(2e-4)
         out = local.snapshot()["local_to_remote"]
         assert out["dropped"] == {"loss": expected.dropped["loss"]}
         kept = 200 - expected.dropped["loss"]
