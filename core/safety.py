@@ -88,19 +88,24 @@ class PeerWatchdog:
             raise ConfigError(f"watchdog timeout must be positive, got {timeout_ns} ns")
         self.timeout_ns = int(timeout_ns)
         self.last_new_ns: int | None = None
-        self.excused_ns = 0
+        """Receive time of the newest sample, moved on by every own stall since [ns]."""
         self.stale_events = 0
         self._fresh = False
 
     def observe(self, receive_ns: int) -> None:
-        """A new sample (accepted by the link's tracker) arrived at ``receive_ns`` [ns]."""
-        self.last_new_ns = receive_ns
-        self.excused_ns = 0
+        """A new sample (accepted by the link's tracker) arrived at ``receive_ns`` [ns].
+
+        A sample stamped before a stall that this site only reads after it (it waited in
+        the mailbox while the process was stopped) does not bring the silence back: the
+        newer of the two times counts.
+        """
+        if self.last_new_ns is None or receive_ns > self.last_new_ns:
+            self.last_new_ns = receive_ns
 
     def excuse(self, stalled_ns: int) -> None:
         """This site did not run for ``stalled_ns`` [ns]: not counted as the peer's silence."""
         if self.last_new_ns is not None and stalled_ns > 0:
-            self.excused_ns += int(stalled_ns)
+            self.last_new_ns += int(stalled_ns)
 
     def fresh(self, now_ns: int) -> bool:
         """Whether the peer sent a new sample within the timeout, judged at ``now_ns``."""
@@ -115,7 +120,7 @@ class PeerWatchdog:
         """Awake time since the last new sample [ns], None before the first one."""
         if self.last_new_ns is None:
             return None
-        return now_ns - self.last_new_ns - self.excused_ns
+        return now_ns - self.last_new_ns
 
 
 @dataclass(frozen=True)

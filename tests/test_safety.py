@@ -34,8 +34,19 @@ def test_an_own_stall_is_not_counted_as_the_peers_silence() -> None:
     assert wd.gap_ns(211 * MS) == 11 * MS
     assert wd.fresh(211 * MS)
     assert not wd.fresh(261 * MS)  # silence after the stall still counts
-    wd.observe(receive_ns=262 * MS)  # a new sample forgets the excuse
+    wd.observe(receive_ns=262 * MS)  # a new sample: the gap counts from it
     assert wd.gap_ns(263 * MS) == 1 * MS
+
+
+def test_a_sample_read_only_after_a_stall_does_not_undo_the_excuse() -> None:
+    """A sample that arrived just before the process was stopped, read after it resumed."""
+    wd = PeerWatchdog(50 * MS)
+    wd.observe(receive_ns=0)
+    wd.observe(receive_ns=9 * MS)  # in the mailbox when the process is stopped at 10 ms
+    wd.excuse(600 * MS)  # resumed at 610 ms: the first tick finds the stall
+    wd.observe(receive_ns=9 * MS)  # and only now reads that old sample
+    assert wd.gap_ns(611 * MS) == 2 * MS
+    assert wd.fresh(611 * MS)
 
 
 def _pair_step(a: Engagement, b: Engagement, t: float, a_sees_b: bool, b_sees_a: bool) -> None:
