@@ -117,6 +117,10 @@ class SessionConfig:
             scouting (peers learning of each other through the router) is always off
             unless the JSON5 file turns it on.
         lease_s: Session lease [s]: how long a silent peer is considered alive.
+        connect_timeout_s: In client mode, how long opening the session waits for a
+            router to answer (retrying), so a site may start before its router; after
+            that the open fails with the endpoints named. Once connected, a lost router
+            is retried for ever (``connect/retry``).
         config_file: Optional Zenoh JSON5 configuration file applied first.
         session_name: Namespace of the key expressions (``telemap/<session_name>/...``).
         security: TLS, user/password and (router) access control from a ``telemap certs``
@@ -129,6 +133,7 @@ class SessionConfig:
     listen: tuple[str, ...] = ()
     multicast_scouting: bool = False
     lease_s: float = 1.0
+    connect_timeout_s: float = 10.0
     config_file: Path | None = None
     session_name: str = DEFAULT_SESSION_NAME
     security: Security | None = None
@@ -142,6 +147,12 @@ class SessionConfig:
             math.isfinite(self.lease_s) and 0.1 <= self.lease_s <= 3600.0
         ):
             raise ProtocolError("value", f"lease_s {self.lease_s!r} must be in [0.1, 3600] s")
+        if not isinstance(self.connect_timeout_s, (int, float)) or not (
+            math.isfinite(self.connect_timeout_s) and 0.0 <= self.connect_timeout_s <= 3600.0
+        ):
+            raise ProtocolError(
+                "value", f"connect_timeout_s {self.connect_timeout_s!r} must be in [0, 3600] s"
+            )
         if self.mode == "client" and not self.connect:
             raise ProtocolError(
                 "value", "mode 'client' needs at least one --connect endpoint (a router)"
@@ -156,6 +167,10 @@ class SessionConfig:
             if self.mode != "client":
                 raise ProtocolError("value", "--secure: a secured site runs in client mode")
             check_site_endpoints(self.connect, self.listen, self.multicast_scouting)
+
+    def _connect_timeout_ms(self) -> dict[str, int]:
+        # Zenoh's defaults: a client tries once (0), peers and routers wait for ever (-1)
+        return {"client": int(self.connect_timeout_s * 1000), "peer": -1, "router": -1}
 
     def to_zenoh(self) -> zenoh.Config:
         """Build the ``zenoh.Config``: the JSON5 file first, then these options on top.
@@ -182,6 +197,7 @@ class SessionConfig:
             ("listen/endpoints", list(self.listen)),
             ("scouting/gossip/enabled", False),
             ("connect/retry", CONNECT_RETRY),
+            ("connect/timeout_ms", self._connect_timeout_ms()),
         ):
             if (self.listen and key == "listen/endpoints") or (
                 conf.get_json(key) == default.get_json(key)
@@ -207,6 +223,12 @@ def open_session(cfg: SessionConfig) -> zenoh.Session:
     try:
         return zenoh.open(conf)
     except zenoh.ZError as exc:
+        if cfg.mode == "client" and "Unable to connect" in str(exc):
+            raise ProtocolError(
+                "session",
+                f"no router answered at {', '.join(cfg.connect)} within "
+                f"{cfg.connect_timeout_s:g} s (is it running? see --connect-timeout)",
+            ) from None
         raise ProtocolError(
             "session",
             f"cannot open Zenoh session (mode={cfg.mode}, listen={list(cfg.listen)}, "
@@ -281,6 +303,14 @@ def add_session_arguments(parser: argparse.ArgumentParser, *, router: bool = Fal
         metavar="DURATION",
         help="Zenoh session lease: a silent peer is dropped after this long (default: 1s)",
     )
+    if not router:
+        g.add_argument(
+            "--connect-timeout",
+            default="10s",
+            metavar="DURATION",
+            help="in client mode, how long to wait at start for the router to answer "
+            "(default: 10s; start order does not matter within it)",
+        )
     g.add_argument(
         "--scouting",
         action="store_true",
@@ -330,6 +360,16 @@ def session_config_from_args(
         raise ProtocolError("value", str(exc)) from None
     if not 0.1 <= lease_s <= 3600.0:
         raise ProtocolError("value", f"--lease {args.lease!r}: must be in [100ms, 3600s]")
+    connect_timeout_s = 10.0
+    if getattr(args, "connect_timeout", None) is not None:
+        try:
+            connect_timeout_s = parse_duration_s(args.connect_timeout, name="--connect-timeout")
+        except ConfigError as exc:
+            raise ProtocolError("value", str(exc)) from None
+        if not 0.0 <= connect_timeout_s <= 3600.0:
+            raise ProtocolError(
+                "value", f"--connect-timeout {args.connect_timeout!r}: must be in [0s, 3600s]"
+            )
     for option, endpoints in (("--connect", args.connect), ("--listen", args.listen)):
         for endpoint in endpoints:
             validate_endpoint(endpoint, option)
@@ -360,6 +400,7 @@ def session_config_from_args(
         listen=tuple(args.listen) or default_listen,
         multicast_scouting=bool(args.scouting),
         lease_s=lease_s,
+        connect_timeout_s=connect_timeout_s,
         config_file=args.config,
         session_name=args.session,
         security=security,

@@ -46,6 +46,7 @@ BAD: dict[str, str] = {
     "--config": "/no/such/zenoh.json5",
     "--session": "a/b",
     "--lease": "10ms",
+    "--connect-timeout": "forever",
     "--latency": "-5ms",
     "--jitter": "fast",
     "--jitter-dist": "gaussian",

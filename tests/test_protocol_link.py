@@ -312,7 +312,11 @@ def _ready(proc: subprocess.Popen[str], timeout_s: float = 15.0) -> None:
     t = threading.Thread(target=lambda: line.append(proc.stdout.readline()), daemon=True)  # type: ignore[union-attr]
     t.start()
     t.join(timeout_s)
-    assert line == ["READY\n"], f"peer not ready: {line!r}"
+    if line != ["READY\n"]:
+        if proc.poll() is None:
+            proc.kill()
+        err = proc.communicate()[1]
+        pytest.fail(f"peer not ready: {line!r}; its stderr: {err[-2000:]}")
 
 
 def _result(proc: subprocess.Popen[str], timeout_s: float = 20.0) -> dict[str, Any]:

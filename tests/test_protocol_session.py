@@ -191,3 +191,44 @@ def test_importing_protocol_does_not_load_zenoh() -> None:
     code = "import sys, telemap.protocol; print('zenoh' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_a_client_started_before_its_router_waits_for_it() -> None:
+    """Start order does not matter: the client's open retries until the router listens."""
+    import threading
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    opened: list[object] = []
+
+    def client() -> None:
+        with open_session(
+            SessionConfig(mode="client", connect=(endpoint,), connect_timeout_s=30.0)
+        ) as s:
+            opened.append(s.info.zid())
+
+    t = threading.Thread(target=client)
+    t.start()
+    time.sleep(0.5)
+    assert not opened  # still waiting: nothing listens yet
+    with open_session(SessionConfig(mode="router", listen=(endpoint,))):
+        t.join(30.0)
+    assert not t.is_alive()
+    assert len(opened) == 1
+
+
+def test_no_router_within_the_connect_timeout_is_a_clear_error() -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    cfg = SessionConfig(mode="client", connect=(endpoint,), connect_timeout_s=0.3)
+    assert cfg.mode == "client"
+    with pytest.raises(ProtocolError, match=f"no router answered at {endpoint} within 0.3 s"):
+        open_session(cfg)
+
+
+def test_the_connect_timeout_option_reaches_the_zenoh_config() -> None:
+    parser = argparse.ArgumentParser()
+    add_session_arguments(parser)
+    args = parser.parse_args(["--connect", "tcp/127.0.0.1:7447", "--connect-timeout", "2.5s"])
+    conf = session_config_from_args(args).to_zenoh()
+    assert json.loads(conf.get_json("connect/timeout_ms"))["client"] == 2500
+    with pytest.raises(ProtocolError, match="--connect-timeout"):
+        session_config_from_args(parser.parse_args(["--connect-timeout=-1s"]))
