@@ -27,7 +27,8 @@ The paper leaves some choices open. This implementation fixes them as follows.
    a negative determinant and fold space). Hence every sector map has det(β α⁻¹) > 0.
 3. **Sectors** are cyclic, the wrap-around sector included; a point whose angle is θ
    belongs to the sector [θ_c, θ_d) with θ_c <= θ < θ_d (modulo 2π). Points on the axis
-   (angle undefined) take angle 0; every sector map agrees there.
+   (angle undefined) take angle 0; every sector map agrees there. The lookup and the
+   sector maps, for one point and for a batch, are in ``telemap.mapping._sectors``.
 4. **Distortion.** ρ = Σ over the N−2 sectors of exp(|ln(Δθ/Δϑ)|) (Δθ local, Δϑ remote
    sector widths); the valid n2 with the smallest ρ wins. ρ depends on the objects only,
    so each centre has exactly one chart (one n2), used for every point.
@@ -70,14 +71,13 @@ reports it). Φ(x_i) = y_i then holds exactly for the objects of the centre's ne
 from __future__ import annotations
 
 import math
-import operator
-from bisect import bisect_right
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from telemap.mapping._charts import CentreChart, ChartSet
+from telemap.mapping._charts import ChartSet
 from telemap.mapping._projection import P3
+from telemap.mapping._sectors import check_center, map_batch, map_point, map_vector, sector
 from telemap.mapping.base import (
     Chart,
     FloatArray,
@@ -182,7 +182,7 @@ class LocallyLinearMapping(Mapping):
 
     def axis_of(self, center: int) -> int:
         """Axis object n2 of the chart of ``center``."""
-        return self._state.get(self._check_center(center, self._state.n)).n2
+        return self._state.get(check_center(center, self._state.n)).n2
 
     def chart_objects(self, center: int) -> list[int]:
         """The other objects the chart of ``center`` is built from (all, or a neighbourhood).
@@ -191,28 +191,13 @@ class LocallyLinearMapping(Mapping):
         when those give no valid chart. Φ(x_j) = y_j holds exactly for them and the centre.
         """
         s = self._state
-        return list(s.members[self._check_center(center, s.n)])
+        return list(s.members[check_center(center, s.n)])
 
     def distortion(self, center: int) -> float:
         """Distortion ρ of the chart of ``center`` (N−2 for an undistorted chart)."""
-        return self._state.get(self._check_center(center, self._state.n)).rho
+        return self._state.get(check_center(center, self._state.n)).rho
 
     # ------------------------------------------------------------------ centre
-    @staticmethod
-    def _check_center(center: int, n: int) -> int:
-        if type(center) is not int:
-            try:
-                if isinstance(center, bool):
-                    raise TypeError
-                center = operator.index(center)
-            except TypeError:
-                raise MappingError(
-                    f"center must be an object index in [0, {n}), got {center!r}"
-                ) from None
-        if not 0 <= center < n:
-            raise MappingError(f"center must be an object index in [0, {n}), got {center}")
-        return center
-
     def _hysteresis(self, objects: list[P3], p0: float, p1: float, p2: float) -> int:
         best = 0
         best_d2 = math.inf
@@ -249,7 +234,7 @@ class LocallyLinearMapping(Mapping):
         if commit:
             n1 = self._hysteresis(objects, p0, p1, p2)
             self._last_center = n1
-            self._last_sector = _sector(s.get(n1), p0, p1, p2, remote=side == "remote")
+            self._last_sector = sector(s.get(n1), p0, p1, p2, side == "remote")
             return n1
         saved = self._held
         try:
@@ -280,45 +265,13 @@ class LocallyLinearMapping(Mapping):
         if center is None:
             n1 = self._hysteresis(s.objects_x, x0, x1, x2)
         else:
-            n1 = self._check_center(center, s.n)
-        ch = s.charts[n1] or s.get(n1)
-        o = ch.origin_x
-        d0 = x0 - o[0]
-        d1 = x1 - o[1]
-        d2 = x2 - o[2]
-        f = ch.frame_x
-        k = (
-            bisect_right(
-                ch.theta,
-                math.atan2(f[3] * d0 + f[4] * d1 + f[5] * d2, f[0] * d0 + f[1] * d1 + f[2] * d2),
-            )
-            - 1
-        )
-        if k < 0:
-            k = len(ch.theta) - 1
-        a = ch.A[k]
-        if a is None:
-            a = ch.forward_map(k)
-        o = ch.origin_y
-        y = np.array(
-            (
-                a[0] * d0 + a[1] * d1 + a[2] * d2 + o[0],
-                a[3] * d0 + a[4] * d1 + a[5] * d2 + o[1],
-                a[6] * d0 + a[7] * d1 + a[8] * d2 + o[2],
-            )
-        )
+            n1 = check_center(center, s.n)
+        y, a, k = map_point(s.charts[n1] or s.get(n1), x0, x1, x2, False)
         self._last_center = n1
         self._last_sector = k
         if xdot is None:
             return y, None
-        v0, v1, v2 = vec3(xdot, "xdot")
-        return y, np.array(
-            (
-                a[0] * v0 + a[1] * v1 + a[2] * v2,
-                a[3] * v0 + a[4] * v1 + a[5] * v2,
-                a[6] * v0 + a[7] * v1 + a[8] * v2,
-            )
-        )
+        return y, map_vector(a, vec3(xdot, "xdot"))
 
     def backward(
         self, y: ArrayLike, ydot: ArrayLike | None = None, center: int | None = None
@@ -339,52 +292,21 @@ class LocallyLinearMapping(Mapping):
         if center is None:
             n1 = self._hysteresis(s.objects_y, y0, y1, y2)
         else:
-            n1 = self._check_center(center, s.n)
-        ch = s.charts[n1] or s.get(n1)
-        o = ch.origin_y
-        d0 = y0 - o[0]
-        d1 = y1 - o[1]
-        d2 = y2 - o[2]
-        f = ch.frame_y
-        k = (
-            bisect_right(
-                ch.vartheta,
-                math.atan2(f[3] * d0 + f[4] * d1 + f[5] * d2, f[0] * d0 + f[1] * d1 + f[2] * d2),
-            )
-            - 1
-        )
-        k = ch.remote_sector[k]  # index -1 is the wrap-around sector
-        a = ch.Ainv[k]
-        if a is None:
-            a = ch.backward_map(k)
-        o = ch.origin_x
-        x = np.array(
-            (
-                a[0] * d0 + a[1] * d1 + a[2] * d2 + o[0],
-                a[3] * d0 + a[4] * d1 + a[5] * d2 + o[1],
-                a[6] * d0 + a[7] * d1 + a[8] * d2 + o[2],
-            )
-        )
+            n1 = check_center(center, s.n)
+        x, a, k = map_point(s.charts[n1] or s.get(n1), y0, y1, y2, True)
         self._last_center = n1
         self._last_sector = k
         if ydot is None:
             return x, None
-        v0, v1, v2 = vec3(ydot, "ydot")
-        return x, np.array(
-            (
-                a[0] * v0 + a[1] * v1 + a[2] * v2,
-                a[3] * v0 + a[4] * v1 + a[5] * v2,
-                a[6] * v0 + a[7] * v1 + a[8] * v2,
-            )
-        )
+        return x, map_vector(a, vec3(ydot, "ydot"))
 
     def jacobian(self, x: ArrayLike, center: int) -> FloatArray:
         """The forward Jacobian ∂y/∂x = β α⁻¹ (3,3) of the sector holding local x."""
         s = self._state
-        n1 = self._check_center(center, s.n)
+        n1 = check_center(center, s.n)
         x0, x1, x2 = vec3(x, "x")
         ch = s.get(n1)
-        k = _sector(ch, x0, x1, x2, remote=False)
+        k = sector(ch, x0, x1, x2, False)
         return np.array(ch.forward_map(k)).reshape(3, 3)
 
     # ------------------------------------------------------------------ batch
@@ -396,7 +318,7 @@ class LocallyLinearMapping(Mapping):
             center: One centre for every point, an (M,) array of centres, or None: each
                 point uses its nearest local object (stateless; no hysteresis).
         """
-        return self._batch(P, center, remote=False)
+        return map_batch(self._state, points(P, "P"), center, False)
 
     def backward_batch(self, P: ArrayLike, center: int | ArrayLike | None = None) -> FloatArray:
         """Map remote positions (M,3) [m] to local positions (M,3) [m], vectorized.
@@ -406,45 +328,7 @@ class LocallyLinearMapping(Mapping):
             center: As in :meth:`forward_batch`; None picks each point's nearest remote
                 object.
         """
-        return self._batch(P, center, remote=True)
-
-    def _batch(self, P: ArrayLike, center: int | ArrayLike | None, *, remote: bool) -> FloatArray:
-        s = self._state
-        pts = points(P, "P")
-        m = pts.shape[0]
-        src = s.Y if remote else s.X
-        if center is None:
-            # ‖p − x_i‖² − ‖p‖² = ‖x_i‖² − 2 p·x_i: one (M,3)×(3,N) product
-            centers = np.argmin(np.einsum("nk,nk->n", src, src) - 2.0 * (pts @ src.T), axis=1)
-        elif isinstance(center, (int, np.integer)):
-            centers = np.full(m, self._check_center(int(center), s.n))
-        else:
-            centers = np.asarray(center)
-            if centers.shape != (m,) or centers.dtype.kind not in "iu":
-                raise MappingError(
-                    f"center must be an int or an integer array of shape ({m},), "
-                    f"got {centers.dtype} array of shape {centers.shape}"
-                )
-            if m and (centers.min() < 0 or centers.max() >= s.n):
-                raise MappingError(f"center values must be in [0, {s.n}), got {centers}")
-        out = np.empty_like(pts)
-        # The centres present, in order. Not np.unique: its first call imports numpy.ma
-        # (some 30 ms), which a control loop mapping its first batch would pay in one tick.
-        for n1 in np.flatnonzero(np.bincount(centers, minlength=s.n)).tolist():
-            sel = centers == n1
-            th, vth, rsec, fx, fy, A, Ainv, ox, oy = s.get(n1).arrays()
-            if remote:
-                d = pts[sel] - oy
-                uv = d @ fy.T
-                k = rsec[np.searchsorted(vth, np.arctan2(uv[:, 1], uv[:, 0]), "right") - 1]
-                mats, origin = Ainv, ox
-            else:
-                d = pts[sel] - ox
-                uv = d @ fx.T
-                k = np.searchsorted(th, np.arctan2(uv[:, 1], uv[:, 0]), "right") - 1
-                mats, origin = A, oy
-            out[sel] = np.einsum("mij,mj->mi", mats[k], d) + origin
-        return out
+        return map_batch(self._state, points(P, "P"), center, True)
 
     # ------------------------------------------------------------------ update
     def update(self, X: ArrayLike | None = None, Y: ArrayLike | None = None) -> None:
@@ -497,15 +381,3 @@ def _chart_set(
                     f"needs objects at different heights, in general 3D position ({exc})"
                 ) from None
         raise
-
-
-def _sector(ch: CentreChart, p0: float, p1: float, p2: float, *, remote: bool) -> int:
-    """Sector index of a point in a centre's chart (local or remote side)."""
-    o = ch.origin_y if remote else ch.origin_x
-    f = ch.frame_y if remote else ch.frame_x
-    d0, d1, d2 = p0 - o[0], p1 - o[1], p2 - o[2]
-    phi = math.atan2(f[3] * d0 + f[4] * d1 + f[5] * d2, f[0] * d0 + f[1] * d1 + f[2] * d2)
-    if remote:
-        return ch.remote_sector[bisect_right(ch.vartheta, phi) - 1]
-    k = bisect_right(ch.theta, phi) - 1
-    return k if k >= 0 else len(ch.theta) - 1
