@@ -9,8 +9,9 @@ Public API (everything a site, the demo or an experiment needs)::
         SessionConfig, open_session,                        # Zenoh session
         add_session_arguments, session_config_from_args,    # --mode/--connect/--listen/...
         InjectionConfig, add_injection_arguments,           # --latency/--jitter/--loss/...
-        injection_config_from_args, DelayLine, TickClock,
+        injection_config_from_args, DelayLine,
         Link, publish_command,                              # per-site transport + stats
+        Lockstep,                                           # the lockstep clock's wire
     )
 
 Modules: :mod:`~protocol.messages` (with the per-field checks of :mod:`~protocol.fields`),
@@ -19,6 +20,7 @@ Modules: :mod:`~protocol.messages` (with the per-field checks of :mod:`~protocol
 (the model), :mod:`~protocol.injection_args` (its command-line options),
 :mod:`~protocol.scheduler` (real-time delivery thread), :mod:`~protocol.stats`,
 :mod:`~protocol.tracker` (which messages of a stream are accepted), :mod:`~protocol.link`,
+:mod:`~protocol.lockstep` (frames and conservative synchronisation in ticks),
 :mod:`~telemap.cli.router` (the ``telemap router`` subcommand).
 Zenoh itself is imported only when a session or link is used.
 """
@@ -33,7 +35,7 @@ from telemap.protocol.codec import (
     encode,
 )
 from telemap.protocol.errors import ProtocolError
-from telemap.protocol.injection import DelayLine, InjectionConfig, Injector, TickClock
+from telemap.protocol.injection import DelayLine, InjectionConfig, Injector
 from telemap.protocol.injection_args import (
     add_injection_arguments,
     injection_config_from_args,
@@ -50,6 +52,7 @@ from telemap.protocol.keys import (
     state_key,
 )
 from telemap.protocol.link import MAX_PENDING_COMMANDS, Link, publish_command
+from telemap.protocol.lockstep import Lockstep
 from telemap.protocol.messages import (
     MAX_OBJECTS,
     NO_CHART,
@@ -96,12 +99,12 @@ __all__ = [
     "Injector",
     "Link",
     "LinkStats",
+    "Lockstep",
     "Message",
     "ObjectSet",
     "ProtocolError",
     "SessionConfig",
     "Site",
-    "TickClock",
     "add_injection_arguments",
     "add_session_arguments",
     "command_key",

@@ -17,7 +17,8 @@ during an outage is held until the outage ends.
 Two clocks, one model: :class:`Injector` and :class:`DelayLine` are pure (no threads, no
 clock reads); times are integers in units of ``unit_ns`` nanoseconds — ``1`` for real
 ``time.monotonic_ns()`` stamps, the control period in [ns] for simulated ticks (delays are
-then rounded to whole ticks). Same seed, same sends, same decisions, in either clock.
+then rounded to whole ticks: the lockstep clock, :mod:`telemap.protocol.lockstep`). Same
+seed, same sends, same decisions, in either clock.
 :class:`telemap.protocol.scheduler.DelayedSender` delivers a real-time :class:`DelayLine` from a
 thread; a zero-delay, lossless config bypasses all of it (:attr:`InjectionConfig.is_identity`).
 The command-line options that build a config are in :mod:`telemap.protocol.injection_args`.
@@ -292,33 +293,3 @@ class DelayLine(Generic[_T]):
 
     def __len__(self) -> int:
         return len(self._heap)
-
-
-class TickClock:
-    """Simulated time counted in control ticks, for deterministic experiments.
-
-    The loop advances it once per tick; a :class:`telemap.protocol.Link` built with it delays
-    messages by whole ticks (delay / period, rounded) instead of real time.
-
-    Args:
-        period_s: Duration of one tick [s] (e.g. 0.001 at 1 kHz).
-    """
-
-    def __init__(self, period_s: float) -> None:
-        if not (isinstance(period_s, (int, float)) and math.isfinite(period_s) and period_s > 0):
-            raise _config_error(
-                f"tick period must be a positive number of seconds, got {period_s!r}"
-            )
-        self.period_ns = max(1, round(period_s * 1e9))
-        self.tick = 0
-
-    def now(self) -> int:
-        """The current tick."""
-        return self.tick
-
-    def advance(self, ticks: int = 1) -> int:
-        """Move time forward by ``ticks``; returns the new tick."""
-        if ticks < 0:
-            raise _config_error(f"a tick clock cannot go backwards (advance by {ticks})")
-        self.tick += ticks
-        return self.tick

@@ -30,9 +30,12 @@ Threading model:
     - ``publish_state``/``publish_objects`` are meant to be called by one thread (the
       control loop); ``send_command`` may be called from any thread.
     - With injected delay, a :class:`~protocol.scheduler.DelayedSender` thread puts the
-      payloads at their scheduled times. In simulated-tick mode (``clock`` a
-      :class:`~protocol.injection.TickClock`) there is no thread: due payloads are put by
-      ``publish_*`` and :meth:`flush`, so call :meth:`flush` once per tick.
+      payloads at their scheduled times. In lockstep (``lockstep`` a
+      :class:`~protocol.lockstep.Lockstep`) there is no thread and no real time: the
+      injection decides delivery ticks, everything a tick sends travels in that tick's one
+      frame (:meth:`end_tick`), and :meth:`await_tick` delivers what is due (see
+      :mod:`telemap.protocol.lockstep`). The peer's plain state and objects keys are not
+      even subscribed to then: only its frames count.
 
 Sequence numbers and incarnations: one :class:`~protocol.tracker.SequenceTracker` per
 stream and sender decides what is accepted (its module docstring has the rule: ordered
@@ -67,7 +70,7 @@ from telemap.protocol.codec import (
     encode,
 )
 from telemap.protocol.errors import ProtocolError
-from telemap.protocol.injection import DelayLine, InjectionConfig, TickClock
+from telemap.protocol.injection import InjectionConfig
 from telemap.protocol.keys import (
     COMMAND_QOS,
     OBJECTS_QOS,
@@ -78,7 +81,15 @@ from telemap.protocol.keys import (
     state_key,
     validate_session_name,
 )
-from telemap.protocol.messages import SITES, Command, EEState, ObjectSet, new_incarnation
+from telemap.protocol.lockstep import LOCKSTEP_QOS, Lockstep, decode_frame, lockstep_key
+from telemap.protocol.messages import (
+    SITES,
+    Command,
+    EEState,
+    ObjectSet,
+    Site,
+    new_incarnation,
+)
 from telemap.protocol.scheduler import DelayedSender
 from telemap.protocol.stats import LinkStats
 from telemap.protocol.tracker import SequenceTracker
@@ -105,7 +116,8 @@ class Link:
         own_site: ``"local"`` or ``"remote"``: the site this process runs.
         peer_site: The other site.
         injection: What to inject on this process's **outgoing** messages (default: none).
-        clock: None for real time (monotonic ns); a :class:`TickClock` for simulated ticks.
+        lockstep: None for real time; a :class:`~protocol.lockstep.Lockstep` (built with
+            this link's injection) for the lockstep clock.
         on_peer_change: Called with True/False when the peer's liveliness token appears or
             disappears (on a Zenoh thread; keep it short).
         incarnation: This process's incarnation (default: drawn by
@@ -122,7 +134,7 @@ class Link:
         own_site: str,
         peer_site: str,
         injection: InjectionConfig | None = None,
-        clock: TickClock | None = None,
+        lockstep: Lockstep | None = None,
         *,
         on_peer_change: PeerCallback | None = None,
         incarnation: int | None = None,
@@ -132,8 +144,8 @@ class Link:
             raise ProtocolError(
                 "type", f"injection must be an InjectionConfig or None, got {injection!r}"
             )
-        if clock is not None and not isinstance(clock, TickClock):
-            raise ProtocolError("type", f"clock must be a TickClock or None, got {clock!r}")
+        if lockstep is not None and not isinstance(lockstep, Lockstep):
+            raise ProtocolError("type", f"lockstep must be a Lockstep or None, got {lockstep!r}")
         if own_site not in SITES or peer_site not in SITES or own_site == peer_site:
             raise ProtocolError(
                 "value",
@@ -142,9 +154,10 @@ class Link:
             )
         self.session_name = session_name
         self.own_site = own_site
+        self._own_literal: Site = "local" if own_site == "local" else "remote"
         self.peer_site = peer_site
         self.injection = injection if injection is not None else _IDENTITY
-        self.clock = clock
+        self.lockstep = lockstep
         self.stats = LinkStats(own_site, peer_site)
         self._incoming = self.stats.incoming  # shortcut for the hot callback
         self._on_peer_change = on_peer_change
@@ -168,10 +181,7 @@ class Link:
         self.peer_alive = False
 
         self._sender: DelayedSender | None = None
-        self._line: DelayLine[tuple[Callable[[bytes], None], bytes]] | None = None
-        if clock is not None:
-            self._line = DelayLine(self.injection, unit_ns=clock.period_ns)
-        elif not self.injection.is_identity:
+        if lockstep is None and not self.injection.is_identity:
             self._sender = DelayedSender(
                 self.injection,
                 lateness=self.stats.outgoing.lateness,
@@ -182,7 +192,7 @@ class Link:
         # Written by the one thread that puts (loop or delay thread), without the lock:
         # a Counter update and the snapshot's dict() copy are each atomic under the GIL.
         self._sent = self.stats.outgoing.sent
-        self._direct = self._sender is None and self._line is None
+        self._direct = self._sender is None and lockstep is None
         self._declared: list[Any] = []
         try:
             self._state_pub = self._keep(
@@ -204,12 +214,26 @@ class Link:
             self._keep(self._cmd_pub.declare_matching_listener(self._on_matching))
             if self._cmd_pub.matching_status.matching:
                 self._on_matching(self._cmd_pub.matching_status)
-            self._keep(
-                session.declare_subscriber(state_key(session_name, peer_site), self._on_state)
-            )
-            self._keep(
-                session.declare_subscriber(objects_key(session_name, peer_site), self._on_objects)
-            )
+            if lockstep is None:
+                self._keep(
+                    session.declare_subscriber(state_key(session_name, peer_site), self._on_state)
+                )
+                self._keep(
+                    session.declare_subscriber(
+                        objects_key(session_name, peer_site), self._on_objects
+                    )
+                )
+            else:
+                self._frame_pub = self._keep(
+                    session.declare_publisher(
+                        lockstep_key(session_name, own_site), **LOCKSTEP_QOS.publisher_options()
+                    )
+                )
+                self._keep(
+                    session.declare_subscriber(
+                        lockstep_key(session_name, peer_site), self._on_frame
+                    )
+                )
             self._keep(
                 session.declare_subscriber(command_key(session_name, own_site), self._on_command)
             )
@@ -288,18 +312,69 @@ class Link:
         now = time.monotonic_ns() if now_ns is None else now_ns
         return slot[0].stamp_ns, max(0, now - slot[1])
 
-    def flush(self) -> int:
-        """Simulated-tick mode: put every payload due at the clock's current tick.
+    # ------------------------------------------------------------------ lockstep
 
-        Returns the number put; 0 and no effect in real-time mode.
+    def wait_matched(self, timeout_s: float, stopped: Callable[[], bool] | None = None) -> bool:
+        """Lockstep: block until the peer subscribes to this site's frames (start of tick 0).
+
+        Both sites wait for their own publisher's match, so neither loses a frame and
+        neither waits for the other to have started. Returns False on timeout or stop.
         """
-        line = self._line
-        if line is None or self.clock is None:
-            return 0
-        due = line.pop_due(self.clock.now())
-        for put, payload in due:
-            put(payload)
-        return len(due)
+        if self.lockstep is None:
+            raise ProtocolError("value", "wait_matched: this link is not in lockstep")
+        deadline = time.monotonic() + timeout_s
+        while not self._frame_pub.matching_status.matching:
+            if time.monotonic() > deadline or (stopped is not None and stopped()):
+                return False
+            time.sleep(0.001)
+        with self.stats.lock:
+            if not self.peer_alive:
+                self.peer_alive = True
+                self.stats.peer_appeared += 1
+        self._peer_present.set()
+        return True
+
+    def end_tick(self, *, last: bool = False) -> None:
+        """Lockstep: publish this tick's frame (what it sent, and that it is done)."""
+        ls = self.lockstep
+        if ls is None:
+            raise ProtocolError("value", "end_tick: this link is not in lockstep")
+        self._frame_pub.put(ls.end_tick(self._own_literal, self.incarnation, last=last))
+
+    def await_tick(self, tick: int, stopped: Callable[[], bool] | None = None) -> bool:
+        """Lockstep: wait until the peer's messages due by ``tick`` are known; deliver them.
+
+        Returns False if ``stopped()`` became true first.
+
+        Raises:
+            ProtocolError: ``reason="lockstep_timeout"``: the peer's frame did not come.
+        """
+        ls = self.lockstep
+        if ls is None:
+            raise ProtocolError("value", "await_tick: this link is not in lockstep")
+        return ls.await_tick(tick, self._deliver, stopped)
+
+    def _deliver(self, stream: str, payload: bytes, receive_ns: int) -> None:
+        if stream == "state":
+            self._receive_state(payload, receive_ns)
+        elif stream == "objects":
+            self._receive_objects(payload, receive_ns)
+        else:
+            self._receive_command(payload)
+
+    def _on_frame(self, sample: zenoh.Sample) -> None:
+        try:
+            frame = decode_frame(sample.payload.to_bytes())
+        except ProtocolError as exc:
+            self._count_incoming_drop(exc.reason)
+            return
+        if frame.site != self.peer_site:
+            self._count_incoming_drop("wrong_site")
+            return
+        assert self.lockstep is not None
+        reason = self.lockstep.on_frame(frame)
+        if reason is not None:
+            self._count_incoming_drop(reason)
 
     def _send(
         self, put: Callable[[bytes], None], payload: bytes, stream: str, *, reliable: bool
@@ -310,11 +385,12 @@ class Link:
             due = self._sender.submit(put, payload, reliable=reliable)
             if due is None:
                 self._count_drop(self._sender.last_drop_reason or "shutdown")
-        elif self._line is not None and self.clock is not None:
-            due = self._line.push((put, payload), self.clock.now(), reliable=reliable)
-            if due is None:
-                self._count_drop(self._line.injector.last_drop_reason or "shutdown")
-            self.flush()
+        elif self.lockstep is not None:
+            ls = self.lockstep
+            if ls.offer(stream, payload, reliable=reliable) is None:  # type: ignore[arg-type]
+                self._count_drop(ls.injector.last_drop_reason or "shutdown")
+            else:
+                self._sent[stream] += 1
         else:
             put(payload)
 
@@ -396,9 +472,11 @@ class Link:
 
     def _on_state(self, sample: zenoh.Sample) -> None:
         """The hot callback (1 kHz): decode, check, swap the mailbox, then the statistics."""
-        now = _monotonic_ns()
+        self._receive_state(sample.payload.to_bytes(), _monotonic_ns())
+
+    def _receive_state(self, payload: bytes, now: int) -> None:
         try:
-            msg = decode_state(sample.payload.to_bytes())
+            msg = decode_state(payload)
         except ProtocolError as exc:  # malformed, invalid, or not a state: counted
             self._count_incoming_drop(exc.reason)
             return
@@ -421,9 +499,11 @@ class Link:
             self.stats.incoming.dropped[reason] += 1
 
     def _on_objects(self, sample: zenoh.Sample) -> None:
-        now = time.monotonic_ns()
+        self._receive_objects(sample.payload.to_bytes(), time.monotonic_ns())
+
+    def _receive_objects(self, payload: bytes, now: int) -> None:
         try:
-            msg = decode_objects(sample.payload.to_bytes())
+            msg = decode_objects(payload)
         except ProtocolError as exc:
             self._count_incoming_drop(exc.reason)
             return
@@ -436,8 +516,11 @@ class Link:
             self._objects_slot = (msg, now)
 
     def _on_command(self, sample: zenoh.Sample) -> None:
+        self._receive_command(sample.payload.to_bytes())
+
+    def _receive_command(self, payload: bytes) -> None:
         try:
-            msg = decode_command(sample.payload.to_bytes())
+            msg = decode_command(payload)
         except ProtocolError as exc:
             self._count_incoming_drop(exc.reason)
             return
@@ -453,6 +536,8 @@ class Link:
         import zenoh
 
         alive = sample.kind == zenoh.SampleKind.PUT
+        if self.lockstep is not None:
+            return  # the lockstep decides (wait_matched, frames, its timeout): not timing
         with self.stats.lock:
             if alive == self.peer_alive:
                 return
@@ -494,8 +579,8 @@ class Link:
         }
         if self._sender is not None:
             snap["pending"] = self._sender.pending()
-        elif self._line is not None:
-            snap["pending"] = len(self._line)
+        elif self.lockstep is not None:
+            snap["lockstep"] = self.lockstep.snapshot()
         return snap
 
     def close(self) -> None:
@@ -505,6 +590,9 @@ class Link:
         """
         if self._closed:
             return
+        if self.lockstep is not None and hasattr(self, "_frame_pub"):
+            with contextlib.suppress(Exception):  # the session may be gone already
+                self.end_tick(last=True)  # releases the peer; carries a farewell
         self._closed = True
         self._direct = False  # publish_* now goes through _send, which refuses
         if self._sender is not None:

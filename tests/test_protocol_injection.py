@@ -14,7 +14,6 @@ from telemap.protocol import (
     InjectionConfig,
     Injector,
     ProtocolError,
-    TickClock,
     add_injection_arguments,
     injection_config_from_args,
     parse_outage,
@@ -127,16 +126,16 @@ def test_ticks_and_nanoseconds_give_the_same_schedule() -> None:
 
 
 def test_delay_line_releases_items_when_due_in_order() -> None:
-    clock = TickClock(0.001)
-    line: DelayLine[int] = DelayLine(InjectionConfig(delay_s=0.02), unit_ns=clock.period_ns)
+    line: DelayLine[int] = DelayLine(InjectionConfig(delay_s=0.02), unit_ns=MS)  # 1 kHz ticks
     released: list[tuple[int, int]] = []
+    tick = 0
     for k in range(100):
-        line.push(k, clock.now())
-        released.extend((clock.now(), item) for item in line.pop_due(clock.now()))
-        clock.advance()
+        line.push(k, tick)
+        released.extend((tick, item) for item in line.pop_due(tick))
+        tick += 1
     while len(line):
-        released.extend((clock.now(), item) for item in line.pop_due(clock.now()))
-        clock.advance()
+        released.extend((tick, item) for item in line.pop_due(tick))
+        tick += 1
     assert [item for _, item in released] == list(range(100))
     assert all(t - item == 20 for t, item in released)
     assert line.next_due() is None
@@ -176,10 +175,6 @@ def test_bad_injection_configs_are_refused(kwargs: dict[str, object], needle: st
 def test_bad_clock_units_are_refused() -> None:
     with pytest.raises(ProtocolError, match="unit_ns"):
         Injector(InjectionConfig(), unit_ns=0)
-    with pytest.raises(ProtocolError, match="tick period"):
-        TickClock(0.0)
-    with pytest.raises(ProtocolError, match="backwards"):
-        TickClock(0.001).advance(-1)
 
 
 @pytest.mark.parametrize(

@@ -32,7 +32,6 @@ from telemap.protocol import (
     ObjectSet,
     ProtocolError,
     SessionConfig,
-    TickClock,
     encode,
     open_session,
     publish_command,
@@ -212,45 +211,6 @@ def test_peer_presence_follows_its_liveliness_token(
         assert (snap["peer_appeared"], snap["peer_disappeared"]) == (2, 2)
 
 
-def test_simulated_ticks_delay_by_whole_ticks_deterministically(
-    sessions: tuple[zenoh.Session, zenoh.Session],
-) -> None:
-    a, b = sessions
-    clock = TickClock(0.001)
-    cfg = InjectionConfig(delay_s=0.02, loss=0.25, seed=11)
-    expected = Injector(cfg, unit_ns=clock.period_ns)
-    with (
-        Link(a, "t5", "local", "remote", cfg, clock) as local,
-        Link(b, "t5", "remote", "local") as remote,
-    ):
-        assert _delay_threads() == set()  # no thread in tick mode
-        assert remote.wait_for_peer(5.0)
-        dues: list[int] = []
-        for k in range(200):
-            local.publish_state(_state("local", k))
-            due = expected.schedule(k)
-            if due is not None:
-                assert due == k + 20
-                dues.append(due)
-            # exactly the kept messages due at or before this tick have been put
-            sent = local.stats.outgoing.sent["state"]
-            assert sent == sum(d <= k for d in dues)
-            # state samples are latest-value (congestion: drop): let each one arrive before
-            # the next is put, however loaded the machine
-            assert _until(lambda sent=sent: remote.stats.incoming.received["state"] == sent)
-            clock.advance()
-        for _ in range(25):
-            local.flush()
-            sent = local.stats.outgoing.sent["state"]
-            assert _until(lambda sent=sent: remote.stats.incoming.received["state"] == sent)
-            clock.advance()
-        out = local.snapshot()["local_to_remote"]
-        assert out["dropped"] == {"loss": expected.dropped["loss"]}
-        kept = 200 - expected.dropped["loss"]
-        assert out["sent"]["state"] == kept
-        assert _until(lambda: remote.stats.incoming.received["state"] == kept)
-
-
 def test_misuse_is_refused(sessions: tuple[zenoh.Session, zenoh.Session]) -> None:
     a, _ = sessions
     with pytest.raises(ProtocolError, match="two sites"):
@@ -259,7 +219,7 @@ def test_misuse_is_refused(sessions: tuple[zenoh.Session, zenoh.Session]) -> Non
         Link(a, "t/6", "local", "remote")
     with pytest.raises(ProtocolError, match="InjectionConfig"):
         Link(a, "t6", "local", "remote", "20ms")  # type: ignore[arg-type]
-    with pytest.raises(ProtocolError, match="TickClock"):
+    with pytest.raises(ProtocolError, match="Lockstep"):
         Link(a, "t6", "local", "remote", None, 0.001)  # type: ignore[arg-type]
     link = Link(a, "t6", "local", "remote")
     with pytest.raises(ProtocolError, match="site 'local'"):

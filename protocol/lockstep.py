@@ -1,0 +1,321 @@
+"""The lockstep clock's wire: two sites in control ticks, conservative synchronisation.
+
+In lockstep (``--clock lockstep``) time is counted in control ticks and the result no longer
+depends on network timing or machine load. The two sites stay two processes talking over
+real Zenoh; what changes is who decides when a message arrives:
+
+- **The sender decides, in ticks.** At its tick ``s`` a site offers each outgoing message
+  (state, objects, command) to its seeded :class:`~protocol.injection.Injector`, which
+  counts in ticks: delivered at tick ``d >= s + 1``, or dropped (loss, outage). What is kept
+  goes into the site's one :class:`Frame` of tick ``s`` as ``(d, stream, payload)``, the
+  payload being the stream's ordinary message bytes.
+- **One frame per tick, always.** A site publishes its frame at the end of every tick,
+  even with nothing in it: an empty frame is the heartbeat that announces "tick ``s`` is
+  done, nothing more was sent at ``s``", so a dropped message is announced too and no
+  wait is unbounded. Frames go on one key per site (:func:`lockstep_key`), reliable and
+  blocking (:data:`LOCKSTEP_QOS`): in order, never lost while the session lives.
+- **The receiver waits only as long as it must.** Every frame carries the sender's
+  *lookahead* ``L`` (:func:`min_delay_ticks`: the smallest delay its injector can draw, at
+  least one tick). Anything delivered at or before tick ``k`` was sent at or before
+  ``k - L``, so a site computes tick ``k`` once it has the peer's frame of tick ``k - L``
+  (or the peer's last frame). With 20 ms of delay at 1 kHz the sites run up to 20 ticks
+  apart without waiting; with 0 ms they alternate tick by tick (a message is seen the
+  tick after it is sent: in lockstep the smallest delay is one tick).
+- **Delivery by tick.** At tick ``k`` the receiver takes every pending item with
+  ``d <= k``, in the order ``(d, send tick, position in the frame)``, and hands each to
+  the ordinary receive path of its stream (the same decoding, sequence tracking and
+  statistics as in real time), with the receive time ``k × period``.
+
+Same configuration and seed, same ticks: every decision is made in ticks by seeded code,
+so two runs give byte-identical results whatever the machine does meanwhile.
+
+Start and end: a site starts ticking once its frame publisher has matched the peer's
+subscriber (:meth:`Lockstep.wait_matched`), so no frame is lost before the peer listens;
+the last frame (``last=True``, sent when the link closes) releases the peer, which then
+goes on alone. A peer that dies is a clear error after a wall-clock timeout
+(``reason="lockstep_timeout"``), not a hang.
+
+Frames are validated like every message (:class:`Frame.__post_init__`): a frame that is
+not the bound incarnation's next tick is dropped and counted (``lockstep_order``,
+``lockstep_incarnation``); the lockstep does not survive a restarted peer (a real-time
+concern, see :mod:`telemap.core.safety`).
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import threading
+import time
+from collections.abc import Callable
+from typing import Any, Literal
+
+import msgspec
+
+from telemap.protocol.errors import ProtocolError
+from telemap.protocol.fields import MAX_INT, fail
+from telemap.protocol.injection import InjectionConfig, Injector
+from telemap.protocol.keys import QoS, validate_session_name
+from telemap.protocol.messages import SCHEMA_VERSION, SITES, Site
+
+__all__ = [
+    "LOCKSTEP_QOS",
+    "Frame",
+    "Lockstep",
+    "decode_frame",
+    "encode_frame",
+    "lockstep_key",
+    "min_delay_ticks",
+]
+
+Stream = Literal["state", "objects", "cmd"]
+STREAMS: tuple[Stream, ...] = ("state", "objects", "cmd")
+MAX_ITEMS = 64
+"""Most items one frame may carry (a tick sends a state, maybe objects, a few commands)."""
+MAX_FRAME_BYTES = 256 * 1024
+"""Largest accepted frame [bytes] (a few messages of at most 64 KiB each)."""
+MAX_LOOKAHEAD = 1_000_000
+
+LOCKSTEP_QOS = QoS(
+    express=True, priority="REAL_TIME", reliability="RELIABLE", congestion_control="BLOCK"
+)
+"""Frames: every one counts (the peer waits for it), in order, sent at once."""
+
+
+def lockstep_key(session: str, site: str) -> str:
+    """Key of ``site``'s lockstep frames (written by ``site``)."""
+    if site not in SITES:
+        raise ProtocolError("value", f"site {site!r} must be one of {list(SITES)}")
+    return f"telemap/{validate_session_name(session)}/{site}/tick"
+
+
+def min_delay_ticks(config: InjectionConfig, period_ns: int) -> int:
+    """The smallest delay [ticks] the injector of ``config`` can give a message (>= 1).
+
+    Uniform jitter ``J`` around a delay ``D`` gives at least ``round(D - J)`` ticks; normal
+    jitter is unbounded below, so only the one-tick floor of the lockstep holds.
+    """
+    if config.jitter_s > 0 and config.jitter_dist == "normal":
+        return 1
+    scale = 1e9 / period_ns
+    return max(1, round((config.delay_s - config.jitter_s) * scale))
+
+
+class Frame(msgspec.Struct, tag="tick_frame", frozen=True, kw_only=True,
+            forbid_unknown_fields=True, tag_field="type"):  # fmt: skip
+    """What one site sent during one tick, and that the tick is done.
+
+    Attributes:
+        site: The sender.
+        incarnation: The sending process's random id (see :mod:`protocol.messages`).
+        tick: The sender's tick this frame closes (0, 1, 2, ... with no gap).
+        lookahead: The sender's smallest delay [ticks] (:func:`min_delay_ticks`), >= 1.
+        items: ``(delivery tick, stream, payload)``: each delivery tick >= tick + lookahead.
+        last: The sender stops after this tick (its link closed).
+        v: Schema version.
+    """
+
+    site: Site
+    incarnation: int
+    tick: int
+    lookahead: int
+    items: tuple[tuple[int, Stream, bytes], ...] = ()
+    last: bool = False
+    v: int = SCHEMA_VERSION
+
+    def __post_init__(self) -> None:
+        o = "Frame"
+        if type(self.v) is not int or self.v != SCHEMA_VERSION:
+            raise fail("version", f"{o}: unsupported schema version {self.v!r}")
+        if self.site not in SITES:
+            raise fail("value", f"{o}.site {self.site!r} must be one of {list(SITES)}")
+        for name in ("incarnation", "tick"):
+            value = getattr(self, name)
+            if type(value) is not int or not 0 <= value <= MAX_INT:
+                raise fail("range", f"{o}.{name} must be an integer in [0, 2**63), got {value!r}")
+        la = self.lookahead
+        if type(la) is not int or not 1 <= la <= MAX_LOOKAHEAD:
+            raise fail("range", f"{o}.lookahead must be in [1, {MAX_LOOKAHEAD}], got {la!r}")
+        if type(self.last) is not bool:
+            raise fail("type", f"{o}.last must be a bool, got {self.last!r}")
+        if len(self.items) > MAX_ITEMS:
+            raise fail("range", f"{o}: {len(self.items)} items, at most {MAX_ITEMS}")
+        for due, stream, payload in self.items:
+            if type(due) is not int or not self.tick + la <= due <= MAX_INT:
+                raise fail(
+                    "range",
+                    f"{o}: delivery tick {due!r} before tick {self.tick} + lookahead {la}",
+                )
+            if stream not in STREAMS:
+                raise fail("value", f"{o}: unknown stream {stream!r}")
+            if type(payload) is not bytes:
+                raise fail("type", f"{o}: a payload must be bytes, got {type(payload).__name__}")
+
+
+_ENCODER = msgspec.msgpack.Encoder()
+_DECODER = msgspec.msgpack.Decoder(Frame)
+
+
+def encode_frame(frame: Frame) -> bytes:
+    """Serialise a frame to msgpack bytes."""
+    if type(frame) is not Frame:
+        raise ProtocolError("type", f"encode_frame: expected a Frame, got {type(frame).__name__}")
+    return _ENCODER.encode(frame)
+
+
+def decode_frame(data: bytes | bytearray | memoryview) -> Frame:
+    """Parse and validate a frame; :class:`ProtocolError` with a ``reason`` otherwise."""
+    if len(data) > MAX_FRAME_BYTES:
+        raise ProtocolError(
+            "too_large", f"decode_frame: {len(data)} bytes exceeds {MAX_FRAME_BYTES} bytes"
+        )
+    try:
+        return _DECODER.decode(data)
+    except msgspec.ValidationError as exc:
+        cause = exc.__cause__
+        if isinstance(cause, ProtocolError):
+            raise ProtocolError(cause.reason, f"decode_frame: {cause}") from None
+        raise ProtocolError("schema", f"decode_frame: {exc}") from None
+    except Exception as exc:
+        raise ProtocolError("malformed", f"decode_frame: {type(exc).__name__}: {exc}") from None
+
+
+Deliver = Callable[[Stream, bytes, int], None]
+"""``deliver(stream, payload, receive_ns)``: the link's ordinary receive path."""
+
+
+class Lockstep:
+    """One site's end of the lockstep: its outgoing frame, the peer's pending items.
+
+    The control loop calls :meth:`offer` (through the link's ``publish_*``), then
+    :meth:`end_tick` and :meth:`await_tick` once per tick (through
+    :class:`telemap.core.clock.LockstepClock`); Zenoh's thread calls :meth:`on_frame`.
+
+    Args:
+        injection: This site's outgoing injection (decided here, in ticks).
+        period_ns: Duration of one tick [ns].
+        timeout_s: Wall-clock time [s] a tick may wait for the peer before it is an error.
+    """
+
+    def __init__(self, injection: InjectionConfig, period_ns: int, *, timeout_s: float = 10.0):
+        if isinstance(period_ns, bool) or not isinstance(period_ns, int) or period_ns < 1:
+            raise ProtocolError("value", f"lockstep period must be >= 1 ns, got {period_ns!r}")
+        if not (isinstance(timeout_s, (int, float)) and math.isfinite(timeout_s) and timeout_s > 0):
+            raise ProtocolError("value", f"lockstep timeout must be > 0 s, got {timeout_s!r}")
+        self.injection = injection
+        self.period_ns = period_ns
+        self.timeout_s = float(timeout_s)
+        self.lookahead = min_delay_ticks(injection, period_ns)
+        self.injector = Injector(injection, unit_ns=period_ns)
+        self.tick = 0
+        self._items: list[tuple[int, Stream, bytes]] = []
+        self._cond = threading.Condition()
+        self._pending: list[tuple[int, int, int, Stream, bytes]] = []
+        self._peer_tick = -1
+        self._peer_lookahead = 1  # until the peer's first frame: the smallest possible
+        self._peer_last = False
+        self._peer_incarnation: int | None = None
+        self.waits = 0  # wall-clock figures (not results): read by the loop's clock
+        self.wait_ns = 0
+
+    # -- sending (the loop's thread) ------------------------------------------------------
+    def offer(self, stream: Stream, payload: bytes, *, reliable: bool) -> int | None:
+        """Decide the fate of a message sent now: its delivery tick, or None (dropped)."""
+        due = self.injector.schedule(self.tick, reliable=reliable)
+        if due is None:
+            return None
+        due = max(due, self.tick + 1)  # a message is seen the tick after it is sent
+        self._items.append((due, stream, payload))
+        return due
+
+    def end_tick(self, site: Site, incarnation: int, *, last: bool = False) -> bytes:
+        """The encoded frame that closes this tick; the next tick begins."""
+        frame = Frame(
+            site=site, incarnation=incarnation, tick=self.tick, lookahead=self.lookahead,
+            items=tuple(self._items), last=last,
+        )  # fmt: skip
+        self._items.clear()
+        self.tick += 1
+        return encode_frame(frame)
+
+    # -- receiving (Zenoh's thread) -------------------------------------------------------
+    def on_frame(self, frame: Frame) -> str | None:
+        """Take the peer's frame; the reason it is refused, or None."""
+        with self._cond:
+            if self._peer_incarnation is None:
+                self._peer_incarnation = frame.incarnation
+            elif frame.incarnation != self._peer_incarnation:
+                return "lockstep_incarnation"
+            if frame.tick != self._peer_tick + 1 or self._peer_last:
+                return "lockstep_order"
+            for i, (due, stream, payload) in enumerate(frame.items):
+                heapq.heappush(self._pending, (due, frame.tick, i, stream, payload))
+            self._peer_tick = frame.tick
+            self._peer_lookahead = frame.lookahead
+            self._peer_last = frame.last
+            self._cond.notify_all()
+        return None
+
+    @property
+    def peer_tick(self) -> int:
+        """The peer's newest completed tick (-1 before its first frame)."""
+        return self._peer_tick
+
+    @property
+    def peer_done(self) -> bool:
+        """The peer sent its last frame."""
+        return self._peer_last
+
+    # -- the tick boundary (the loop's thread) -------------------------------------------
+    def await_tick(
+        self, tick: int, deliver: Deliver, stopped: Callable[[], bool] | None = None
+    ) -> bool:
+        """Block until every peer message due at or before ``tick`` is known; deliver them.
+
+        Returns False if ``stopped()`` became true while waiting (nothing delivered).
+
+        Raises:
+            ProtocolError: ``reason="lockstep_timeout"`` when the peer's frame did not come
+                within :attr:`timeout_s` of wall-clock time.
+        """
+        with self._cond:
+            if not self._known(tick):
+                t0 = time.monotonic_ns()
+                deadline = t0 + round(self.timeout_s * 1e9)
+                self.waits += 1
+                while not self._known(tick):
+                    if stopped is not None and stopped():
+                        return False
+                    left = deadline - time.monotonic_ns()
+                    if left <= 0:
+                        raise ProtocolError(
+                            "lockstep_timeout",
+                            f"lockstep: tick {tick} waited {self.timeout_s:g} s for the "
+                            f"peer's frame of tick {tick - self._peer_lookahead}; its last "
+                            f"was tick {self._peer_tick} (is the peer running?)",
+                        )
+                    self._cond.wait(min(left * 1e-9, 0.05))
+                self.wait_ns += time.monotonic_ns() - t0
+            due: list[tuple[int, int, int, Stream, bytes]] = []
+            pending = self._pending
+            while pending and pending[0][0] <= tick:
+                due.append(heapq.heappop(pending))
+        now = tick * self.period_ns
+        for _, _, _, stream, payload in due:
+            deliver(stream, payload, now)
+        return True
+
+    def _known(self, tick: int) -> bool:
+        return self._peer_last or self._peer_tick >= tick - self._peer_lookahead
+
+    def snapshot(self) -> dict[str, Any]:
+        """Figures for the link's snapshot (in ticks: the same in every run)."""
+        with self._cond:
+            return {
+                "tick": self.tick,
+                "lookahead_ticks": self.lookahead,
+                "peer_tick": self._peer_tick,
+                "peer_lookahead_ticks": self._peer_lookahead,
+                "peer_done": self._peer_last,
+                "pending": len(self._pending),
+            }
