@@ -68,9 +68,9 @@ if TYPE_CHECKING:
     from telemap.robot.monitor import TaskMonitor as TaskMonitor
     from telemap.robot.monitor import TaskStatus as TaskStatus
     from telemap.robot.operator import Aim as Aim
-    from telemap.robot.operator import HandParameters as HandParameters
     from telemap.robot.operator import OperatorAction as OperatorAction
     from telemap.robot.operator import VirtualOperator as VirtualOperator
+    from telemap.robot.operator_hand import HandParameters as HandParameters
     from telemap.robot.scenario import MotionSpec as MotionSpec
     from telemap.robot.scenario import Scenario as Scenario
     from telemap.robot.scenario import SceneObject as SceneObject
@@ -128,7 +128,7 @@ _WHERE = {
     "TaskStatus": "telemap.robot.monitor",
     "VirtualOperator": "telemap.robot.operator",
     "OperatorAction": "telemap.robot.operator",
-    "HandParameters": "telemap.robot.operator",
+    "HandParameters": "telemap.robot.operator_hand",
     "Aim": "telemap.robot.operator",
     "min_jerk": "telemap.robot.min_jerk",
     "display_available": "telemap.robot.viewer",

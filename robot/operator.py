@@ -32,27 +32,30 @@ current direct offset it is given (:meth:`VirtualOperator.observe_remote`); when
 lies outside its comfortable reach it *clutches*: it asks for the coupling to be released
 (``clutch_request``), moves its arm so that the target becomes comfortable, and lets go of
 the clutch request to re-engage.
+
+The plans and the timing of their movements are made in :mod:`telemap.robot.operator_plan`,
+the hand's parameters and wrench in :mod:`telemap.robot.operator_hand`; this module follows
+the plan, tick by tick, and clutches.
 """
 
 from __future__ import annotations
 
 import enum
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import pinocchio as pin
 from numpy.typing import NDArray
 
 from telemap.robot.errors import RobotError
 from telemap.robot.min_jerk import min_jerk
+from telemap.robot.operator_hand import HandParameters, hand_wrench
+from telemap.robot.operator_plan import Step, movement_duration, plan_steps, reaction_time
 from telemap.robot.scenario import Scenario
 from telemap.robot.types import CartesianState
 
 __all__ = ["Aim", "HandParameters", "OperatorAction", "VirtualOperator"]
 
 FloatArray = NDArray[np.float64]
-_OVERTURN_DEG = 15.0  # a person turns a quarter-turn valve into its stop
 _MAX_CLUTCHES = 3  # per movement; then the hand just goes as far as the box allows
 _CLUTCH_SLACK_M = 0.1  # pull back this much further than needed
 
@@ -68,63 +71,6 @@ class Aim(enum.Enum):
 
     LOCAL_OBJECTS = "local-objects"
     REMOTE_VIEW = "remote-view"
-
-
-@dataclass(frozen=True)
-class HandParameters:
-    """The operator's arm and habits.
-
-    Attributes:
-        stiffness_npm: Hand stiffness K_h [N/m].
-        damping_nspm: Hand damping D_h [N s/m].
-        rot_stiffness_nmprad: Rotational stiffness K_hr [N m/rad].
-        rot_damping_nmsprad: Rotational damping D_hr [N m s/rad].
-        force_max_n: Largest hand force [N].
-        moment_max_nm: Largest hand torque [N m].
-        reaction_s: Mean reaction time before each movement [s].
-        speed_variability: Relative standard deviation of movement durations [-].
-        aim_error_m: Standard deviation of the aim per axis [m].
-        hover_m: Height above objects for approaching and carrying [m].
-        settle_tolerance_m: The hand waits until the arm is this close to the point [m].
-        settle_timeout_s: ... or this long [s].
-        comfort_radius_m: (min, max) comfortable distance of the hand from the robot base [m].
-    """
-
-    stiffness_npm: float = 400.0
-    damping_nspm: float = 30.0
-    rot_stiffness_nmprad: float = 12.0
-    rot_damping_nmsprad: float = 0.6
-    force_max_n: float = 40.0
-    moment_max_nm: float = 5.0
-    reaction_s: float = 0.25
-    speed_variability: float = 0.1
-    aim_error_m: float = 0.0015
-    hover_m: float = 0.08
-    settle_tolerance_m: float = 0.006
-    settle_timeout_s: float = 2.5
-    comfort_radius_m: tuple[float, float] = (0.3, 0.78)
-
-    def __post_init__(self) -> None:
-        for name in (
-            "stiffness_npm",
-            "damping_nspm",
-            "rot_stiffness_nmprad",
-            "rot_damping_nmsprad",
-            "force_max_n",
-            "moment_max_nm",
-            "reaction_s",
-            "speed_variability",
-            "aim_error_m",
-            "hover_m",
-            "settle_tolerance_m",
-            "settle_timeout_s",
-        ):
-            v = float(getattr(self, name))
-            if not (math.isfinite(v) and v >= 0):
-                raise RobotError(f"HandParameters.{name} must be finite and >= 0, got {v!r}")
-        lo, hi = self.comfort_radius_m
-        if not 0 <= lo < hi:
-            raise RobotError(f"HandParameters.comfort_radius_m must be 0 <= min < max: {lo, hi}")
 
 
 @dataclass(frozen=True)
@@ -146,19 +92,6 @@ class OperatorAction:
     phase: str
     done: bool
     plan_position_m: FloatArray = field(default_factory=lambda: np.zeros(3))
-
-
-@dataclass
-class _Step:
-    kind: str  # "move", "settle", "grip", "dwell"
-    phase: str
-    position_m: FloatArray | None = None
-    yaw_rad: float = 0.0
-    target_id: str = ""  # object aimed at (for the direct mapping)
-    offset_m: FloatArray | None = None  # aim = object + offset
-    closed: bool = False
-    duration_s: float = 0.0
-    tolerance_m: float = 0.0
 
 
 class VirtualOperator:
@@ -198,7 +131,7 @@ class VirtualOperator:
         margin = np.array([0.03, 0.03, 0.02])
         self._box_lo = ws.workspace_min_m + margin
         self._box_hi = ws.workspace_max_m - margin
-        self._steps = self._plan()
+        self._steps = plan_steps(scenario, self.hand, self._rng)
         self._i = 0
         self._start_s = float(start_s)
         self._step_t0: float | None = None
@@ -257,61 +190,8 @@ class VirtualOperator:
         """The plan's phases in order."""
         return tuple(s.phase for s in self._steps)
 
-    # -- planning ------------------------------------------------------------------------
-    def _aim(self, sigma_scale: float = 1.0) -> FloatArray:
-        s = self.hand.aim_error_m * sigma_scale
-        return np.array([self._rng.normal(0, s), self._rng.normal(0, s), 0.0])
-
-    def _move(self, phase: str, oid: str, dz: float, yaw: float = 0.0, aim: float = 1.0) -> _Step:
-        offset = np.array([0.0, 0.0, dz]) + self._aim(aim)
-        return _Step("move", phase, target_id=oid, offset_m=offset, yaw_rad=yaw)
-
-    def _settle(self, phase: str) -> _Step:
-        return _Step("settle", phase, tolerance_m=self.hand.settle_tolerance_m)
-
-    def _plan(self) -> list[_Step]:
-        t = self.scenario.task
-        h = self.hand.hover_m
-        steps: list[_Step] = []
-
-        def grasp(oid: str, z_grasp: float, yaw: float = 0.0) -> None:
-            steps.append(self._move(f"reach:{oid}", oid, h, yaw))
-            steps.append(self._move(f"descend:{oid}", oid, z_grasp, yaw, aim=0.5))
-            steps.append(self._settle(f"settle:{oid}"))
-            steps.append(_Step("grip", f"grasp:{oid}", closed=True))
-            steps.append(_Step("dwell", f"grasp:{oid}", duration_s=0.4))
-
-        def release(oid: str) -> None:
-            steps.append(self._settle(f"settle:{oid}"))
-            steps.append(_Step("grip", f"release:{oid}", closed=False))
-            steps.append(_Step("dwell", f"release:{oid}", duration_s=0.3))
-
-        if t.kind == "pick-and-place":
-            grasp(t.ball, 0.0)
-            steps.append(self._move(f"lift:{t.ball}", t.ball, h))
-            for cup in t.via:
-                steps.append(self._move(f"carry:{cup}", cup, h))
-            steps.append(self._move(f"carry:{t.goal}", t.goal, h))
-            ball_r = self.scenario.local.object(t.ball).radius_m
-            steps.append(self._move(f"place:{t.goal}", t.goal, ball_r + 0.012, aim=0.5))
-            release(t.goal)
-            steps.append(self._move(f"retreat:{t.goal}", t.goal, h))
-        elif t.kind == "moving-balls":
-            for ball in t.balls:
-                grasp(ball, 0.0)
-                steps.append(self._move(f"lift:{ball}", ball, h))
-                steps.append(self._move(f"carry:{t.container}", t.container, 0.06, aim=0.5))
-                release(t.container)
-        else:
-            turn = math.radians(t.angle_deg + _OVERTURN_DEG)
-            for valve in t.valves:
-                grasp(valve, 0.0)
-                steps.append(self._move(f"turn:{valve}", valve, 0.0, yaw=turn, aim=0.0))
-                release(valve)
-                steps.append(self._move(f"retreat:{valve}", valve, h, yaw=0.0))
-        return steps
-
-    def _target_of(self, step: _Step) -> FloatArray:
+    # -- aiming --------------------------------------------------------------------------
+    def _target_of(self, step: Step) -> FloatArray:
         """Where a move step aims, in the local workspace [m]."""
         aim_offset = step.offset_m if step.offset_m is not None else np.zeros(3)
         if self.aim is Aim.REMOTE_VIEW:
@@ -325,14 +205,6 @@ class VirtualOperator:
         r = float(np.linalg.norm(p[:2] - self._base[:2]))
         inside = bool(((p >= self._box_lo) & (p <= self._box_hi)).all())
         return inside and lo <= r <= hi
-
-    def _duration(self, dist_m: float, dyaw_rad: float) -> float:
-        jitter = max(0.5, 1.0 + self._rng.normal(0.0, self.hand.speed_variability))
-        return jitter * max(0.5 + 2.2 * dist_m, 0.6 + 0.9 * abs(dyaw_rad), 0.6)
-
-    def _reaction(self) -> float:
-        r = self.hand.reaction_s
-        return float(np.clip(self._rng.normal(r, 0.2 * r), 0.5 * r, 1.6 * r)) if r > 0 else 0.0
 
     # -- the 1 kHz call ------------------------------------------------------------------
     def step(self, time_s: float, ee: CartesianState) -> OperatorAction:
@@ -429,8 +301,9 @@ class VirtualOperator:
         self._yaw0 = self._plan_yaw
         self._goal = np.clip(goal, self._box_lo, self._box_hi)
         self._yaw_goal = yaw
-        self._delay = self._reaction()
-        self._T = self._duration(float(np.linalg.norm(self._goal - self._p0)), yaw - self._yaw0)
+        self._delay = reaction_time(self.hand, self._rng)
+        dist = float(np.linalg.norm(self._goal - self._p0))
+        self._T = movement_duration(self.hand, self._rng, dist, yaw - self._yaw0)
         self._step_t0 = time_s
 
     def _nearest_comfortable(self, p: FloatArray) -> FloatArray:
@@ -463,32 +336,8 @@ class VirtualOperator:
         return x_new
 
     def _wrench(self, ee: CartesianState) -> FloatArray:
-        """The hand's pull on the TCP: a spring-damper to the plan, bounded (scalar maths)."""
-        hp = self.hand
-        k, d = hp.stiffness_npm, hp.damping_nspm
-        (px, py, pz), (vx, vy, vz) = self._plan_p.tolist(), self._plan_v.tolist()
-        (x, y, z), (u, v, w) = ee.position_m.tolist(), ee.linear_velocity.tolist()
-        fx, fy, fz = (
-            k * (px - x) + d * (vx - u),
-            k * (py - y) + d * (vy - v),
-            k * (pz - z) + d * (vz - w),
-        )
-        n = math.sqrt(fx * fx + fy * fy + fz * fz)
-        s = hp.force_max_n / n if n > hp.force_max_n else 1.0
-        # R_plan Rᵀ with R_plan = Rz(yaw) R_ref: rotate the rows of E = R_ref Rᵀ about z.
+        """The hand's pull on the TCP toward the plan (:func:`hand_wrench`)."""
         R_ref = self._R_ref if self._R_ref is not None else ee.rotation
-        a, b, c3 = (R_ref @ ee.rotation.T).tolist()
-        cy, sy = math.cos(self._plan_yaw), math.sin(self._plan_yaw)
-        rows = [
-            [cy * a[0] - sy * b[0], cy * a[1] - sy * b[1], cy * a[2] - sy * b[2]],
-            [sy * a[0] + cy * b[0], sy * a[1] + cy * b[1], sy * a[2] + cy * b[2]],
-            c3,
-        ]
-        ex, ey, ez = pin.log3(np.array(rows)).tolist()
-        kr, dr = hp.rot_stiffness_nmprad, hp.rot_damping_nmsprad
-        ox, oy, oz = ee.angular_velocity.tolist()
-        mx, my = kr * ex - dr * ox, kr * ey - dr * oy
-        mz = kr * ez + dr * (self._plan_yaw_rate - oz)
-        n = math.sqrt(mx * mx + my * my + mz * mz)
-        r = hp.moment_max_nm / n if n > hp.moment_max_nm else 1.0
-        return np.array([fx * s, fy * s, fz * s, mx * r, my * r, mz * r])
+        return hand_wrench(
+            self.hand, self._plan_p, self._plan_v, self._plan_yaw, self._plan_yaw_rate, R_ref, ee
+        )
