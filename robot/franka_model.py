@@ -26,7 +26,7 @@ import pinocchio as pin
 from numpy.typing import NDArray
 
 from telemap.robot.errors import RobotError
-from telemap.robot.model import PandaModel
+from telemap.robot.model import KinematicTerms, PandaModel
 from telemap.robot.types import N_JOINTS, Pose
 
 __all__ = [
@@ -62,33 +62,6 @@ def without_gravity(model: PandaModel) -> PandaModel:
     return model
 
 
-class _Terms:
-    """The terms :class:`telemap.robot.controller.ImpedanceController` reads from a model."""
-
-    __slots__ = ("H", "J", "M", "dq", "g", "nle", "pose", "q", "twist")
-
-    def __init__(self) -> None:
-        self.pose = pin.SE3.Identity()
-        self.H = np.eye(4)
-        self.J = np.zeros((6, N_JOINTS))
-        self.nle = np.zeros(N_JOINTS)
-        self.twist = np.zeros(6)
-        self.q = np.zeros(N_JOINTS)
-        self.dq = np.zeros(N_JOINTS)
-        self.M = np.zeros((N_JOINTS, N_JOINTS))
-        self.g = np.zeros(N_JOINTS)  # the robot adds gravity: the law's is zero
-
-    @property
-    def position_m(self) -> FloatArray:
-        """TCP position [m] (3,) in the workspace frame (a view of :attr:`H`)."""
-        return self.H[:3, 3]
-
-    @property
-    def rotation(self) -> FloatArray:
-        """TCP orientation (3x3) in the workspace frame (a view of :attr:`H`)."""
-        return self.H[:3, :3]
-
-
 class FrankaModel:
     """The robot's own ``Model`` behind the interface of :class:`PandaModel`.
 
@@ -110,9 +83,15 @@ class FrankaModel:
         self._T_base[:3, 3] = self.base.position_m
         self._R6 = np.zeros((6, 6))
         self._R6[:3, :3] = self._R6[3:, 3:] = self.base.rotation
-        self.terms = _Terms()
+        self.terms = KinematicTerms(self)
 
-    def compute(self, q: FloatArray, dq: FloatArray, *, mass_matrix: bool = False) -> _Terms:
+    def gravity(self, q: FloatArray) -> FloatArray:
+        """The gravity torque the law must provide [N m] (7,): none, the robot adds g(q)."""
+        return np.zeros(N_JOINTS)
+
+    def compute(
+        self, q: FloatArray, dq: FloatArray, *, mass_matrix: bool = False
+    ) -> KinematicTerms:
         """Terms at the backend's latest robot state (``q``, ``dq`` are that state's)."""
         state, model, t = self.backend.last_state, self.backend.model, self.terms
         t.H = self._T_base @ column_major(state.O_T_EE, 4, 4)

@@ -9,6 +9,8 @@ model returns is in the workspace frame (see :mod:`telemap.robot.types`). The en
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
@@ -53,6 +55,12 @@ ARMATURE_KGM2 = 0.1
 JOINT_DAMPING_NMS = 1.0
 
 
+class _GravityModel(Protocol):
+    """What :class:`KinematicTerms` reads from its model: g(q), on first access of ``g``."""
+
+    def gravity(self, q: FloatArray) -> FloatArray: ...
+
+
 class KinematicTerms:
     """Terms of the last :meth:`PandaModel.compute` (replaced on every call; do not mutate).
 
@@ -73,7 +81,7 @@ class KinematicTerms:
 
     __slots__ = ("H", "J", "M", "_g", "_model", "dq", "nle", "pose", "q", "twist")
 
-    def __init__(self, model: PandaModel) -> None:
+    def __init__(self, model: _GravityModel) -> None:
         self._model = model
         self.pose = pin.SE3.Identity()
         self.H = np.eye(4)
