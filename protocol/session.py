@@ -381,6 +381,16 @@ def session_config_from_args(
         validate_session_name(args.session)
     except ProtocolError as exc:
         raise ProtocolError("value", f"--session: {exc}") from None
+    secure_session = getattr(args, "secure_session", "*")
+    if secure_session != "*":  # checked with or without --secure ($TELEMAP_SECURE may set it)
+        try:
+            validate_session_name(secure_session)
+        except ProtocolError:
+            raise ProtocolError(
+                "value",
+                f"--secure-session {secure_session!r}: expected * (any session) or a session "
+                "name of 1-64 characters among letters, digits, '_', '-', '.'",
+            ) from None
     mode: Mode = args.mode or ("client" if args.connect else "peer")
     security = None
     secure_dir = secure_dir_from(getattr(args, "secure", None))
@@ -391,7 +401,7 @@ def session_config_from_args(
         security = Security(
             secure_dir,
             role,
-            session=getattr(args, "secure_session", "*"),
+            session=secure_session,
             mtls=not getattr(args, "no_mtls", False),
         )
     return SessionConfig(

@@ -100,7 +100,6 @@ BAD_FOR: dict[tuple[str, str], str] = {
 KNOWN_GAPS = {
     ("local", "--robot-host"): "the message does not name the value",
     ("remote", "--robot-host"): "the message does not name the value",
-    ("router", "--secure-session"): "not checked without --secure",
     ("certs", "directory"): "a file as DIR ends in a traceback",
 }
 # options that take no value (flags) or only show help
