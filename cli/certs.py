@@ -70,8 +70,8 @@ def make(directory: Path, hosts: list[str], force: bool = False) -> list[Path]:
         The files written.
 
     Raises:
-        ConfigError: ``directory`` already holds a set (and not ``force``), or a host name
-            is empty.
+        ConfigError: ``directory`` already holds a set (and not ``force``), is a file or
+            cannot be created or written, or a host name is empty.
     """
     try:
         from cryptography import x509
@@ -86,16 +86,25 @@ def make(directory: Path, hosts: list[str], force: bool = False) -> list[Path]:
     for host in hosts:
         if not host or "/" in host or " " in host:
             raise ConfigError(f"--host {host!r}: give a DNS name or an IP address")
+    shown = f"DIR {str(directory)!r}"
+    if directory.exists() and not directory.is_dir():
+        raise ConfigError(f"{shown}: exists and is not a directory")
     if (directory / "ca.pem").exists() and not force:
         raise ConfigError(f"{directory}/ca.pem exists; use --force to make a new set")
-    directory.mkdir(parents=True, exist_ok=True)
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"{shown}: cannot create the directory ({exc.strerror})") from None
     now = datetime.datetime.now(datetime.timezone.utc)
     start, end = now - datetime.timedelta(days=1), now + datetime.timedelta(days=VALID_DAYS)
     pem = serialization.Encoding.PEM
     written: list[Path] = []
 
     def save(name: str, data: bytes, private: bool = False) -> None:
-        _write(directory / name, data, private)
+        try:
+            _write(directory / name, data, private)
+        except OSError as exc:
+            raise ConfigError(f"{shown}: cannot write {name} ({exc.strerror})") from None
         written.append(directory / name)
 
     def save_key(name: str, key: ec.EllipticCurvePrivateKey) -> None:

@@ -100,7 +100,6 @@ BAD_FOR: dict[tuple[str, str], str] = {
 KNOWN_GAPS = {
     ("local", "--robot-host"): "the message does not name the value",
     ("remote", "--robot-host"): "the message does not name the value",
-    ("certs", "directory"): "a file as DIR ends in a traceback",
 }
 # options that take no value (flags) or only show help
 FLAGS = {"-h", "--help"}
@@ -207,6 +206,8 @@ def test_a_bad_value_gives_exit_2_and_one_line_naming_option_and_value(
         (["demo", "--latency", "-5ms"], "durations cannot be negative"),
         (["local", "--connect", "tcp/999.1.1.1:99999"], "--connect 'tcp/999.1.1.1:99999'"),
         (["remote", "--connect", "tcp/999.1.1.1:7447"], "'999.1.1.1' is not an IPv4 address"),
+        (["certs", "{file}"], "DIR '{file}': exists and is not a directory"),
+        (["certs", "{file}/sub"], "DIR '{file}/sub': cannot create the directory"),
     ],
 )
 def test_once_tracebacks_and_silent_acceptances_are_one_line_as_real_processes(
