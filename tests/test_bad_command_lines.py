@@ -11,6 +11,7 @@ traceback also run as real processes.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
 import subprocess
 import sys
@@ -82,6 +83,12 @@ BAD: dict[str, str] = {
     "--margin": "nan",
     "--points": '{"local": [[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]], "remote": "x"}',
     "--objects": "2",
+    # experiment
+    "sweep": "/no/such/sweep.toml",
+    "--trials": "0",
+    "--layer": "stiff",
+    "--workers": "0",
+    "--ray": "carrier-pigeon",
 }
 # per command, where the bad value differs
 BAD_FOR: dict[tuple[str, str], str] = {
@@ -94,6 +101,8 @@ BAD_FOR: dict[tuple[str, str], str] = {
     ("router", "--listen"): "tcp/999.1.1.1:7447",
     ("router", "--lease"): "soon",
     ("plot-mapping", "--seed"): "many",
+    ("experiment", "--out"): "{file}",
+    ("experiment", "--seed"): "-1",
 }
 # Refused, but not yet in one line naming the option and the value (other owners' options,
 # reported to them): xfail, so that the walk still covers them and notices when they pass.
@@ -119,16 +128,14 @@ def _value_options(command: str) -> list[tuple[str, argparse.Action]]:
     return out
 
 
-# ``telemap experiment`` (a runner of many trials, with required options of its own) is not
-# walked here yet.
-WALKED = [c for c in COMMANDS if c != "experiment"]
-CASES = [(c, o) for c in WALKED for o, _ in _value_options(c)]
+CASES = [(c, o) for c in COMMANDS for o, _ in _value_options(c)]
 
 
 def test_every_option_has_a_bad_value() -> None:
     missing = [(c, o) for c, o in CASES if (c, o) not in BAD_FOR and o not in BAD]
     assert not missing, f"add a bad value for {missing} to BAD"
     assert len(CASES) > 60
+    assert {"experiment", "certs", "router"} <= {c for c, _ in CASES}
 
 
 class StartedError(AssertionError):
@@ -139,6 +146,7 @@ class StartedError(AssertionError):
 def traps(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Path:
     """Nothing may start; work in an empty directory (the demo's default runs/ lands here)."""
     import telemap.cli.demo
+    import telemap.cli.experiment.executors
     import telemap.cli.router
     import telemap.cli.runner
     import telemap.cli.view
@@ -150,6 +158,8 @@ def traps(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Path:
     monkeypatch.setattr(telemap.cli.demo.subprocess, "Popen", trap)
     monkeypatch.setattr(telemap.cli.router, "open_session", trap)
     monkeypatch.setattr(telemap.cli.view.subprocess, "Popen", trap)
+    monkeypatch.setattr(telemap.cli.experiment.executors, "run_local", trap)
+    monkeypatch.setattr(telemap.cli.experiment.executors, "run_ray", trap)
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     work = tmp_path / "work"
@@ -181,6 +191,8 @@ def test_a_bad_value_gives_exit_2_and_one_line_naming_option_and_value(
         argv.insert(1, str(run))
     if command == "certs" and option != "directory":
         argv.insert(1, str(traps / "certs"))
+    if command == "experiment" and option != "--out":
+        argv += ["--out", "out"]  # required; in work/, which must stay empty
     try:
         code = main(argv)
     except SystemExit as exc:  # the parser's own refusals
@@ -198,6 +210,61 @@ def test_a_bad_value_gives_exit_2_and_one_line_naming_option_and_value(
 @pytest.mark.parametrize(
     ("args", "message"),
     [
+        (["--clock", "lockstep"], "--clock: 'lockstep' is not available yet; use realtime"),
+        (["--latency", "0ms,fast"], "--latency: cannot read 'fast' as a duration"),
+        (["--quick", "--trials", "0"], "--trials: expected an integer >= 1, got 0"),
+        (["{sweep}", "--seed", "-1"], "--seed: expected an integer >= 0, got -1"),
+        (["--ray", "head:99999"], "--ray 'head:99999': expected auto"),
+        (["--out", "{file}/sub"], "--out '{file}/sub': cannot create the directory"),
+        (["--out", "{table}"], "--out '{table}': cannot read its trials.parquet"),
+    ],
+)
+def test_experiment_refuses_in_one_line_naming_the_flag_before_writing(
+    args: list[str], message: str, traps: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A flag's value is named as the flag (not as the sweep key it becomes), also with
+    --quick or a sweep file; nothing is written, not even --out."""
+    sweep = traps / "sweep.toml"
+    sweep.write_text('[[grid]]\nlatency = ["0ms"]\n')
+    table = traps / "old-out"
+    table.mkdir()
+    (table / "trials.parquet").write_text("not a table\n")
+    (traps / "a-file").write_text("not a directory\n")
+    fill = {"{sweep}": str(sweep), "{table}": str(table), "{file}": str(traps / "a-file")}
+    argv = ["experiment", *args] + ([] if "--out" in args else ["--out", "out"])
+    for key, value in fill.items():
+        argv = [a.replace(key, value) for a in argv]
+        message = message.replace(key, value)
+    try:
+        code = main(argv)
+    except SystemExit as exc:
+        code = exc.code
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert code == 2, err
+    assert len(lines) == 1, err
+    assert lines[0].startswith(f"telemap experiment: error: {message}"), err
+    assert list((traps / "work").iterdir()) == []
+    assert sorted(p.name for p in table.iterdir()) == ["trials.parquet"]
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [[], ["--ray", "local"], ["--ray", "auto"], ["--ray", "ray://head:10001"],
+     ["--ray", "10.0.0.2:6379"], ["--clock", "realtime", "--seed", "0", "--trials", "1"]],
+)  # fmt: skip
+def test_experiment_good_values_get_as_far_as_the_trials(extra: list[str], traps: Path) -> None:
+    """The checks refuse only bad values: good ones reach the executor (a trap here)."""
+    if "--ray" in extra and importlib.util.find_spec("ray") is None:
+        pytest.skip("Ray is not installed")
+    with pytest.raises(StartedError):
+        main(["experiment", "--quick", "--out", "out", *extra])
+    assert (traps / "work" / "out").is_dir()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
         (["demo", "--runs-dir", "{file}"], "--runs-dir '{file}': exists and is not a directory"),
         (["demo", "--runs-dir", "/proc/1/nope"], "--runs-dir '/proc/1/nope/n': cannot create"),
         (["local", "--run-dir", "{file}"], "--run-dir '{file}': exists and is not a directory"),
@@ -208,6 +275,7 @@ def test_a_bad_value_gives_exit_2_and_one_line_naming_option_and_value(
         (["remote", "--connect", "tcp/999.1.1.1:7447"], "'999.1.1.1' is not an IPv4 address"),
         (["certs", "{file}"], "DIR '{file}': exists and is not a directory"),
         (["certs", "{file}/sub"], "DIR '{file}/sub': cannot create the directory"),
+        (["experiment", "--out", "{file}"], "--out '{file}': exists and is not a directory"),
     ],
 )
 def test_once_tracebacks_and_silent_acceptances_are_one_line_as_real_processes(

@@ -56,18 +56,29 @@ _AXIS_FLAGS = {
 
 
 def sweep_of(args: argparse.Namespace) -> Any:
-    """The validated sweep the command line asks for."""
-    from telemap.cli.experiment.sweep import QUICK, build_sweep, load_sweep
+    """The validated sweep the command line asks for.
+
+    Each flag's values are checked first, so that a bad one is refused naming the flag
+    (``--loss: '150%' is outside [0, 1]``), not the grid key it becomes.
+    """
+    from telemap.cli.experiment.sweep import (
+        AXIS_VALUE,
+        QUICK,
+        SETTING_VALUE,
+        build_sweep,
+        load_sweep,
+    )
 
     overrides: dict[str, Any] = {}
     for flag in ("seed", "trials", "clock"):
         if getattr(args, flag) is not None:
-            overrides[flag] = getattr(args, flag)
-    grid = {
-        axis: [v.strip() for v in getattr(args, flag).split(",")]
-        for flag, axis in _AXIS_FLAGS.items()
-        if getattr(args, flag) is not None
-    }
+            overrides[flag] = SETTING_VALUE[flag](getattr(args, flag), f"--{flag}")
+    grid: dict[str, list[str]] = {}
+    for flag, axis in _AXIS_FLAGS.items():
+        if getattr(args, flag) is not None:
+            grid[axis] = [v.strip() for v in getattr(args, flag).split(",")]
+            for value in grid[axis]:
+                AXIS_VALUE[axis](value, "--" + flag.replace("_", "-"))
     if sum((args.sweep is not None, args.quick, bool(grid))) > 1:
         raise ConfigError("give a sweep file, --quick, or grid flags (--scenario, ...), not two")
     if args.sweep is not None:
@@ -77,20 +88,48 @@ def sweep_of(args: argparse.Namespace) -> Any:
     return build_sweep({"name": "flags", "grid": [grid], **overrides}, "flags")
 
 
+def _open_store(out: Path) -> Any:
+    """The :class:`~.store.TrialStore` of ``--out``, creating the directory.
+
+    Raises:
+        ConfigError: The directory cannot be created, or its ``trials.parquet`` read.
+    """
+    from telemap.cli.experiment.store import TrialStore
+
+    try:
+        return TrialStore(out)
+    except OSError as exc:
+        raise ConfigError(
+            f"--out {str(out)!r}: cannot create the directory or read its trials "
+            f"({exc.strerror or exc})"
+        ) from None
+    except ValueError as exc:  # pyarrow's ArrowInvalid: not a Parquet file
+        why = " ".join(str(exc).split())
+        raise ConfigError(f"--out {str(out)!r}: cannot read its trials.parquet ({why})") from None
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the sweep; 0 when every trial has a row, 1 if some failed to run, 130 on Ctrl-C."""
     from tqdm import tqdm
 
-    from telemap.cli.experiment.executors import default_workers, run_local, run_ray
+    from telemap.cli.experiment.executors import (
+        check_ray_address,
+        default_workers,
+        run_local,
+        run_ray,
+    )
     from telemap.cli.experiment.stats import write_summary
-    from telemap.cli.experiment.store import TrialStore
 
     if args.out is None:
         raise ConfigError("--out DIR is required (where the trials and the report go)")
+    if args.out.exists() and not args.out.is_dir():
+        raise ConfigError(f"--out {str(args.out)!r}: exists and is not a directory")
     if args.workers is not None and args.workers < 1:
-        raise ConfigError(f"--workers must be at least 1, got {args.workers}")
+        raise ConfigError(f"--workers {args.workers}: must be at least 1 (trials at once)")
+    if args.ray is not None:
+        check_ray_address(args.ray)
     sweep = sweep_of(args)
-    store = TrialStore(args.out)
+    store = _open_store(args.out)  # the first thing written: after every check
     todo = [t for t in sweep.trials if t["key"] not in store]
     done_before = len(sweep.trials) - len(todo)
     workers = args.workers or default_workers()

@@ -14,8 +14,10 @@ Both call :func:`telemap.cli.experiment.trial.run_trial` for each trial and hand
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -29,6 +31,33 @@ from telemap.errors import ConfigError
 
 OnRow = Callable[[dict[str, Any]], None]
 OnError = Callable[[dict[str, Any], str], None]
+
+
+_RAY_ADDRESS = re.compile(
+    r"^(?:ray://)?(?:[A-Za-z0-9](?:[A-Za-z0-9.-]*[A-Za-z0-9])?|\[[0-9A-Fa-f:.]+\]):[0-9]{1,5}$"
+)
+
+
+def check_ray_address(address: str) -> str:
+    """Return ``--ray``'s ``address`` if it is ``auto``, ``local``, ``HOST:PORT`` or
+    ``ray://HOST:PORT`` and Ray is installed; checked before anything is written.
+
+    Raises:
+        ConfigError: One line naming ``--ray``, the value and what is accepted.
+    """
+    port = address.rpartition(":")[2]
+    if address not in ("auto", "local") and not (
+        _RAY_ADDRESS.match(address) and 0 < int(port) <= 65535
+    ):
+        raise ConfigError(
+            f"--ray {address!r}: expected auto (the cluster of `ray start`), local (a Ray of "
+            "this machine), HOST:PORT or ray://HOST:PORT"
+        )
+    if importlib.util.find_spec("ray") is None:
+        raise ConfigError(
+            f"--ray {address}: Ray is not installed; install it with pip install 'telemap[cluster]'"
+        )
+    return address
 
 
 def default_workers() -> int:

@@ -33,6 +33,7 @@ import hashlib
 import itertools
 import json
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -130,6 +131,26 @@ def _int(value: Any, key: str, lo: int) -> int:
     return value
 
 
+AXIS_VALUE: dict[str, Callable[[Any, str], Any]] = {
+    "scenarios": lambda v, k: _choice(v, k, SCENARIO_NAMES),
+    "mappings": lambda v, k: _choice(v, k, MAPPINGS),
+    "latency": _ms,
+    "latency_l2r": _ms,
+    "latency_r2l": _ms,
+    "jitter": _ms,
+    "loss": lambda v, k: round(parse_fraction(v, name=k), 6),
+    "layers": lambda v, k: _choice(v, k, LAYERS, FUTURE_LAYERS),
+}
+"""How one value of each axis is read: ``parse(value, key)``, the error naming ``key``
+(``grid[0].mappings[1]`` in a file, the flag ``--mapping`` on the command line)."""
+SETTING_VALUE: dict[str, Callable[[Any, str], Any]] = {
+    "clock": lambda v, k: _choice(v, k, CLOCKS, FUTURE_CLOCKS),
+    "trials": lambda v, k: _int(v, k, 1),
+    "seed": lambda v, k: _int(v, k, 0),
+}
+"""How the top-level settings a flag can override are read (as :data:`AXIS_VALUE`)."""
+
+
 @dataclass(frozen=True)
 class Sweep:
     """A validated sweep: its settings and every trial configuration.
@@ -224,11 +245,11 @@ def _build(data: dict[str, Any]) -> Sweep:
         if k not in SETTINGS + AXES + ("grid",):
             raise ConfigError(f"{k}: unknown key (known: {', '.join(SETTINGS + AXES + ('grid',))})")
     top = {**DEFAULTS, **data}
-    clock = _choice(top["clock"], "clock", CLOCKS, FUTURE_CLOCKS)
+    clock = SETTING_VALUE["clock"](top["clock"], "clock")
     if not isinstance(top["name"], str) or not top["name"]:
         raise ConfigError(f"name: expected a non-empty string, got {top['name']!r}")
-    n_trials = _int(top["trials"], "trials", 1)
-    base_seed = _int(top["seed"], "seed", 0)
+    n_trials = SETTING_VALUE["trials"](top["trials"], "trials")
+    base_seed = SETTING_VALUE["seed"](top["seed"], "seed")
     settle_s = parse_duration_s(top["settle"], name="settle")
     watchdog_ms = _ms(top["watchdog"], "watchdog")
     jitter_dist = _choice(top["jitter_dist"], "jitter_dist", ("uniform", "normal"))
@@ -258,11 +279,10 @@ def _build(data: dict[str, Any]) -> Sweep:
             grid.pop("latency_l2r", None)
             grid.pop("latency_r2l", None)
         grid.update(grid_in)
-        scenarios = _each(grid, "scenarios", key, lambda v, k: _choice(v, k, SCENARIO_NAMES))
-        mappings = _each(grid, "mappings", key, lambda v, k: _choice(v, k, MAPPINGS))
-        jitters = _each(grid, "jitter", key, _ms)
-        losses = _each(grid, "loss", key, lambda v, k: round(parse_fraction(v, name=k), 6))
-        layers = _each(grid, "layers", key, lambda v, k: _choice(v, k, LAYERS, FUTURE_LAYERS))
+        scenarios, mappings, jitters, losses, layers = (
+            _each(grid, axis, key, AXIS_VALUE[axis])
+            for axis in ("scenarios", "mappings", "jitter", "loss", "layers")
+        )
         for scn, mp, (l2r, r2l), jit, loss, layer in itertools.product(
             scenarios, mappings, _latencies(grid, key), jitters, losses, layers
         ):
@@ -285,7 +305,7 @@ def load_sweep(path: Path, overrides: dict[str, Any] | None = None) -> Sweep:
     try:
         data = tomllib.loads(path.read_text())
     except OSError as exc:
-        raise ConfigError(f"{path}: cannot read the sweep file ({exc.strerror})") from None
+        raise ConfigError(f"sweep file {str(path)!r}: cannot read it ({exc.strerror})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
     data.update(overrides or {})
