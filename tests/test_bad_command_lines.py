@@ -48,6 +48,8 @@ BAD: dict[str, str] = {
     "--session": "a/b",
     "--lease": "10ms",
     "--connect-timeout": "forever",
+    "--clock": "sundial",  # the sites' and the experiment's
+    "--lockstep-timeout": "forever",
     "--latency": "-5ms",
     "--jitter": "fast",
     "--jitter-dist": "gaussian",
