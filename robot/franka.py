@@ -27,8 +27,10 @@ within a millisecond of every ``readOnce``, and the site may take seconds to sta
 
 from __future__ import annotations
 
+import ipaddress
 import math
 import os
+import re
 import socket
 import time
 from dataclasses import dataclass, field
@@ -49,6 +51,7 @@ __all__ = [
     "FrankaClock",
     "FrankaConfig",
     "RobotConnectionError",
+    "check_host",
     "connect",
     "probe_fci",
 ]
@@ -64,6 +67,37 @@ PERIOD_NS = 1_000_000
 
 class RobotConnectionError(RobotError):
     """The robot could not be reached (the message names the host and what to check)."""
+
+
+_HOST_NAME = re.compile(  # RFC 1123 labels; "_" too, as /etc/hosts and resolvers allow
+    r"^(?=.{1,253}$)[A-Za-z0-9_](?:[A-Za-z0-9_-]{0,61}[A-Za-z0-9_])?"
+    r"(?:\.[A-Za-z0-9_](?:[A-Za-z0-9_-]{0,61}[A-Za-z0-9_])?)*\.?$"
+)
+
+
+def check_host(host: str, option: str = "--robot-host") -> str:
+    """Return ``host`` if it can be a robot's address: an IPv4 address (four numbers
+    0..255), an IPv6 address or a host name. Only its form: nothing is resolved or
+    contacted (:func:`probe_fci` does that, at start), and pylibfranka is not needed.
+
+    Raises:
+        RobotError: One line naming ``option``, the value and what is accepted.
+    """
+    try:
+        if not isinstance(host, str):
+            raise ValueError(host)
+        if re.fullmatch(r"[0-9.]+", host):  # looks like IPv4: must be one
+            ipaddress.IPv4Address(host)
+        elif ":" in host:
+            ipaddress.IPv6Address(host.split("%", 1)[0])
+        elif not _HOST_NAME.match(host):
+            raise ValueError(host)
+    except ValueError:
+        raise RobotError(
+            f"{option} {host!r}: not an IPv4 address, IPv6 address or host name "
+            "(e.g. 172.16.0.2 or panda.local)"
+        ) from None
+    return host
 
 
 def _seven(name: str, values: Any) -> tuple[float, ...]:
@@ -102,8 +136,7 @@ class FrankaConfig:
     gripper_params: GripperParameters = field(default_factory=GripperParameters)
 
     def __post_init__(self) -> None:
-        if not self.host or any(c.isspace() for c in self.host):
-            raise RobotError(f"--robot-host must be a host name or address, got {self.host!r}")
+        check_host(self.host)
         if not (math.isfinite(self.connect_timeout_s) and 0 < self.connect_timeout_s <= 60):
             raise RobotError(f"connect_timeout_s must be in (0, 60] s: {self.connect_timeout_s}")
         object.__setattr__(

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -251,6 +252,23 @@ def test_experiment_refuses_in_one_line_naming_the_flag_before_writing(
 
 
 @pytest.mark.parametrize(
+    ("host", "ok"),
+    [("172.16.0.2", True), ("panda.local", True), ("panda_1", True), ("::1", True),
+     ("fe80::1%eth0", True), ("999.1.1.1", False), ("1.2.3", False), ("", False),
+     ("a b", False), ("tcp/panda", False), ("-panda", False), ("::g", False)],
+)  # fmt: skip
+def test_a_robot_host_is_an_address_or_a_host_name_by_its_form_alone(host: str, ok: bool) -> None:
+    from telemap.robot.errors import RobotError
+    from telemap.robot.franka import check_host
+
+    if ok:
+        assert check_host(host) == host
+    else:
+        with pytest.raises(RobotError, match=rf"^--robot-host {re.escape(repr(host))}: not an"):
+            check_host(host)
+
+
+@pytest.mark.parametrize(
     "extra",
     [[], ["--ray", "local"], ["--ray", "auto"], ["--ray", "ray://head:10001"],
      ["--ray", "10.0.0.2:6379"], ["--clock", "realtime", "--seed", "0", "--trials", "1"]],
@@ -319,8 +337,6 @@ def test_a_scene_whose_objects_are_collinear_is_refused_at_start(tmp_path: Path)
 
 def _make_collinear(toml_text: str) -> str:
     """The scene with every local landmark moved onto one line (x = 0.3 + 0.1 k, y = z = 0)."""
-    import re
-
     out, k = [], 0
     section = ""
     for line in toml_text.splitlines():
