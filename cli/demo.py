@@ -88,6 +88,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--session", default=None, help="key-expression namespace")
     parser.add_argument("--watchdog", default="50ms", help="peer silence before holding")
     parser.add_argument(
+        "--clock",
+        default="realtime",
+        choices=("realtime", "lockstep"),
+        help="realtime: both sites on the wall clock; lockstep: control ticks in step "
+        "(deterministic: same options and seed, same results; faster than real time)",
+    )
+    parser.add_argument(
         "--realtime",
         action="store_true",
         help="run both sites' loops under SCHED_FIFO with memory locked (see telemap local)",
@@ -372,6 +379,8 @@ def site_argv(
         argv += [f"--outage={args.outage}"]
     if args.realtime:
         argv += ["--realtime"]
+    if args.clock != "realtime":
+        argv += ["--clock", args.clock]
     if args.no_record:
         argv += ["--no-record"]
     elif args.record is not None:

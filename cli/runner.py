@@ -110,7 +110,7 @@ def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
     from telemap.core.recording import Recorder, RecordingConfig, SceneSpec, log_static_setup
     from telemap.core.tick import SCALARS, VECTORS
     from telemap.local_site.site import LocalSite
-    from telemap.protocol import Link, open_session
+    from telemap.protocol import Link, Lockstep, open_session
     from telemap.remote_site.site import RemoteSite
     from telemap.robot.monitor import TaskMonitor
 
@@ -156,6 +156,15 @@ def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
                     opts.site,
                     "remote" if opts.site == "local" else "local",
                     injection,
+                    lockstep=(
+                        Lockstep(
+                            injection,
+                            round(1e9 / opts.rate_hz),
+                            timeout_s=opts.lockstep_timeout_s,
+                        )
+                        if opts.clock == "lockstep"
+                        else None
+                    ),
                 ) as link,
             ):
                 # the robot (its URDF) and the objects are drawn too; see core/recording/scene
@@ -217,17 +226,17 @@ def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
             sim.close()
     if opts.run_dir is not None:
         write_summary(Path(opts.run_dir) / f"{opts.site}.json", summary)
-    log(
-        opts.site,
-        f"stopped after {summary.get('duration_s', 0.0):.2f} s "
-        f"({'signal' if stop.stop else 'duration'})",
-    )
+    stopped_by = summary.get("timing", {}).get("stopped_by", "signal" if stop.stop else "duration")
+    log(opts.site, f"stopped after {summary.get('duration_s', 0.0):.2f} s ({stopped_by})")
     if viewer is not None:
         # MuJoCo's passive viewer can hang or crash in interpreter teardown (its GLFW
         # context is destroyed from another thread). Everything is written and closed.
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(0)
+    if stopped_by == "lockstep_timeout":
+        log(opts.site, "error: the lockstep peer stopped answering (see the last event)")
+        return 1
     return 0
 
 

@@ -1,7 +1,10 @@
 """The paced loop that runs a site: ticks at the configured rate, and its timing figures.
 
 The tick comes from a :class:`telemap.rate.TickSource` (:func:`telemap.core.clock.tick_source`):
-the wall clock at ``--rate`` for the simulator, the robot's own clock for a real Franka.
+the wall clock at ``--rate`` for the simulator, the robot's own clock for a real Franka,
+or, with ``--clock lockstep``, :class:`telemap.core.clock.LockstepClock` (control ticks in
+step with the peer; the tick's time is ``k × period``). A lockstep peer that stops
+answering ends the loop with the reason (``stopped_by: "lockstep_timeout"``), never a hang.
 A backend with a ``fault`` attribute (a real robot's reflex) puts the site on hold: the
 loop logs the reason as an event, and when the operator has recovered the robot the
 controller restarts from g + c (no torque step).
@@ -12,10 +15,11 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from telemap.core.clock import tick_source
+from telemap.core.clock import LockstepClock, tick_source
 from telemap.core.histogram import LogHistogram
 from telemap.core.options import log, monotonic_ns
 from telemap.core.tick import SiteCore
+from telemap.errors import TelemapError
 from telemap.rate import tighten_timer_slack
 from telemap.realtime import enter_realtime, leave_realtime
 from telemap.signals import StopFlag
@@ -40,7 +44,9 @@ def run_loop(
     realtime = enter_realtime() if opts.realtime else None
     if realtime is not None and (warning := realtime.warning()) is not None:
         log(opts.site, f"warning: {warning}")
-    clock = tick_source(core.robot, opts.rate_hz)
+    lockstep = LockstepClock(core.link, lambda: stop.stop) if opts.clock == "lockstep" else None
+    clock = lockstep if lockstep is not None else tick_source(core.robot, opts.rate_hz)
+    now_ns = lockstep.now_ns if lockstep is not None else monotonic_ns
     has_faults = hasattr(core.robot, "fault")
     fault: str | None = None
     max_ticks = None if opts.duration_s is None else round(opts.duration_s * opts.rate_hz)
@@ -50,13 +56,24 @@ def run_loop(
     nominal_ms = 1e3 / opts.rate_hz
     warmup = round(WARMUP_S * opts.rate_hz)
     streak = longest = 0
-    while not stop.stop and (max_ticks is None or core.ticks < max_ticks):
+    stopped_by = None
+    if lockstep is not None and not lockstep.start(opts.lockstep_timeout_s):
+        stopped_by = "signal" if stop.stop else "lockstep_timeout"
+        core.event(f"lockstep: the peer did not subscribe within {opts.lockstep_timeout_s:g} s")
+    while stopped_by is None and not stop.stop and (max_ticks is None or core.ticks < max_ticks):
         t0 = monotonic_ns()
-        core.tick(t0)
+        core.tick(now_ns())
         work.add((monotonic_ns() - t0) * 1e-6)
         if on_tick is not None and not on_tick(core.ticks):
             break
-        timing = clock.wait()
+        try:
+            timing = clock.wait()
+        except TelemapError as exc:
+            if getattr(exc, "reason", None) != "lockstep_timeout":
+                raise
+            core.event(str(exc), "ERROR")
+            stopped_by = "lockstep_timeout"
+            break
         if has_faults and core.robot.fault != fault:
             fault = _on_fault(core, fault, core.robot.fault)
         core.slack_ms = timing.slack_ns * 1e-6
@@ -86,8 +103,11 @@ def run_loop(
         "longest_overrun_streak": longest,
         "longest_overrun_streak_after_warmup": longest_after_warmup,
         "overruns": clock.overruns,
-        "stopped_by": "signal" if stop.stop else "duration",
+        "stopped_by": stopped_by or ("signal" if stop.stop else "duration"),
+        "clock": opts.clock,
     }
+    if lockstep is not None:
+        timing_summary["lockstep"] = lockstep.summary()
     return timing_summary
 
 

@@ -23,6 +23,8 @@ ROBOTS = ("sim", "franka")
 """What ``--robot`` chooses: the MuJoCo simulator or a real Franka (pylibfranka)."""
 ROBOT_MODELS = ("pinocchio", "franka")
 """What ``--robot-model`` chooses: the URDF's Pinocchio model or the robot's own."""
+CLOCKS = ("realtime", "lockstep")
+"""What ``--clock`` chooses: the wall clock (or the robot's) or control ticks in lockstep."""
 
 
 @dataclass(frozen=True)
@@ -57,6 +59,11 @@ class SiteOptions:
         robot_host: The Franka's address (``--robot franka`` only).
         robot_model: The controller's model with a Franka: ``pinocchio`` (the URDF) or
             ``franka`` (the robot's own ``Model``).
+        clock: ``realtime`` (the wall clock, or the robot's own) or ``lockstep`` (control
+            ticks, both sites in conservative synchronisation: deterministic, as fast as
+            the two processes go; :mod:`telemap.protocol.lockstep`).
+        lockstep_timeout_s: In lockstep, wall-clock time [s] a tick may wait for the peer
+            before the site stops with an error.
     """
 
     site: str
@@ -82,6 +89,8 @@ class SiteOptions:
     robot: str = "sim"
     robot_host: str | None = None
     robot_model: str = "pinocchio"
+    clock: str = "realtime"
+    lockstep_timeout_s: float = 10.0
 
     def __post_init__(self) -> None:
         if self.site not in ("local", "remote"):
@@ -119,6 +128,13 @@ class SiteOptions:
             raise ConfigError("--run-id '': must not be empty (any text shared by both sites)")
         if self.stop_after_task_s is not None and not (0.0 <= self.stop_after_task_s < 1e7):
             raise ConfigError(f"--stop-after-task must be >= 0, got {self.stop_after_task_s} s")
+        if self.clock not in CLOCKS:
+            raise ConfigError(f"--clock {self.clock!r}: choose one of {', '.join(CLOCKS)}")
+        if not (0.1 <= self.lockstep_timeout_s <= 3600.0):
+            raise ConfigError(
+                f"--lockstep-timeout {format_duration(self.lockstep_timeout_s)}: must be in "
+                "[100ms, 3600s]"
+            )
         self._check_robot()
 
     def _check_robot(self) -> None:
@@ -140,6 +156,10 @@ class SiteOptions:
             raise ConfigError(f"--robot franka needs --robot-host HOST (an address), got {host!r}")
         if self.rate_hz != 1000.0:
             raise ConfigError(f"--rate {self.rate_hz:g}: a Franka runs at its own 1000 Hz")
+        if self.clock != "realtime":
+            raise ConfigError(
+                f"--clock {self.clock}: a Franka runs in real time (--clock realtime)"
+            )
         if self.operator != "none" and self.site == "local":
             raise ConfigError(
                 f"--operator {self.operator}: with --robot franka the operator is a person at "
@@ -190,6 +210,20 @@ def add_site_arguments(parser: argparse.ArgumentParser, site: str) -> None:
             "--stop-after-task", default=None, metavar="SETTLE",
             help="stop SETTLE (e.g. 1s) after the task completed (default: run --duration)",
         )  # fmt: skip
+    g.add_argument(
+        "--clock",
+        default="realtime",
+        choices=CLOCKS,
+        help="realtime: the wall clock at --rate; lockstep: control ticks in conservative "
+        "synchronisation with the peer (deterministic, faster than real time; both sites "
+        "must use it)",
+    )
+    g.add_argument(
+        "--lockstep-timeout",
+        default="10s",
+        metavar="DURATION",
+        help="with --clock lockstep: how long a tick may wait for the peer (default: 10s)",
+    )
     g.add_argument(
         "--realtime",
         action="store_true",
@@ -246,6 +280,11 @@ def options_from_args(args: argparse.Namespace, site: str) -> SiteOptions:
             f"--watchdog {args.watchdog!r}: must be in [2 ticks "
             f"({format_duration(2.0 / args.rate)}), 10 s], got {format_duration(watchdog_s)}"
         )
+    lockstep_timeout_s = parse_duration_s(args.lockstep_timeout, name="--lockstep-timeout")
+    if not 0.1 <= lockstep_timeout_s <= 3600.0:
+        raise ConfigError(
+            f"--lockstep-timeout {args.lockstep_timeout!r}: must be in [100ms, 3600s]"
+        )
     record: Path | None = None
     if not args.no_record:
         if args.record is not None:
@@ -279,6 +318,8 @@ def options_from_args(args: argparse.Namespace, site: str) -> SiteOptions:
         robot=args.robot,
         robot_host=args.robot_host,
         robot_model=args.robot_model,
+        clock=args.clock,
+        lockstep_timeout_s=lockstep_timeout_s,
     )
 
 

@@ -93,6 +93,24 @@ def write_summary(path: Path | None, summary: dict[str, Any]) -> None:
     path.write_text(json.dumps(clean(summary), indent=2) + "\n")
 
 
+NOT_RESULTS = ("timing", "link.incarnation", "link.peer_incarnation")
+"""The parts of a site's summary that are not results: the loop's wall-clock figures and
+the processes' random identities. With ``--clock lockstep`` everything else is the same in
+every run of the same options and seeds (:func:`results_of`)."""
+
+
+def results_of(summary: dict[str, Any]) -> dict[str, Any]:
+    """A site's summary without :data:`NOT_RESULTS`: what a lockstep run reproduces."""
+    out = dict(summary)
+    for path in NOT_RESULTS:
+        head, _, leaf = path.rpartition(".")
+        if not head:
+            out.pop(leaf, None)
+        elif isinstance(out.get(head), dict):
+            out[head] = {k: v for k, v in out[head].items() if k != leaf}
+    return out
+
+
 OSCILLATION_CUTOFF_HZ = 2.0
 """Velocity power above this frequency counts as oscillation [Hz] (the task's own motion
 of a few seconds a move lies well below it)."""

@@ -435,7 +435,7 @@ class SiteCore:
             fx, fy, fz = self.ctl.last_wrench[:3].tolist()
             s[1] = math.sqrt(fx * fx + fy * fy + fz * fz)
             peer = self.peer_state
-            now = monotonic_ns()
+            now = self._last_tick_ns  # this tick's time (k × period in lockstep)
             s[2] = (self.peer_receive_ns - peer.stamp_ns) * 1e-6 if peer is not None else math.nan
             rtt = self._incoming.rtt.last_ns
             s[3] = rtt * 1e-6 if rtt is not None else math.nan

@@ -77,7 +77,7 @@ MAX_FRAME_BYTES = 256 * 1024
 MAX_LOOKAHEAD = 1_000_000
 
 LOCKSTEP_QOS = QoS(
-    express=True, priority="REAL_TIME", reliability="RELIABLE", congestion_control="BLOCK"
+    express=False, priority="REAL_TIME", reliability="RELIABLE", congestion_control="BLOCK"
 )
 """Frames: every one counts (the peer waits for it), in order, sent at once."""
 
@@ -310,10 +310,12 @@ class Lockstep:
 
     def snapshot(self) -> dict[str, Any]:
         """Figures for the link's snapshot (in ticks: the same in every run)."""
+        return {"tick": self.tick, "lookahead_ticks": self.lookahead}
+
+    def progress(self) -> dict[str, Any]:
+        """Where the peer is now (depends on when it is asked: a wall-clock figure)."""
         with self._cond:
             return {
-                "tick": self.tick,
-                "lookahead_ticks": self.lookahead,
                 "peer_tick": self._peer_tick,
                 "peer_lookahead_ticks": self._peer_lookahead,
                 "peer_done": self._peer_last,

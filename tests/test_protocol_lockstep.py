@@ -181,7 +181,8 @@ def test_the_last_frame_releases_the_peer(sessions: tuple[zenoh.Session, zenoh.S
         for k in range(1000):  # goes on alone, no wait
             assert remote.await_tick(k)
             remote.end_tick()
-        assert remote.snapshot()["lockstep"]["peer_done"] is True
+        assert remote.lockstep is not None
+        assert remote.lockstep.progress()["peer_done"] is True
         assert remote.latest_state() is not None
     finally:
         remote.close()
@@ -216,7 +217,8 @@ def test_garbage_and_forged_frames_are_dropped_and_counted(
         }  # fmt: skip
         local.end_tick()  # the genuine tick 1 still counts
         assert remote.await_tick(2)
-        assert remote.snapshot()["lockstep"]["peer_tick"] == 1
+        assert remote.lockstep is not None
+        assert remote.lockstep.progress()["peer_tick"] == 1
         # the plain state key is not listened to in lockstep: a forged state changes nothing
         a.put("telemap/forge/local/state", b"\xc1")
         assert remote.latest_state() is None
@@ -232,7 +234,7 @@ def test_frames_are_validated_like_every_message() -> None:
     bad = [
         ({"lookahead": 0}, "lookahead"),
         ({"items": ((6, "state", b"x"),)}, "before tick 5"),
-        ({"items": ((7, "video", b"x"),)}, ""),
+        ({"items": ((7, "video", b"x"),)}, "video"),
         ({"tick": -1}, "tick"),
     ]
     base = msgspec.structs.asdict(ok)

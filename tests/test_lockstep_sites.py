@@ -1,0 +1,102 @@
+"""``--clock lockstep`` with real site processes: byte-identical results, and no hang.
+
+The demo runs a router and both sites as processes over real Zenoh, as in real time; with
+the lockstep clock the sites count control ticks in step and every delay, loss and
+perception frame is decided in ticks, so the same options and seeds give the same
+results, whatever else the machine is doing.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+from site_procs import Router, run_demo, start_site, stop, wait_for_line
+
+from telemap.core.summary import results_of
+
+ARGS = (
+    "--clock", "lockstep", "--duration", "3s", "--latency", "20ms", "--jitter", "5ms",
+    "--loss", "5%", "--no-record", "--seed", "3",
+)  # fmt: skip
+
+
+def _hogs() -> list[subprocess.Popen[bytes]]:
+    """A busy process on every core."""
+    code = "while True: pass"
+    return [subprocess.Popen([sys.executable, "-c", code]) for _ in range(os.cpu_count() or 2)]
+
+
+def _results(run: Path) -> dict[str, str]:
+    return {
+        site: json.dumps(results_of(json.loads((run / f"{site}.json").read_text())),
+                         sort_keys=True)
+        for site in ("local", "remote")
+    }  # fmt: skip
+
+
+@pytest.mark.slow
+def test_lockstep_gives_byte_identical_results_with_a_cpu_hog_beside_it(tmp_path: Path) -> None:
+    quiet, _ = run_demo(tmp_path, "quiet", *ARGS)
+    hogs = _hogs()
+    try:
+        loaded, _ = run_demo(tmp_path, "loaded", *ARGS)
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+    assert _results(tmp_path / "quiet") == _results(tmp_path / "loaded")
+    for summary in (quiet, loaded):
+        for site in ("local", "remote"):
+            s = summary["sites"][site]
+            assert s["ticks"] == 3000
+            assert s["timing"]["clock"] == "lockstep"
+            assert s["timing"]["stopped_by"] == "duration"
+            assert s["timing"]["lockstep"]["lookahead_ticks"] == 15  # 20 ms - 5 ms jitter
+            assert s["holds"] == 0
+            assert s["dropped"]["loss"] > 0  # 5 % of the states, decided in ticks
+            assert 15.0 <= s["latency_from_peer_ms"]["p50"] <= 25.0
+    # a real run, not an empty one: both engaged, the operator moved the remote arm
+    events = json.loads((tmp_path / "quiet" / "remote.json").read_text())["events"]
+    assert any("-> engaged" in e for e in events)
+    assert quiet["sites"]["remote"]["tracking_error_rms_m"] > 0.0
+
+
+@pytest.mark.slow
+def test_a_different_injection_seed_gives_different_results(tmp_path: Path) -> None:
+    """The check above can fail: another seed changes the run's figures."""
+    run_demo(tmp_path, "a", *ARGS)
+    run_demo(tmp_path, "b", *ARGS[:-1], "4")
+    assert _results(tmp_path / "a") != _results(tmp_path / "b")
+
+
+@pytest.mark.slow
+def test_a_killed_lockstep_peer_is_a_clear_error_after_the_timeout(tmp_path: Path) -> None:
+    router = Router()
+    session = f"lsk{os.getpid()}"
+    common = ("--clock", "lockstep", "--lockstep-timeout", "1s", "--no-record")
+    procs: list[subprocess.Popen[bytes]] = []
+    try:
+        procs.append(start_site("remote", router, tmp_path, session, *common))
+        procs.append(start_site("local", router, tmp_path, session, *common))
+        wait_for_line(tmp_path / "remote.log", "-> engaged", timeout_s=90)
+        procs[0].send_signal(signal.SIGKILL)
+        procs[0].wait(10)
+        code = procs[1].wait(60)  # not a hang: the 1 s timeout ends it (60 s: teardown)
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                stop(p)
+        router.stop()
+    assert code == 1
+    local: dict[str, Any] = json.loads((tmp_path / "local.json").read_text())
+    assert local["timing"]["stopped_by"] == "lockstep_timeout"
+    assert any("waited 1 s for the peer's frame" in e for e in local["events"])
+    log = (tmp_path / "local.log").read_text()
+    assert "the lockstep peer stopped answering" in log
