@@ -68,6 +68,7 @@ class LockstepClock:
         self.period_ns = self._ls.period_ns
         self.tick = 0
         self.overruns = 0  # a lockstep tick has no deadline
+        self.peer_finished = False
         self._started = False
         self._t_start = 0
         self._last = 0
@@ -91,6 +92,7 @@ class LockstepClock:
         self._link.end_tick()
         self.tick += 1
         self._link.await_tick(self.tick, self._stopped)
+        self.peer_finished = self._ls.peer_finished(self.tick)
         now = time.perf_counter_ns()
         self.wait_ms.add((now - t0) * 1e-6)
         period, self._last = now - self._last, now

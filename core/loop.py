@@ -4,7 +4,8 @@ The tick comes from a :class:`telemap.rate.TickSource` (:func:`telemap.core.cloc
 the wall clock at ``--rate`` for the simulator, the robot's own clock for a real Franka,
 or, with ``--clock lockstep``, :class:`telemap.core.clock.LockstepClock` (control ticks in
 step with the peer; the tick's time is ``k × period``). A lockstep peer that stops
-answering ends the loop with the reason (``stopped_by: "lockstep_timeout"``), never a hang.
+answering ends the loop with the reason (``stopped_by: "lockstep_timeout"``), never a hang;
+one that stops in order ends it once its last messages are delivered (``"peer_stopped"``).
 A backend with a ``fault`` attribute (a real robot's reflex) puts the site on hold: the
 loop logs the reason as an event, and when the operator has recovered the robot the
 controller restarts from g + c (no torque step).
@@ -73,6 +74,10 @@ def run_loop(
                 raise
             core.event(str(exc), "ERROR")
             stopped_by = "lockstep_timeout"
+            break
+        if lockstep is not None and lockstep.peer_finished:
+            core.event(f"lockstep: the peer {core.peer} stopped; stopping at tick {core.ticks}")
+            stopped_by = "peer_stopped"
             break
         if has_faults and core.robot.fault != fault:
             fault = _on_fault(core, fault, core.robot.fault)

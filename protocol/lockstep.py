@@ -30,10 +30,11 @@ Same configuration and seed, same ticks: every decision is made in ticks by seed
 so two runs give byte-identical results whatever the machine does meanwhile.
 
 Start and end: a site starts ticking once its frame publisher has matched the peer's
-subscriber (:meth:`Lockstep.wait_matched`), so no frame is lost before the peer listens;
-the last frame (``last=True``, sent when the link closes) releases the peer, which then
-goes on alone. A peer that dies is a clear error after a wall-clock timeout
-(``reason="lockstep_timeout"``), not a hang.
+subscriber (:meth:`telemap.protocol.Link.wait_matched`), so no frame is lost before the
+peer listens; the last frame (``last=True``, sent when the link closes) releases the peer,
+which delivers what is still pending and then stops too (:meth:`Lockstep.peer_finished`).
+A peer that dies is a clear error after a wall-clock timeout (``reason="lockstep_timeout"``),
+not a hang.
 
 Frames are validated like every message (:class:`Frame.__post_init__`): a frame that is
 not the bound incarnation's next tick is dropped and counted (``lockstep_order``,
@@ -265,6 +266,15 @@ class Lockstep:
     def peer_done(self) -> bool:
         """The peer sent its last frame."""
         return self._peer_last
+
+    def peer_finished(self, tick: int) -> bool:
+        """The peer stopped before ``tick`` and everything it sent has been delivered.
+
+        Decided in ticks (its last frame, and no pending item), so the same in every run:
+        a lockstep site stops there too (there is no time without the peer).
+        """
+        with self._cond:
+            return self._peer_last and tick > self._peer_tick and not self._pending
 
     # -- the tick boundary (the loop's thread) -------------------------------------------
     def await_tick(

@@ -125,3 +125,34 @@ def test_ray_tasks_return_the_rows_the_local_pool_returns(tmp_path: Path) -> Non
     assert list(r) == list(p)  # the same columns in the same order
     assert {k: r[k] for k in trials[0]} == {k: p[k] for k in trials[0]}
     assert all(row["clean_exit"] for row in (*ray_rows, p))
+
+
+def test_a_lockstep_trial_gives_the_same_row_with_a_cpu_hog_beside_it(tmp_path: Path) -> None:
+    """Issue 12: same configuration and seed, same row, whatever the machine is doing."""
+    sweep = tmp_path / "one.toml"
+    sweep.write_text(
+        'clock = "lockstep"\ntrials = 1\nseed = 5\n[time_limit]\npick-and-place = "6s"\n'
+        '[[grid]]\nlatency = ["20ms"]\njitter = ["5ms"]\nloss = [0.05]\n'
+    )
+    rows = []
+    for i, hogs in enumerate((0, os.cpu_count() or 2)):
+        busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(hogs)]
+        try:
+            done = _experiment(str(sweep), "--out", str(tmp_path / f"run{i}"), "--no-report")
+        finally:
+            for b in busy:
+                b.kill()
+                b.wait()
+        assert done.returncode == 0, done.stderr[-2000:]
+        (row,) = _rows(tmp_path / f"run{i}")
+        rows.append(row)
+    wall = ("wall_time_s", "real_time_factor")
+    same = [json.dumps({k: v for k, v in r.items() if k not in wall}, sort_keys=True) for r in rows]
+    assert same[0] == same[1]  # as text: NaN (a failed task's duration) equals itself
+    assert rows[0]["clock"] == "lockstep"
+    assert rows[0]["clean_exit"]
+    assert rows[0]["drops"] > 0  # the seeded 5 % loss, in ticks
+    assert rows[0]["path_length_remote_m"] > 0
+    assert (tmp_path / "run0" / "summary.json").read_text() == (
+        tmp_path / "run1" / "summary.json"
+    ).read_text()

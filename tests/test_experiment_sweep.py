@@ -35,7 +35,7 @@ def _run(tmp_path: Path, text: str, capsys: pytest.CaptureFixture[str]) -> tuple
         ('[[grid]]\nscenarios = ["pick"]\n', "grid[0].scenarios[0]"),
         ('[[grid]]\nlatency = ["0ms"]\n[[grid]]\nloss = ["150%"]\n', "grid[1].loss[0]"),
         ('[[grid]]\nlayers = ["passivity"]\n', "grid[0].layers[0]"),
-        ('clock = "lockstep"\n', "clock"),
+        ('clock = "sundial"\n', "clock"),
         ("trials = 0\n", "trials"),
         ('[time_limit]\npick-and-place = "soon"\n', "time_limit.pick-and-place"),
         ('[[grid]]\nlatency = [["20ms"]]\n', "grid[0].latency[0]"),
@@ -52,9 +52,9 @@ def test_a_bad_sweep_file_gets_one_error_line_naming_the_key(
     assert not (tmp_path / "out" / "trials.parquet").exists()
 
 
-def test_the_future_clock_and_layer_are_refused_as_not_available_yet() -> None:
-    with pytest.raises(ConfigError, match="not available yet"):
-        build_sweep({"clock": "lockstep"})
+def test_the_future_layer_is_refused_as_not_available_yet_and_lockstep_is_the_default() -> None:
+    assert build_sweep({}).clock == "lockstep"
+    assert build_sweep({"clock": "realtime"}).clock == "realtime"
     with pytest.raises(ConfigError, match="not available yet"):
         build_sweep({"layers": ["passivity"]})
 

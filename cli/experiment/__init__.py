@@ -28,7 +28,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true", help="1 scenario, 2 latencies, 2 trials")
     parser.add_argument("--seed", type=int, default=None, help="base seed of the trials")
     parser.add_argument("--trials", type=int, default=None, help="trials (seeds) per cell")
-    parser.add_argument("--clock", default=None, help="realtime (lockstep: not available yet)")
+    parser.add_argument(
+        "--clock", default=None,
+        help="lockstep (default: deterministic, rows independent of the load) or realtime",
+    )  # fmt: skip
     g = parser.add_argument_group("grid without a sweep file (comma-separated lists)")
     g.add_argument("--scenario", default=None, help="e.g. pick-and-place,valves-c1")
     g.add_argument("--mapping", default=None, help="e.g. locally-linear,direct")

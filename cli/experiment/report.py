@@ -132,7 +132,7 @@ def fig7(cells: dict[str, Any], fig_dir: Path) -> tuple[list[Block], bool]:
         ("h", 2, "The paper's Fig. 7: task duration by mapping"),
         ("img", "figures/fig7.png", "Fig. 7"),
         ("p", f"The paper's reading: {PAPER_FIG7}."),
-        ("p", "Ours (real-time clock, virtual operator): " + "; ".join(reading) + "."),
+        ("p", "Ours (virtual operator; the clock is stated above): " + "; ".join(reading) + "."),
         ("table", ["setting", "mapping", "one-way latency [ms]", "trials", "success",
                    "duration mean [s]", "std [s]", "95 % CI ± [s]", "clutches"], rows),
     ]  # fmt: skip
@@ -319,7 +319,7 @@ def write_report(out_dir: Path, sweep: Any, rows: list[dict[str, Any]]) -> Path:
     blocks: list[Block] = [
         ("h", 1, f"telemap experiment: {sweep.name}"),
         ("p", f"{len(cells)} cells, {len(rows)} of {len(sweep.trials)} trials finished; "
-              f"clock {sweep.clock} (the lockstep clock is not available yet), base seed "
+              f"clock {sweep.clock}, base seed "
               f"{sweep.base_seed}. Trial wall time {sum(wall):.0f} s in total "
               f"(mean {np.mean(wall) if wall else math.nan:.1f} s), mean real-time factor "
               f"{np.mean(rtf) if rtf else math.nan:.2f} (sim time / trial wall time, start-up "

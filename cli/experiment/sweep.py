@@ -5,7 +5,7 @@ tables; each grid is the product of its axes, the sweep is the union of its grid
 axis missing from a grid takes the top-level value (or the default)::
 
     name = "latency"          # what the report calls it
-    clock = "realtime"        # "lockstep" is refused until it exists
+    clock = "lockstep"        # the default: deterministic; or "realtime" (wall clock)
     trials = 20               # trials (seeds) per cell
     seed = 0                  # base seed: trial i of a cell gets a seed derived from it
     settle = "1s"             # a trial ends this long after its task completed
@@ -51,8 +51,8 @@ MAPPINGS = ("locally-linear", "diffeomorphic", "direct")
 LAYERS = ("none",)
 FUTURE_LAYERS = ("passivity",)
 SCENARIO_NAMES = tuple(sorted(SCENARIOS))
-CLOCKS = ("realtime",)
-FUTURE_CLOCKS = ("lockstep",)
+CLOCKS = ("lockstep", "realtime")
+FUTURE_CLOCKS: tuple[str, ...] = ()
 DEFAULT_TIME_LIMIT_S = {
     "pick-and-place": 40.0,
     "moving-balls": 90.0,
@@ -76,7 +76,7 @@ AXES = (
 SETTINGS = ("name", "clock", "trials", "seed", "settle", "watchdog", "jitter_dist", "time_limit")
 DEFAULTS: dict[str, Any] = {
     "name": "sweep",
-    "clock": "realtime",
+    "clock": "lockstep",
     "trials": 1,
     "seed": 0,
     "settle": "1s",
@@ -157,7 +157,8 @@ class Sweep:
 
     Attributes:
         name: What the report calls the sweep.
-        clock: ``"realtime"`` (the only clock so far).
+        clock: ``"lockstep"`` (control ticks in step: same seeds, same rows, whatever the
+            load) or ``"realtime"`` (the wall clock, as a live session runs).
         base_seed: The seed every trial's seed is derived from.
         trials: The trial configurations (plain dicts, see :func:`trial_config`), in order.
     """

@@ -11,7 +11,9 @@ Run as ``python -m telemap.cli.experiment.trial OUT_DIR [--record]`` with the tr
 configuration as JSON on stdin, it prints the row as one JSON line (the local pool runs
 each trial that way; a Ray task calls :func:`run_trial` directly).
 
-Only the real-time clock exists so far: the simulation runs at wall-clock pace.
+With ``clock = "lockstep"`` (the default) the sites count control ticks in step
+(:mod:`telemap.protocol.lockstep`): the row is the same in every run of the same
+configuration, whatever the machine's load; ``"realtime"`` runs at wall-clock pace.
 """
 
 from __future__ import annotations
@@ -60,6 +62,7 @@ def demo_args(config: dict[str, Any], record: bool) -> argparse.Namespace:
         "--seed", str(config["seed"]),
         "--watchdog", f"{config['watchdog_ms']:g}ms",
         "--jitter-dist", config["jitter_dist"],
+        "--clock", config["clock"],
     ]  # fmt: skip
     for flag, value in (
         ("--latency-l2r", config["latency_l2r_ms"]),
@@ -119,8 +122,6 @@ def run_trial(config: dict[str, Any], out_dir: str | Path, record: bool = False)
         stop_process,
     )
 
-    if config["clock"] != "realtime":
-        raise ConfigError(f"clock: {config['clock']!r} is not available yet; use 'realtime'")
     run_dir = trial_dir(Path(out_dir), config, record)
     run_dir.mkdir(parents=True, exist_ok=True)
     for stale in ("local.json", "remote.json"):
@@ -161,6 +162,12 @@ def run_trial(config: dict[str, Any], out_dir: str | Path, record: bool = False)
                 if procs["local"].poll() is not None:
                     deadline = min(deadline, time.monotonic() + PEER_GRACE_S)
                 time.sleep(0.05)
+            if config["clock"] == "lockstep":
+                # the local stops by itself at a tick decided by the remote's last frame:
+                # a SIGINT now would cut it at a moment the wall clock decides
+                end = time.monotonic() + STOP_TIMEOUT_S
+                while procs["local"].poll() is None and time.monotonic() < end:
+                    time.sleep(0.05)
         except KeyboardInterrupt:
             raise TrialInterrupted(config["key"]) from None
         finally:
