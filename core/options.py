@@ -145,15 +145,24 @@ class SiteOptions:
             raise ConfigError(
                 f"--robot-model {self.robot_model!r}: choose one of {', '.join(ROBOT_MODELS)}"
             )
+        if self.robot_host is not None:  # its form, whatever --robot (no pylibfranka needed)
+            from telemap.robot.franka import check_host
+
+            try:
+                check_host(self.robot_host)
+            except TelemapError as exc:
+                raise ConfigError(str(exc)) from None
         if self.robot == "sim":
             if self.robot_host is not None:
-                raise ConfigError("--robot-host needs --robot franka (the simulator has no host)")
+                raise ConfigError(
+                    f"--robot-host {self.robot_host!r}: needs --robot franka (the simulator "
+                    "has no host)"
+                )
             if self.robot_model != "pinocchio":
                 raise ConfigError("--robot-model franka needs --robot franka")
             return
-        host = self.robot_host
-        if not host or any(c.isspace() or c in "/\\" for c in host):
-            raise ConfigError(f"--robot franka needs --robot-host HOST (an address), got {host!r}")
+        if self.robot_host is None:
+            raise ConfigError("--robot franka needs --robot-host HOST (the robot's address)")
         if self.rate_hz != 1000.0:
             raise ConfigError(f"--rate {self.rate_hz:g}: a Franka runs at its own 1000 Hz")
         if self.clock != "realtime":

@@ -109,10 +109,7 @@ BAD_FOR: dict[tuple[str, str], str] = {
 }
 # Refused, but not yet in one line naming the option and the value (other owners' options,
 # reported to them): xfail, so that the walk still covers them and notices when they pass.
-KNOWN_GAPS = {
-    ("local", "--robot-host"): "the message does not name the value",
-    ("remote", "--robot-host"): "the message does not name the value",
-}
+KNOWN_GAPS: dict[tuple[str, str], str] = {}
 # options that take no value (flags) or only show help
 FLAGS = {"-h", "--help"}
 # words of the message for an option, where the option's name cannot be in it
@@ -213,7 +210,7 @@ def test_a_bad_value_gives_exit_2_and_one_line_naming_option_and_value(
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--clock", "lockstep"], "--clock: 'lockstep' is not available yet; use realtime"),
+        (["--layer", "none,passivity"], "--layer: 'passivity' is not available yet; use none"),
         (["--latency", "0ms,fast"], "--latency: cannot read 'fast' as a duration"),
         (["--quick", "--trials", "0"], "--trials: expected an integer >= 1, got 0"),
         (["{sweep}", "--seed", "-1"], "--seed: expected an integer >= 0, got -1"),

@@ -297,7 +297,9 @@ def test_the_cli_refuses_an_unreachable_robot_with_exit_2_and_no_run_dir(tmp_pat
     ("argv", "needle"),
     [
         (["remote", "--robot", "franka"], "--robot-host HOST"),
-        (["remote", "--robot-host", LOOPBACK], "--robot-host needs --robot franka"),
+        (["remote", "--robot-host", LOOPBACK], "--robot-host '127.0.0.1': needs --robot franka"),
+        (["local", "--robot", "franka", "--robot-host", "999.1.1.1"],
+         "--robot-host '999.1.1.1': not an IPv4 address"),
         (["local", "--robot", "franka", "--robot-host", LOOPBACK, "--operator", "virtual"],
          "--operator virtual"),
         (["remote", "--robot", "franka", "--robot-host", LOOPBACK, "--rate", "500"], "--rate"),
