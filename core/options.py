@@ -113,6 +113,8 @@ class SiteOptions:
             raise ConfigError(f"--threshold must be in (0, 1) m, got {self.threshold_m}")
         if self.neighbors is not None and self.neighbors < 4:
             raise ConfigError(f"--neighbors must be at least 4, got {self.neighbors}")
+        if self.seed < 0:
+            raise ConfigError(f"--seed {self.seed}: must be an integer >= 0")
         if self.sample_every < 1:
             raise ConfigError(f"--sample-every must be at least 1, got {self.sample_every}")
         if self.operator not in ("virtual", "viewer", "none"):

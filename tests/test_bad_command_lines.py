@@ -31,7 +31,7 @@ BAD: dict[str, str] = {
     "--mapping": "curved",
     "--threshold": "wide",
     "--neighbors": "2",
-    "--seed": "many",
+    "--seed": "-1",
     "--operator": "robot",
     "--duration": "1e9",
     "--rate": "5",
@@ -105,7 +105,6 @@ BAD_FOR: dict[tuple[str, str], str] = {
     ("router", "--lease"): "soon",
     ("plot-mapping", "--seed"): "many",
     ("experiment", "--out"): "{file}",
-    ("experiment", "--seed"): "-1",
 }
 # Refused, but not yet in one line naming the option and the value (other owners' options,
 # reported to them): xfail, so that the walk still covers them and notices when they pass.
