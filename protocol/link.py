@@ -335,11 +335,17 @@ class Link:
         return True
 
     def end_tick(self, *, last: bool = False) -> None:
-        """Lockstep: publish this tick's frame (what it sent, and that it is done)."""
+        """Lockstep: close this tick; publish the frame of the closed ticks when it is due."""
         ls = self.lockstep
         if ls is None:
             raise ProtocolError("value", "end_tick: this link is not in lockstep")
-        self._frame_pub.put(ls.end_tick(self._own_literal, self.incarnation, last=last))
+        if ls.close_tick() or last:
+            self._frame_pub.put(ls.take_frame(self._own_literal, self.incarnation, last=last))
+
+    def _flush_frame(self) -> None:
+        ls = self.lockstep
+        if ls is not None and ls.unsent:
+            self._frame_pub.put(ls.take_frame(self._own_literal, self.incarnation))
 
     def await_tick(self, tick: int, stopped: Callable[[], bool] | None = None) -> bool:
         """Lockstep: wait until the peer's messages due by ``tick`` are known; deliver them.
@@ -352,7 +358,7 @@ class Link:
         ls = self.lockstep
         if ls is None:
             raise ProtocolError("value", "await_tick: this link is not in lockstep")
-        return ls.await_tick(tick, self._deliver, stopped)
+        return ls.await_tick(tick, self._deliver, stopped, self._flush_frame)
 
     def _deliver(self, stream: str, payload: bytes, receive_ns: int) -> None:
         if stream == "state":

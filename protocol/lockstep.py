@@ -9,11 +9,15 @@ real Zenoh; what changes is who decides when a message arrives:
   counts in ticks: delivered at tick ``d >= s + 1``, or dropped (loss, outage). What is kept
   goes into the site's one :class:`Frame` of tick ``s`` as ``(d, stream, payload)``, the
   payload being the stream's ordinary message bytes.
-- **One frame per tick, always.** A site publishes its frame at the end of every tick,
-  even with nothing in it: an empty frame is the heartbeat that announces "tick ``s`` is
-  done, nothing more was sent at ``s``", so a dropped message is announced too and no
-  wait is unbounded. Frames go on one key per site (:func:`lockstep_key`), reliable and
-  blocking (:data:`LOCKSTEP_QOS`): in order, never lost while the session lives.
+- **Every tick is closed by a frame.** A frame closes the ticks ``first..tick`` and
+  carries what they sent, even nothing: an empty frame is the heartbeat that announces
+  "these ticks are done, nothing more was sent in them", so a dropped message is
+  announced too and no wait is unbounded. With a lookahead ``L >= 2`` a frame closes up
+  to ``min(L // 2, MAX_BATCH)`` ticks (fewer puts; the peer is that far behind anyway),
+  and a site about to wait for its peer first sends what it has, so two sites never wait
+  on each other's unsent frames. Frames go on one key per site (:func:`lockstep_key`),
+  reliable and blocking (:data:`LOCKSTEP_QOS`): in order, never lost while the session
+  lives.
 - **The receiver waits only as long as it must.** Every frame carries the sender's
   *lookahead* ``L`` (:func:`min_delay_ticks`: the smallest delay its injector can draw, at
   least one tick). Anything delivered at or before tick ``k`` was sent at or before
@@ -71,7 +75,9 @@ __all__ = [
 
 Stream = Literal["state", "objects", "cmd"]
 STREAMS: tuple[Stream, ...] = ("state", "objects", "cmd")
-MAX_ITEMS = 64
+MAX_BATCH = 32
+"""Most ticks one frame closes."""
+MAX_ITEMS = 4 * MAX_BATCH
 """Most items one frame may carry (a tick sends a state, maybe objects, a few commands)."""
 MAX_FRAME_BYTES = 256 * 1024
 """Largest accepted frame [bytes] (a few messages of at most 64 KiB each)."""
@@ -104,20 +110,23 @@ def min_delay_ticks(config: InjectionConfig, period_ns: int) -> int:
 
 class Frame(msgspec.Struct, tag="tick_frame", frozen=True, kw_only=True,
             forbid_unknown_fields=True, tag_field="type"):  # fmt: skip
-    """What one site sent during one tick, and that the tick is done.
+    """What one site sent during some ticks, and that those ticks are done.
 
     Attributes:
         site: The sender.
         incarnation: The sending process's random id (see :mod:`protocol.messages`).
-        tick: The sender's tick this frame closes (0, 1, 2, ... with no gap).
+        first: The first tick this frame closes (the previous frame's ``tick`` + 1).
+        tick: The last tick this frame closes (>= ``first``).
         lookahead: The sender's smallest delay [ticks] (:func:`min_delay_ticks`), >= 1.
-        items: ``(delivery tick, stream, payload)``: each delivery tick >= tick + lookahead.
+        items: ``(delivery tick, stream, payload)`` in the order sent; each delivery tick
+            >= ``first + lookahead``.
         last: The sender stops after this tick (its link closed).
         v: Schema version.
     """
 
     site: Site
     incarnation: int
+    first: int
     tick: int
     lookahead: int
     items: tuple[tuple[int, Stream, bytes], ...] = ()
@@ -130,10 +139,12 @@ class Frame(msgspec.Struct, tag="tick_frame", frozen=True, kw_only=True,
             raise fail("version", f"{o}: unsupported schema version {self.v!r}")
         if self.site not in SITES:
             raise fail("value", f"{o}.site {self.site!r} must be one of {list(SITES)}")
-        for name in ("incarnation", "tick"):
+        for name in ("incarnation", "first", "tick"):
             value = getattr(self, name)
             if type(value) is not int or not 0 <= value <= MAX_INT:
                 raise fail("range", f"{o}.{name} must be an integer in [0, 2**63), got {value!r}")
+        if self.tick < self.first or self.tick - self.first >= MAX_BATCH:
+            raise fail("range", f"{o}: ticks {self.first}..{self.tick}: at most {MAX_BATCH}")
         la = self.lookahead
         if type(la) is not int or not 1 <= la <= MAX_LOOKAHEAD:
             raise fail("range", f"{o}.lookahead must be in [1, {MAX_LOOKAHEAD}], got {la!r}")
@@ -142,10 +153,10 @@ class Frame(msgspec.Struct, tag="tick_frame", frozen=True, kw_only=True,
         if len(self.items) > MAX_ITEMS:
             raise fail("range", f"{o}: {len(self.items)} items, at most {MAX_ITEMS}")
         for due, stream, payload in self.items:
-            if type(due) is not int or not self.tick + la <= due <= MAX_INT:
+            if type(due) is not int or not self.first + la <= due <= MAX_INT:
                 raise fail(
                     "range",
-                    f"{o}: delivery tick {due!r} before tick {self.tick} + lookahead {la}",
+                    f"{o}: delivery tick {due!r} before tick {self.first} + lookahead {la}",
                 )
             if stream not in STREAMS:
                 raise fail("value", f"{o}: unknown stream {stream!r}")
@@ -207,6 +218,8 @@ class Lockstep:
         self.period_ns = period_ns
         self.timeout_s = float(timeout_s)
         self.lookahead = min_delay_ticks(injection, period_ns)
+        self.batch = max(1, min(self.lookahead // 2, MAX_BATCH))
+        self._first = 0  # the first tick not yet sent in a frame
         self.injector = Injector(injection, unit_ns=period_ns)
         self.tick = 0
         self._items: list[tuple[int, Stream, bytes]] = []
@@ -229,14 +242,26 @@ class Lockstep:
         self._items.append((due, stream, payload))
         return due
 
-    def end_tick(self, site: Site, incarnation: int, *, last: bool = False) -> bytes:
-        """The encoded frame that closes this tick; the next tick begins."""
+    def close_tick(self) -> bool:
+        """This tick is done; the next begins. True when a frame is due (:meth:`take_frame`)."""
+        self.tick += 1
+        return self.tick - self._first >= self.batch or len(self._items) >= MAX_ITEMS - 8
+
+    @property
+    def unsent(self) -> bool:
+        """Closed ticks not yet sent in a frame."""
+        return self.tick > self._first
+
+    def take_frame(self, site: Site, incarnation: int, *, last: bool = False) -> bytes:
+        """The encoded frame of the closed ticks not yet sent (at least one)."""
+        if not self.unsent:
+            raise ProtocolError("value", "take_frame: no closed tick to send")
         frame = Frame(
-            site=site, incarnation=incarnation, tick=self.tick, lookahead=self.lookahead,
-            items=tuple(self._items), last=last,
+            site=site, incarnation=incarnation, first=self._first, tick=self.tick - 1,
+            lookahead=self.lookahead, items=tuple(self._items), last=last,
         )  # fmt: skip
         self._items.clear()
-        self.tick += 1
+        self._first = self.tick
         return encode_frame(frame)
 
     # -- receiving (Zenoh's thread) -------------------------------------------------------
@@ -247,7 +272,7 @@ class Lockstep:
                 self._peer_incarnation = frame.incarnation
             elif frame.incarnation != self._peer_incarnation:
                 return "lockstep_incarnation"
-            if frame.tick != self._peer_tick + 1 or self._peer_last:
+            if frame.first != self._peer_tick + 1 or self._peer_last:
                 return "lockstep_order"
             for i, (due, stream, payload) in enumerate(frame.items):
                 heapq.heappush(self._pending, (due, frame.tick, i, stream, payload))
@@ -278,16 +303,24 @@ class Lockstep:
 
     # -- the tick boundary (the loop's thread) -------------------------------------------
     def await_tick(
-        self, tick: int, deliver: Deliver, stopped: Callable[[], bool] | None = None
+        self,
+        tick: int,
+        deliver: Deliver,
+        stopped: Callable[[], bool] | None = None,
+        flush: Callable[[], None] | None = None,
     ) -> bool:
         """Block until every peer message due at or before ``tick`` is known; deliver them.
 
-        Returns False if ``stopped()`` became true while waiting (nothing delivered).
+        ``flush()`` is called before blocking (the caller sends its unsent ticks, which the
+        peer may be waiting for). Returns False if ``stopped()`` became true while waiting
+        (nothing delivered).
 
         Raises:
             ProtocolError: ``reason="lockstep_timeout"`` when the peer's frame did not come
                 within :attr:`timeout_s` of wall-clock time.
         """
+        if flush is not None and not self._known(tick) and self.unsent:
+            flush()
         with self._cond:
             if not self._known(tick):
                 t0 = time.monotonic_ns()

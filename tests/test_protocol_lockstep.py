@@ -139,7 +139,11 @@ def test_lockstep_delivers_at_the_ticks_the_sender_decided_whatever_the_timing(
 def test_a_site_never_runs_ahead_of_what_it_may_know(
     sessions: tuple[zenoh.Session, zenoh.Session],
 ) -> None:
-    """With 20 ms one way the remote may run 20 ticks ahead of a silent local, no more."""
+    """With 20 ms one way the remote may run 20 ticks ahead of a silent local, no more.
+
+    The local's frames close 10 ticks each (20 // 2): its first frame is sent when it
+    closes its tick 9, and then it stalls.
+    """
     a, b = sessions
     cfg = InjectionConfig(delay_s=0.02)
     local = Link(a, "ahead", "local", "remote", cfg, Lockstep(cfg, PERIOD_NS))
@@ -148,7 +152,10 @@ def test_a_site_never_runs_ahead_of_what_it_may_know(
     try:
         assert local.wait_matched(10.0)
         assert remote.wait_matched(10.0)
-        local.end_tick()  # the local closes its tick 0 and stalls
+        assert local.lockstep is not None
+        assert local.lockstep.batch == 10
+        for _ in range(10):
+            local.end_tick()  # ticks 0..9: one frame
         reached = -1
         error: ProtocolError | None = None
         for k in range(100):
@@ -161,8 +168,8 @@ def test_a_site_never_runs_ahead_of_what_it_may_know(
             remote.end_tick()
         assert error is not None
         assert error.reason == "lockstep_timeout"
-        assert "lockstep: tick 21 waited 0.3 s" in str(error)
-        assert reached == 20  # ticks 0..20 need at most the local's tick 0
+        assert "lockstep: tick 30 waited 0.3 s" in str(error)
+        assert reached == 29  # ticks 0..29 need at most the local's tick 9
     finally:
         local.close()
         remote.close()
@@ -200,10 +207,11 @@ def test_garbage_and_forged_frames_are_dropped_and_counted(
         assert remote.wait_matched(10.0)
         local.end_tick()  # binds the local's incarnation at the remote
         assert remote.await_tick(1)
-        forged_tick = encode_frame(Frame(site="local", incarnation=local.incarnation, tick=10**6,
-                                         lookahead=1))  # fmt: skip
-        other = encode_frame(Frame(site="local", incarnation=local.incarnation + 1, tick=1,
-                                   lookahead=1))  # fmt: skip
+        inc = local.incarnation
+        forged_tick = encode_frame(
+            Frame(site="local", incarnation=inc, first=10**6, tick=10**6, lookahead=1)
+        )
+        other = encode_frame(Frame(site="local", incarnation=inc + 1, first=1, tick=1, lookahead=1))
         for payload in (b"\xc1", b"junk", forged_tick, other):
             third.put(payload)
         deadline = time.monotonic() + 5.0
@@ -229,13 +237,17 @@ def test_garbage_and_forged_frames_are_dropped_and_counted(
 
 
 def test_frames_are_validated_like_every_message() -> None:
-    ok = Frame(site="local", incarnation=1, tick=5, lookahead=2, items=((7, "state", b"x"),))
+    ok = Frame(
+        site="local", incarnation=1, first=5, tick=6, lookahead=2, items=((7, "state", b"x"),)
+    )
     assert decode_frame(encode_frame(ok)) == ok
     bad = [
         ({"lookahead": 0}, "lookahead"),
         ({"items": ((6, "state", b"x"),)}, "before tick 5"),
         ({"items": ((7, "video", b"x"),)}, "video"),
         ({"tick": -1}, "tick"),
+        ({"tick": 4}, "ticks 5..4"),
+        ({"tick": 5 + 32}, "at most 32"),
     ]
     base = msgspec.structs.asdict(ok)
     for change, needle in bad:
