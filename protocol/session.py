@@ -226,8 +226,10 @@ def open_session(cfg: SessionConfig) -> zenoh.Session:
         if cfg.mode == "client" and "Unable to connect" in str(exc):
             raise ProtocolError(
                 "session",
-                f"no router answered at {', '.join(cfg.connect)} within "
-                f"{cfg.connect_timeout_s:g} s (is it running? see --connect-timeout)",
+                f"cannot open Zenoh session: no router accepted this client at "
+                f"{', '.join(cfg.connect)} within {cfg.connect_timeout_s:g} s (is it running, "
+                "and, secured, does it take this site's certificate and password? "
+                "see --connect-timeout)",
             ) from None
         raise ProtocolError(
             "session",

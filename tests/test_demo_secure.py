@@ -61,7 +61,7 @@ def test_secure_demo_runs_secured_end_to_end(certs: Path, tmp_path: Path) -> Non
         plain = SessionConfig(
             mode="client", connect=(f"tcp/127.0.0.1:{port}",), connect_timeout_s=1.0
         )
-        with pytest.raises(ProtocolError, match="no router answered"):
+        with pytest.raises(ProtocolError, match="no router accepted this client"):
             open_session(plain).close()  # the router speaks TLS only
         # ... and it was there: it completes a handshake with the set's CA and a site's cert
         assert _answers(port, tls_context(certs, "local"))

@@ -220,7 +220,8 @@ def test_no_router_within_the_connect_timeout_is_a_clear_error() -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     cfg = SessionConfig(mode="client", connect=(endpoint,), connect_timeout_s=0.3)
     assert cfg.mode == "client"
-    with pytest.raises(ProtocolError, match=f"no router answered at {endpoint} within 0.3 s"):
+    needle = f"no router accepted this client at {endpoint} within 0.3 s"
+    with pytest.raises(ProtocolError, match=needle):
         open_session(cfg)
 
 

@@ -59,7 +59,9 @@ class SecureRouter:
 
 
 def client(endpoint: str, certs: Path, site: str) -> SessionConfig:
-    return SessionConfig(mode="client", connect=(endpoint,), security=Security(certs, site))
+    return SessionConfig(
+        mode="client", connect=(endpoint,), security=Security(certs, site), connect_timeout_s=1.0
+    )
 
 
 @pytest.fixture(scope="module")
