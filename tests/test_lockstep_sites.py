@@ -100,3 +100,19 @@ def test_a_killed_lockstep_peer_is_a_clear_error_after_the_timeout(tmp_path: Pat
     assert any("waited 1 s for the peer's frame" in e for e in local["events"])
     log = (tmp_path / "local.log").read_text()
     assert "the lockstep peer stopped answering" in log
+
+
+@pytest.mark.slow
+def test_lockstep_and_real_time_track_alike(tmp_path: Path) -> None:
+    """The lockstep clock changes who decides the timing, not the teleoperation: over the
+    same 6 s of the same scenario at 20 ms, the remote's RMS tracking error of a lockstep
+    run is within 25 % of a real-time run's (measured here: 21.6 vs 21.7 mm)."""
+    common = ("--duration", "6s", "--latency", "20ms", "--no-record", "--seed", "1")
+    rt, _ = run_demo(tmp_path, "rt", "--clock", "realtime", *common)
+    ls, _ = run_demo(tmp_path, "ls", "--clock", "lockstep", *common)
+    for summary in (rt, ls):
+        assert summary["sites"]["remote"]["holds"] == 0
+        assert summary["sites"]["remote"]["tracking_error_rms_m"] > 0.005  # it moved
+    a = rt["sites"]["remote"]["tracking_error_rms_m"]
+    b = ls["sites"]["remote"]["tracking_error_rms_m"]
+    assert abs(a - b) <= 0.25 * a
