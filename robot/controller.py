@@ -36,13 +36,19 @@ from telemap.robot.types import (
     JointState,
 )
 
-__all__ = ["ImpedanceController"]
+__all__ = ["LIMITS", "ImpedanceController"]
 
 FloatArray = NDArray[np.float64]
 #: Modes that follow the target given to compute() (the others ignore it).
 _FOLLOW_TARGET = (ControlMode.TRACK, ControlMode.BRAKE)
 #: Modes that run the law (FREE sends g + c only); each has its own gains.
 _LAW_MODES = (ControlMode.TRACK, ControlMode.BRAKE, ControlMode.HOLD)
+LIMITS = ("workspace_box", "ee_speed", "force", "moment", "torque", "torque_rate", "target_slew")
+"""The safety limits whose activations :attr:`ImpedanceController.limit_ticks` counts:
+the target clamped into the workspace box, the TCP speed limit (the law cuts the force
+along the motion from half the speed limit on), the force and moment bounds, a joint at
+its torque saturation, the torque-rate limit, and the target slew limiter."""
+_AT_LIMIT = 1.0 - 1e-9  # a value this close to its bound was limited
 
 
 class ImpedanceController:
@@ -65,6 +71,8 @@ class ImpedanceController:
         last_target_position_m: Target position actually used (clamped, slewed) [m] (3,).
         max_abs_tau_nm, max_tau_rate_nm_per_s, max_ee_speed_mps: Running maxima since
             construction or :meth:`reset_statistics`.
+        limit_ticks: Per limit of :data:`LIMITS`, the ticks in which it acted (since
+            construction or :meth:`reset_statistics`).
     """
 
     def __init__(
@@ -112,6 +120,15 @@ class ImpedanceController:
         self.max_abs_tau_nm = 0.0
         self.max_tau_rate_nm_per_s = 0.0
         self.max_ee_speed_mps = 0.0
+        self.limit_ticks = dict.fromkeys(LIMITS, 0)
+        lim = self.limits
+        self._force_at = (lim.force_max_n * _AT_LIMIT) ** 2
+        self._moment_at = (lim.moment_max_nm * _AT_LIMIT) ** 2
+        self._speed_at = 0.5 * lim.ee_speed_max_mps
+        self._rate_at = lim.torque_rate_max_nm_per_s * _AT_LIMIT
+        self._torque_at = [float(t) * _AT_LIMIT for t in np.asarray(lim.torque_max_nm)]
+        self._torque_at_min = min(self._torque_at)
+        self._has_box = lim.workspace_min_m is not None and lim.workspace_max_m is not None
 
     # -- gains ---------------------------------------------------------------------------
     @property
@@ -201,10 +218,11 @@ class ImpedanceController:
         self._mode = None
 
     def reset_statistics(self) -> None:
-        """Zero the running maxima."""
+        """Zero the running maxima and the limit counts."""
         self.max_abs_tau_nm = 0.0
         self.max_tau_rate_nm_per_s = 0.0
         self.max_ee_speed_mps = 0.0
+        self.limit_ticks = dict.fromkeys(LIMITS, 0)
 
     # -- control -------------------------------------------------------------------------
     def compute(self, target: CartesianTarget | None, mode: ControlMode) -> FloatArray:
@@ -264,6 +282,8 @@ class ImpedanceController:
                 self._params[mode], self._q, self._dq, self._ee, t.J, t.nle, xd, vd, Rd, wd,
                 self._q_null, self._tau_prev, self.dt_s, self._out,
             )  # fmt: skip
+            self._count_wrench_limits(xd)
+        self._count_torque_limits(rate, peak)
         self.last_tau_rate_nm_per_s = rate
         if rate > self.max_tau_rate_nm_per_s:
             self.max_tau_rate_nm_per_s = rate
@@ -271,6 +291,28 @@ class ImpedanceController:
             self.max_abs_tau_nm = peak
         self._tau_prev[:] = self.last_tau
         return self.last_tau.copy()
+
+    def _count_wrench_limits(self, xd: FloatArray) -> None:
+        """Count the Cartesian limits the law applied this tick (see :data:`LIMITS`)."""
+        counts = self.limit_ticks
+        fx, fy, fz, mx, my, mz = self.last_wrench.tolist()
+        if fx * fx + fy * fy + fz * fz >= self._force_at:
+            counts["force"] += 1
+        if mx * mx + my * my + mz * mz >= self._moment_at:
+            counts["moment"] += 1
+        if self.last_ee_speed_mps > self._speed_at:
+            counts["ee_speed"] += 1
+        if self._has_box and self.last_target_position_m.tolist() != xd.tolist():
+            counts["workspace_box"] += 1
+
+    def _count_torque_limits(self, rate: float, peak: float) -> None:
+        counts = self.limit_ticks
+        if self._have_prev and rate >= self._rate_at:
+            counts["torque_rate"] += 1
+        if peak >= self._torque_at_min and any(
+            abs(v) >= m for v, m in zip(self.last_tau.tolist(), self._torque_at, strict=True)
+        ):
+            counts["torque"] += 1
 
     def _slewed(self, requested_m: FloatArray, vmax: float) -> FloatArray:
         """Move the internal target toward ``requested_m`` at most ``vmax`` [m/s]."""
@@ -282,6 +324,7 @@ class ImpedanceController:
         max_step = vmax * self.dt_s
         if n > max_step:
             step *= max_step / n
+            self.limit_ticks["target_slew"] += 1
         self._slew_position += step
         return self._slew_position
 

@@ -181,3 +181,31 @@ def test_each_mode_runs_with_its_own_gains_set_once() -> None:
         ctl.compute(None, ControlMode.BRAKE)
     with pytest.raises(RobotError, match="must be ImpedanceGains"):
         ctl.set_gains(ControlMode.HOLD, {"kp": 1.0})  # type: ignore[arg-type]
+
+
+def test_limit_activations_are_counted_per_limit_and_only_when_they_act() -> None:
+    box = (np.array([0.0, -0.5, 0.0]), np.array([1.0, 0.5, 2.0]))
+    limits = SafetyLimits(ee_speed_max_mps=0.5, workspace_min_m=box[0], workspace_max_m=box[1])
+    sim, ctl, ee0 = _setup(limits=limits)
+    # at rest on its own pose: no limit acts
+    _run(sim, ctl, CartesianTarget(ee0.position_m, rotation=ee0.rotation), ControlMode.TRACK, 300)
+    assert sum(ctl.limit_ticks.values()) == 0
+    # a 1 m step out of the box: the box clamps, the force bound and the torque rate act,
+    # and the arm moves fast enough for the speed limit
+    far = CartesianTarget(ee0.position_m + np.array([0.0, 1.0, 0.0]), rotation=ee0.rotation)
+    _run(sim, ctl, far, ControlMode.TRACK, 1500)
+    counts = ctl.limit_ticks
+    assert counts["workspace_box"] == 1500  # the target was outside on every tick
+    assert counts["force"] > 0
+    assert counts["torque_rate"] > 0
+    assert counts["ee_speed"] > 0
+    assert counts["target_slew"] == 0  # no slew limiter configured
+    ctl.reset_statistics()
+    assert sum(ctl.limit_ticks.values()) == 0
+
+
+def test_the_target_slew_limiter_is_counted() -> None:
+    sim, ctl, ee0 = _setup(limits=SafetyLimits(target_speed_max_mps=0.1))
+    target = CartesianTarget(ee0.position_m + np.array([0.01, 0, 0]), rotation=ee0.rotation)
+    _run(sim, ctl, target, ControlMode.TRACK, 300)
+    assert ctl.limit_ticks["target_slew"] == 100  # 1 cm at 0.1 m/s: 100 ticks of slewing
