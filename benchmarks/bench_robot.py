@@ -39,7 +39,8 @@ from telemap.robot.monitor import TaskMonitor
 from telemap.robot.operator import VirtualOperator
 from telemap.robot.scene import SCENARIOS, load_scenario
 from telemap.robot.sim import SimulatedArm
-from telemap.robot.types import CartesianTarget, ControlMode
+from telemap.robot.target import CartesianTarget
+from telemap.robot.types import ControlMode
 from telemap.robot.world import SimulatedWorkspace
 
 US = 1e6

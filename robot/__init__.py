@@ -81,8 +81,8 @@ if TYPE_CHECKING:
     from telemap.robot.scene import load_scenario as load_scenario
     from telemap.robot.sim import MujocoBackend as MujocoBackend
     from telemap.robot.sim import SimulatedArm as SimulatedArm
+    from telemap.robot.target import CartesianTarget as CartesianTarget
     from telemap.robot.types import CartesianState as CartesianState
-    from telemap.robot.types import CartesianTarget as CartesianTarget
     from telemap.robot.types import ControlMode as ControlMode
     from telemap.robot.types import JointState as JointState
     from telemap.robot.types import Pose as Pose
@@ -98,7 +98,7 @@ _WHERE = {
     "Pose": "telemap.robot.types",
     "JointState": "telemap.robot.types",
     "CartesianState": "telemap.robot.types",
-    "CartesianTarget": "telemap.robot.types",
+    "CartesianTarget": "telemap.robot.target",
     "ControlMode": "telemap.robot.types",
     "PandaModel": "telemap.robot.model",
     "KinematicTerms": "telemap.robot.model",

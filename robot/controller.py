@@ -27,11 +27,11 @@ from telemap.robot.errors import RobotError
 from telemap.robot.gains import ImpedanceGains, LawParameters, SafetyLimits
 from telemap.robot.law import OUT_SIZE, impedance_law_into, limit_torque
 from telemap.robot.model import PandaModel
+from telemap.robot.target import CartesianTarget
 from telemap.robot.types import (
     EE_SIZE,
     N_JOINTS,
     CartesianState,
-    CartesianTarget,
     ControlMode,
     JointState,
 )

@@ -8,7 +8,7 @@ project needs beyond them:
   (w, x, y, z) instead of Eigen's (x, y, z, w), with the sign fixed (w >= 0) so that one
   rotation always gives one quaternion.
 - :func:`rotation_from_quat`: R(q) as nine Python floats. Every remote tick builds R_d from
-  the received quaternion (:meth:`telemap.robot.types.CartesianTarget.build`): written
+  the received quaternion (:meth:`telemap.robot.target.CartesianTarget.build`): written
   into the caller's buffer, Pinocchio's ``Quaternion(w, x, y, z).normalized()
   .toRotationMatrix()`` costs 5.2 µs through its bindings, the scalar formula 3.6 µs
   (``timeit``, best of 7, on this shared 2-core machine).

@@ -17,13 +17,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from telemap.robot.errors import RobotError
-from telemap.robot.rotations import matrix_from_quat, quat_from_matrix, rotation_from_quat
+from telemap.robot.rotations import matrix_from_quat, quat_from_matrix
 
 __all__ = [
     "EE_SIZE",
     "N_JOINTS",
     "CartesianState",
-    "CartesianTarget",
     "ControlMode",
     "JointState",
     "Pose",
@@ -287,141 +286,13 @@ def _state_on(buf: FloatArray, time_s: float) -> CartesianState:
     return self
 
 
-@dataclass(frozen=True)
-class CartesianTarget:
-    """Desired end-effector motion (x_d, ẋ_d, R_d, ω_d of paper eq. 2), workspace frame.
-
-    Give the orientation either as ``rotation`` (3x3) or as ``quat_wxyz``; the other one is
-    derived. With neither, the orientation is free: no rotational stiffness, only damping
-    toward ``angular_velocity``.
-
-    Attributes:
-        position_m: Desired TCP position x_d [m], shape (3,).
-        linear_velocity: Desired TCP velocity ẋ_d [m/s] (default zero).
-        rotation: Desired hand orientation R_d (3x3) or None.
-        angular_velocity: Desired angular velocity ω_d [rad/s] (default zero).
-        quat_wxyz: Desired orientation as a unit quaternion (w, x, y, z) or None.
-    """
-
-    position_m: FloatArray
-    linear_velocity: FloatArray | None = None
-    rotation: FloatArray | None = None
-    angular_velocity: FloatArray | None = None
-    quat_wxyz: FloatArray | None = None
-
-    def __post_init__(self) -> None:
-        self.__dict__.update(  # frozen: one dict update instead of setattr per field
-            _target_fields(
-                self.position_m,
-                self.linear_velocity,
-                self.rotation,
-                self.angular_velocity,
-                self.quat_wxyz,
-            )
-        )
-
-    @classmethod
-    def build(
-        cls,
-        position_m: object,
-        linear_velocity: object = None,
-        quat_wxyz: object = None,
-        angular_velocity: object = None,
-    ) -> CartesianTarget:
-        """The constructor with the orientation as a quaternion, the way the sites call it.
-
-        Vectors may be float64 arrays, tuples or lists (a decoded message's fields); the
-        orientation is a quaternion or None (free). The constructor's checks (the same
-        function), without the dataclass's per-field setattr: every remote tick builds one.
-
-        Raises:
-            RobotError: A non-finite value, a wrong length, or a quaternion norm not ≈ 1.
-        """
-        self = object.__new__(cls)
-        self.__dict__.update(
-            _target_fields(position_m, linear_velocity, None, angular_velocity, quat_wxyz)
-        )
-        return self
-
-
-def _floats(name: str, value: object, n: int) -> list[float]:
-    """``value`` (array, tuple or list of ``n`` numbers) as a list, or RobotError naming it."""
-    if isinstance(value, np.ndarray):
-        value = value.tolist()
-    try:
-        items = list(value)  # type: ignore[call-overload]
-    except TypeError:
-        raise RobotError(f"CartesianTarget.{name}: cannot read {value!r} as {n} numbers") from None
-    if len(items) != n:
-        raise RobotError(f"CartesianTarget.{name}: expected {n} numbers, got {value!r}")
-    return items
-
-
-def _target_fields(
-    position_m: object,
-    linear_velocity: object,
-    rotation: object,
-    angular_velocity: object,
-    quat_wxyz: object,
-) -> dict[str, FloatArray | None]:
-    """The validated fields of a :class:`CartesianTarget` (its one validator).
-
-    One buffer holds x_d, ẋ_d, ω_d (and the quaternion and R_d when given as a quaternion);
-    the fields are read-only views of it. Scalar maths for the quaternion: the remote site
-    builds a target from every received state.
-    """
-    o = "CartesianTarget"
-    if rotation is not None and quat_wxyz is not None:
-        raise RobotError(f"{o}: give rotation or quat_wxyz, not both")
-    names = ["position_m", "linear_velocity", "angular_velocity"]
-    values = _floats("position_m", position_m, 3)
-    values += _ZERO3_LIST if linear_velocity is None else _floats(names[1], linear_velocity, 3)
-    values += _ZERO3_LIST if angular_velocity is None else _floats(names[2], angular_velocity, 3)
-    if quat_wxyz is not None:
-        values += _floats("quat_wxyz", quat_wxyz, 4)
-        names.append("quat_wxyz")
-    try:  # plain floats: a sum is the cheapest finiteness check (NaN and inf propagate)
-        finite = math.isfinite(sum(values))
-    except TypeError:
-        raise RobotError(f"{o}: cannot read {values!r} as numbers") from None
-    if not finite:
-        spans = ((0, 3), (3, 6), (6, 9), (9, 13))[: len(names)]
-        bad = next(
-            n for n, (a, b) in zip(names, spans, strict=True) if not math.isfinite(sum(values[a:b]))
-        )
-        raise RobotError(f"{o}.{bad}: values must be finite, got {values[:13]}")
-    fields: dict[str, FloatArray | None] = {"rotation": None, "quat_wxyz": None}
-    if quat_wxyz is not None:
-        w, x, y, z = (float(v) for v in values[9:13])
-        n = math.sqrt(w * w + x * x + y * y + z * z)
-        if not 0.5 < n < 1.5:
-            raise RobotError(f"{o}.quat_wxyz: quaternion (w, x, y, z) norm {n:.3f} is not ≈ 1")
-        values[9:13] = (w / n, x / n, y / n, z / n)
-        values += rotation_from_quat(w, x, y, z)
-    buf = np.array(values, dtype=np.float64)
-    buf.flags.writeable = False
-    if quat_wxyz is not None:
-        fields["quat_wxyz"] = buf[9:13]
-        fields["rotation"] = buf[13:22].reshape(3, 3)
-    elif rotation is not None:
-        R = _rotation("rotation", rotation, o)
-        q = quat_from_matrix(R)
-        q.flags.writeable = False
-        fields["rotation"] = R
-        fields["quat_wxyz"] = q
-    fields["position_m"] = buf[0:3]
-    fields["linear_velocity"] = buf[3:6]
-    fields["angular_velocity"] = buf[6:9]
-    return fields
-
-
 class ControlMode(enum.Enum):
     """What the impedance controller does this tick.
 
     Each mode has its own gains in :class:`telemap.robot.ImpedanceController` (set once with
     ``set_gains``; by default all share the controller's gains).
 
-    TRACK: follow the given :class:`CartesianTarget` (paper eq. 1-2).
+    TRACK: follow the given :class:`~telemap.robot.target.CartesianTarget` (paper eq. 1-2).
     BRAKE: follow the given target like TRACK (usually the current pose, at rest), with the
         braking gains: bring a moving arm to rest by damping.
     HOLD: hold the pose captured when HOLD was entered, with damping (watchdog, startup).

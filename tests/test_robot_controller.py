@@ -12,7 +12,8 @@ from telemap.robot.errors import RobotError
 from telemap.robot.gains import ImpedanceGains, SafetyLimits
 from telemap.robot.model import TORQUE_LIMITS_NM, PandaModel
 from telemap.robot.sim import SimulatedArm
-from telemap.robot.types import CartesianTarget, ControlMode, Pose
+from telemap.robot.target import CartesianTarget
+from telemap.robot.types import ControlMode, Pose
 
 BASE = Pose.from_xyz_yaw([0.2, -0.1, 0.75], 0.4)
 

@@ -11,7 +11,8 @@ from telemap.robot.controller import ImpedanceController
 from telemap.robot.model import PandaModel
 from telemap.robot.monitor import TaskMonitor
 from telemap.robot.scene import load_scenario
-from telemap.robot.types import CartesianTarget, ControlMode
+from telemap.robot.target import CartesianTarget
+from telemap.robot.types import ControlMode
 from telemap.robot.world import SimulatedWorkspace
 
 

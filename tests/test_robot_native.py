@@ -23,7 +23,8 @@ from telemap.robot.law import impedance_law_into, impedance_law_python
 from telemap.robot.model import Q_HOME, Q_MAX, Q_MIN, PandaModel
 from telemap.robot.rotations import matrix_from_quat
 from telemap.robot.sim import SimulatedArm
-from telemap.robot.types import CartesianState, CartesianTarget, ControlMode
+from telemap.robot.target import CartesianTarget
+from telemap.robot.types import CartesianState, ControlMode
 
 MODEL = PandaModel()
 

@@ -14,7 +14,8 @@ from telemap.robot.model import PandaModel
 from telemap.robot.monitor import TaskMonitor
 from telemap.robot.operator import Aim, HandParameters, OperatorAction, VirtualOperator
 from telemap.robot.scene import load_scenario
-from telemap.robot.types import CartesianTarget, ControlMode
+from telemap.robot.target import CartesianTarget
+from telemap.robot.types import ControlMode
 from telemap.robot.world import SimulatedWorkspace
 
 SCENARIO = load_scenario("pick-and-place")

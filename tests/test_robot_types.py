@@ -9,7 +9,8 @@ import pinocchio as pin
 import pytest
 
 from telemap.robot.errors import RobotError
-from telemap.robot.types import CartesianState, CartesianTarget, JointState, Pose
+from telemap.robot.target import CartesianTarget
+from telemap.robot.types import CartesianState, JointState, Pose
 
 
 def rotation_about_z(angle_rad: float) -> np.ndarray:

@@ -12,7 +12,8 @@ from telemap.robot.controller import ImpedanceController
 from telemap.robot.errors import RobotError
 from telemap.robot.model import PandaModel
 from telemap.robot.scene import load_scenario
-from telemap.robot.types import CartesianTarget, ControlMode
+from telemap.robot.target import CartesianTarget
+from telemap.robot.types import ControlMode
 from telemap.robot.world import SimulatedWorkspace
 
 MODEL = PandaModel()  # base at the origin in every shipped scene
