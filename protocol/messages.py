@@ -180,7 +180,10 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
         incarnation: The sending process's random id (see the module docstring).
         clutched: Clutch pressed (direct mapping re-anchors on release).
         sim_time_s: Sender's simulated time [s], >= 0.
-        passivity_energy_j: Sender's passivity energy tank [J] (0 when unused).
+        passivity_energy_j: Sender's cumulative input energy at its port [J], >= 0 and
+            finite (0 with ``--passivity none``). Non-decreasing within one incarnation:
+            a property of the stream, checked where the peer receives it
+            (:mod:`telemap.core.passivity`), not here.
         v: Schema version, :data:`SCHEMA_VERSION`.
     """
 
@@ -267,6 +270,7 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
             and abs(_hypot(w, x, y, z) - 1.0) <= QUATERNION_TOLERANCE  # NaN/inf fail too
             and gw >= 0.0
             and sim >= 0.0
+            and en >= 0.0
             and type(seq) is int
             and type(st) is int
             and type(es) is int
@@ -355,7 +359,7 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
         set_(
             self,
             "passivity_energy_j",
-            as_scalar(o, "passivity_energy_j", self.passivity_energy_j),
+            as_scalar(o, "passivity_energy_j", self.passivity_energy_j, minimum=0.0),
         )
         for name in ("gripper_closed", "engaged", "holding", "clutched", "ready"):
             set_(self, name, as_flag(o, name, getattr(self, name)))

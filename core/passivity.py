@@ -1,0 +1,298 @@
+"""Time Domain Passivity (``--passivity tdpa``): observers and energy-reference controllers.
+
+The coupling of the two sites (both impedance controllers tracking each other's delayed
+pose, the channel in between) is a two-port network: at each port the arm moves with
+velocity v and the network pushes it with the coupling force f (the law's translational
+force, eq. 2). The power flowing from the arm **into** the network is P = −f·v. The
+network is passive when it never gives out more energy than it was given; a delay (and
+the position-position architecture's spring acting on a delayed target) breaks that.
+
+Observers (:class:`PortObserver`), one per port, per Cartesian translational axis i,
+integrated every tick (dt)::
+
+    E_in,i  += max(−f_i v_i, 0) dt        E_out,i += max(f_i v_i, 0) dt
+
+E_in = Σ_i E_in,i and E_out = Σ_i E_out,i (in − out is the port's net energy whatever the
+split; splitting per axis only makes both gross flows larger, so the condition below stays
+sufficient). Each site sends its cumulative E_in with its state
+(``EEState.passivity_energy_j``), so the peer has it delayed by the channel.
+
+Energy-reference passivity controllers (Ryu, Artigas, Preusche 2010): at each port, with
+E_in^peer the newest received peer input energy and E_pc what this port's controller
+dissipated so far, the network is passive as long as::
+
+    E_out(k) ≤ E_in^peer(k − D) + E_pc(k − 1)
+
+and when it is not, the controller dissipates exactly the deficit
+W = E_out − E_in^peer − E_pc with a variable damper:
+
+- local (operator) side, impedance type (:class:`ImpedancePC`): a force f_pc = −α v added
+  to the coupling force, α = W / (dt |v|²);
+- remote (robot) side, admittance type with position-drift compensation
+  (:class:`DriftPC`): the remote's target is moved back along its velocity by a drift d
+  (the spring then absorbs kp d·v per second: the same damping force, kp Δd = α v, kept
+  as a position offset); while the port has energy to spare and the controller has
+  dissipated more than it gave back, d is brought back to zero at
+  :data:`DRIFT_RETURN_M_S` at most, with the energy that costs taken from the surplus, so
+  the remote ends where the mapping puts it.
+
+Limits (in the site summary): α ≤ :data:`DAMPING_MAX_N_S_PER_M`; the speed in the
+division is at least :data:`VELOCITY_FLOOR_M_S` (below it the damper dissipates less than
+the deficit, and the rest stays a deficit for the next ticks: no division by a vanishing
+velocity); |d| ≤ :data:`DRIFT_MAX_M` per axis.
+
+Rotation is not observed: the state message carries one energy value (a second reference
+for the orientation coupling would need a schema change), and the paper's rotational
+coupling (kpr) is weak next to the translational one; its work is in the site's
+``motion.coupling_work_j``.
+
+Everything here is a few float operations a tick, on Python floats (no arrays, no I/O).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+MODES = ("none", "tdpa")
+"""What ``--passivity`` chooses: the plain coupling, or the TDPA layer."""
+DAMPING_MAX_N_S_PER_M = 200.0
+"""Largest damping α a passivity controller applies [N s/m] (the remote's braking kv:
+τ = m / α ≈ 25 ms at the Panda's ~5 kg effective mass, far from the 1 kHz loop's limit)."""
+VELOCITY_FLOOR_M_S = 1e-3
+"""The speed a deficit is divided by is at least this [m/s]."""
+DRIFT_MAX_M = 0.05
+"""Largest remote drift per axis [m]."""
+DRIFT_RETURN_M_S = 0.02
+"""Fastest drift compensation [m/s]."""
+
+
+class PortObserver:
+    """Passivity observer of one port, per translational axis (see the module docstring).
+
+    Args:
+        dt_s: Control period [s].
+    """
+
+    __slots__ = ("_dt", "in_axes_j", "out_axes_j")
+
+    def __init__(self, dt_s: float) -> None:
+        self._dt = dt_s
+        self.in_axes_j = [0.0, 0.0, 0.0]
+        self.out_axes_j = [0.0, 0.0, 0.0]
+
+    def add(self, force_n: Any, velocity_m_s: Any) -> None:
+        """One tick: the network's force on the arm [N] and the arm's velocity [m/s] (3 each,
+        anything with ``tolist`` or a sequence)."""
+        f = force_n.tolist() if hasattr(force_n, "tolist") else force_n
+        v = velocity_m_s.tolist() if hasattr(velocity_m_s, "tolist") else velocity_m_s
+        dt = self._dt
+        for i in range(3):
+            p = f[i] * v[i]  # power out of the network into the arm
+            if p > 0.0:
+                self.out_axes_j[i] += p * dt
+            else:
+                self.in_axes_j[i] -= p * dt
+
+    @property
+    def in_j(self) -> float:
+        """Energy that entered the network at this port [J] (non-decreasing)."""
+        a, b, c = self.in_axes_j
+        return a + b + c
+
+    @property
+    def out_j(self) -> float:
+        """Energy that left the network at this port [J] (non-decreasing)."""
+        a, b, c = self.out_axes_j
+        return a + b + c
+
+
+class ImpedancePC:
+    """Energy-reference passivity controller, impedance type (the local, operator side).
+
+    Args:
+        dt_s: Control period [s].
+        damping_max: α's cap [N s/m].
+        velocity_floor: Least speed a deficit is divided by [m/s].
+    """
+
+    def __init__(
+        self,
+        dt_s: float,
+        damping_max: float = DAMPING_MAX_N_S_PER_M,
+        velocity_floor: float = VELOCITY_FLOOR_M_S,
+    ) -> None:
+        self._dt = dt_s
+        self.damping_max = damping_max
+        self.velocity_floor = velocity_floor
+        self.dissipated_j = 0.0
+        self.max_damping = 0.0
+        self.active_ticks = 0
+        self.damping = 0.0
+        self.force_n = [0.0, 0.0, 0.0]
+
+    def step(self, out_j: float, peer_in_j: float, velocity_m_s: Any) -> list[float]:
+        """The damping force of this tick [N] (3,): zero unless the port is in deficit.
+
+        Args:
+            out_j: This port's E_out, this tick included [J].
+            peer_in_j: The peer port's E_in as received (delayed) [J].
+            velocity_m_s: The arm's velocity [m/s] (3,).
+        """
+        f = self.force_n
+        deficit = out_j - peer_in_j - self.dissipated_j
+        if not deficit > 0.0:  # also NaN: never act on a bad number
+            f[0] = f[1] = f[2] = 0.0
+            self.damping = 0.0
+            return f
+        vx, vy, vz = velocity_m_s.tolist() if hasattr(velocity_m_s, "tolist") else velocity_m_s
+        v2 = vx * vx + vy * vy + vz * vz
+        floor2 = self.velocity_floor * self.velocity_floor
+        alpha = min(deficit / (self._dt * max(v2, floor2)), self.damping_max)
+        self.damping = alpha
+        self.dissipated_j += alpha * v2 * self._dt
+        self.active_ticks += 1
+        if alpha > self.max_damping:
+            self.max_damping = alpha
+        f[0], f[1], f[2] = -alpha * vx, -alpha * vy, -alpha * vz
+        return f
+
+
+class DriftPC:
+    """Energy-reference passivity controller, admittance type with position-drift
+    compensation (the remote, robot side); see the module docstring.
+
+    The remote tracks its mapped target minus :attr:`drift_m`. The coupling force the law
+    gives with that target is f = f_c − kp d (f_c: the network's force without the
+    controller, which the observer sees: :meth:`network_force`); the controller absorbs
+    kp d·v dt a tick (:meth:`step` counts it, negative when it gives energy back). A deficit
+    moves d along v by Δd = W v / (kp |v|² dt) (capped as α = kp |Δd| / |v| ≤ the damping
+    cap), acting from the next tick on.
+
+    Args:
+        dt_s: Control period [s].
+        kp: The coupling stiffness [N/m] (the law's translational kp).
+        damping_max, velocity_floor: As for :class:`ImpedancePC`.
+        drift_max: |d| cap per axis [m].
+        drift_return: Fastest drift compensation [m/s].
+    """
+
+    def __init__(
+        self,
+        dt_s: float,
+        kp: float,
+        damping_max: float = DAMPING_MAX_N_S_PER_M,
+        velocity_floor: float = VELOCITY_FLOOR_M_S,
+        drift_max: float = DRIFT_MAX_M,
+        drift_return: float = DRIFT_RETURN_M_S,
+    ) -> None:
+        self._dt = dt_s
+        self.kp = kp
+        self.damping_max = damping_max
+        self.velocity_floor = velocity_floor
+        self.drift_max = drift_max
+        self.drift_return = drift_return
+        self.drift_m = [0.0, 0.0, 0.0]
+        self.dissipated_j = 0.0
+        self.max_damping = 0.0
+        self.max_drift_m = 0.0
+        self.active_ticks = 0
+        self._fc = [0.0, 0.0, 0.0]
+
+    def network_force(self, force_n: Any) -> list[float]:
+        """f_c = f + kp d: the law's force [N] without this controller's drift."""
+        fx, fy, fz = force_n.tolist() if hasattr(force_n, "tolist") else force_n
+        d, kp, fc = self.drift_m, self.kp, self._fc
+        fc[0], fc[1], fc[2] = fx + kp * d[0], fy + kp * d[1], fz + kp * d[2]
+        return fc
+
+    def reset(self) -> None:
+        """Uncoupled: the target is not used, the drift is gone (the energies stay)."""
+        d = self.drift_m
+        d[0] = d[1] = d[2] = 0.0
+
+    def step(self, out_j: float, peer_in_j: float, velocity_m_s: Any) -> list[float]:
+        """Count this tick's absorption by the drift in effect, then the drift for the next
+        tick [m] (3,) (see the class docstring).
+
+        Args:
+            out_j: This port's E_out from :meth:`network_force`, this tick included [J].
+            peer_in_j: The peer port's E_in as received (delayed) [J].
+            velocity_m_s: The arm's velocity [m/s] (3,).
+        """
+        vx, vy, vz = velocity_m_s.tolist() if hasattr(velocity_m_s, "tolist") else velocity_m_s
+        d, kp, dt = self.drift_m, self.kp, self._dt
+        self.dissipated_j += kp * (d[0] * vx + d[1] * vy + d[2] * vz) * dt
+        w = peer_in_j - out_j + self.dissipated_j  # the energy this port may still give
+        if not math.isfinite(w):
+            return d
+        v2 = vx * vx + vy * vy + vz * vz
+        if w < 0.0:
+            speed = math.sqrt(max(v2, self.velocity_floor * self.velocity_floor))
+            alpha = min(-w / (dt * speed * speed), self.damping_max)
+            step = alpha / kp  # kp Δd = α v: one tick's damping force, kept as an offset
+            for i, v in enumerate((vx, vy, vz)):
+                d[i] = min(max(d[i] + step * v, -self.drift_max), self.drift_max)
+            self.active_ticks += 1
+            if alpha > self.max_damping:
+                self.max_damping = alpha
+        elif d[0] or d[1] or d[2]:
+            self._compensate(min(w, self.dissipated_j), (vx, vy, vz))
+        m = max(abs(d[0]), abs(d[1]), abs(d[2]))
+        if m > self.max_drift_m:
+            self.max_drift_m = m
+        return d
+
+    def _compensate(self, budget_j: float, v: tuple[float, float, float]) -> None:
+        """Bring d toward zero by at most :attr:`drift_return` dt, if the energy it costs next
+        tick (kp d·v dt getting smaller) fits in ``budget_j``."""
+        d, kp, dt = self.drift_m, self.kp, self._dt
+        n = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        shrink = min(1.0, self.drift_return * dt / n)
+        cost = kp * shrink * (d[0] * v[0] + d[1] * v[1] + d[2] * v[2]) * dt
+        if cost > budget_j:
+            if cost <= 0.0:
+                return
+            shrink *= max(budget_j, 0.0) / cost
+        for i in range(3):
+            d[i] -= shrink * d[i]
+
+    @property
+    def drift_norm_m(self) -> float:
+        """|d| now [m]."""
+        d = self.drift_m
+        return math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+
+
+class EnergyReference:
+    """The peer's input energy as received: non-decreasing per peer incarnation.
+
+    :meth:`offer` accepts a value no smaller than the last accepted one of the same
+    incarnation; a new incarnation (a restarted peer) starts a new stream, and this port's
+    own figures are taken relative to that moment (:attr:`base_out_j`,
+    :attr:`base_dissipated_j`, set by the caller from :meth:`offer`'s result).
+    """
+
+    def __init__(self) -> None:
+        self.incarnation: int | None = None
+        self.peer_in_j = 0.0
+        self.base_peer_j = 0.0
+        self.refused = 0
+
+    def offer(self, energy_j: float, incarnation: int) -> str:
+        """``"ok"``, ``"new"`` (a new stream, rebased here) or ``"decreasing"`` (refused)."""
+        if incarnation != self.incarnation:
+            self.incarnation = incarnation
+            self.base_peer_j = energy_j
+            self.peer_in_j = energy_j
+            return "new"
+        if not energy_j >= self.peer_in_j:
+            self.refused += 1
+            return "decreasing"
+        self.peer_in_j = energy_j
+        return "ok"
+
+    @property
+    def received_j(self) -> float:
+        """The peer's input energy since this stream started [J]."""
+        return self.peer_in_j - self.base_peer_j

@@ -1,0 +1,135 @@
+"""Time Domain Passivity (telemap.core.passivity): observers, controllers, the energy stream."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from telemap.core.passivity import (
+    DAMPING_MAX_N_S_PER_M,
+    DriftPC,
+    EnergyReference,
+    ImpedancePC,
+    PortObserver,
+)
+
+DT = 1e-3
+
+
+def test_the_observer_integrates_the_analytic_energy_of_a_spring_per_axis() -> None:
+    # x = A sin(w t) on each axis, f = -k x (a spring in the network): the network takes
+    # energy while the arm moves away and gives it back on the way in, a quarter period
+    # each: over one period E_in = E_out = 2 * (k A^2 / 2) per axis.
+    k, w = 300.0, 2.0 * math.pi
+    amp = np.array([0.01, 0.02, 0.03])
+    obs = PortObserver(DT)
+    n = round(2 * math.pi / w / DT)
+    for j in range(n):
+        t = (j + 0.5) * DT
+        x = amp * math.sin(w * t)
+        v = amp * w * math.cos(w * t)
+        obs.add(-k * x, v)
+    expected = k * amp**2
+    assert obs.in_axes_j == pytest.approx(expected.tolist(), rel=2e-3)
+    assert obs.out_axes_j == pytest.approx(expected.tolist(), rel=2e-3)
+    assert obs.in_j == pytest.approx(float(expected.sum()), rel=2e-3)
+
+
+def test_the_observer_of_a_damper_sees_only_input_energy() -> None:
+    b = 10.0
+    obs = PortObserver(DT)
+    for j in range(1000):
+        v = np.array([math.sin(j * DT * 3.0), 0.2, -0.1])
+        obs.add(-b * v, v)
+    assert obs.out_j == 0.0
+    analytic = b * sum(math.sin(j * DT * 3.0) ** 2 + 0.05 for j in range(1000)) * DT
+    assert obs.in_j == pytest.approx(analytic, rel=1e-9)
+
+
+def test_the_impedance_controller_dissipates_exactly_the_deficit_and_never_adds_energy() -> None:
+    rng = np.random.default_rng(3)
+    pc = ImpedancePC(DT)
+    out, peer = 0.0, 0.0
+    for _ in range(5000):
+        out += abs(rng.normal()) * 1e-3
+        peer += abs(rng.normal()) * 0.8e-3
+        v = rng.normal(size=3) * 0.1
+        before = pc.dissipated_j
+        f = pc.step(out, peer, v)
+        power = -float(np.dot(f, v))
+        assert power >= 0.0  # the damper only takes energy
+        assert pc.dissipated_j - before == pytest.approx(power * DT, abs=1e-15)
+        assert pc.damping <= DAMPING_MAX_N_S_PER_M
+        # below the cap it leaves no deficit: out <= peer + dissipated
+        if pc.damping < DAMPING_MAX_N_S_PER_M:
+            assert out <= peer + pc.dissipated_j + 1e-12
+
+
+def test_a_vanishing_velocity_is_floored_and_the_deficit_carries_over() -> None:
+    pc = ImpedancePC(DT)
+    f = pc.step(1.0, 0.0, np.zeros(3))
+    assert f == [0.0, 0.0, 0.0]
+    assert math.isfinite(pc.damping)
+    assert pc.damping == DAMPING_MAX_N_S_PER_M
+    f = pc.step(1.0, 0.0, np.array([1e-9, 0.0, 0.0]))
+    assert all(math.isfinite(x) for x in f)
+    assert pc.dissipated_j < 1.0  # still owed
+    assert pc.step(math.nan, 0.0, np.ones(3)) == [0.0, 0.0, 0.0]
+
+
+def test_with_a_lossless_delay_free_channel_the_controllers_never_act() -> None:
+    # The energy that leaves one port is exactly what entered the other, the same tick.
+    rng = np.random.default_rng(7)
+    local, remote = PortObserver(DT), PortObserver(DT)
+    pc_l, pc_r = ImpedancePC(DT), DriftPC(DT, kp=300.0)
+    for _ in range(3000):
+        f = rng.normal(size=3)
+        v_l = rng.normal(size=3) * 0.1
+        # a lossless rigid channel: the remote moves like the local, with the opposite force
+        local.add(f, v_l)
+        remote.add(pc_r.network_force(-f), v_l)
+        assert pc_l.step(local.out_j, remote.in_j, v_l) == [0.0, 0.0, 0.0]
+        assert pc_r.step(remote.out_j, local.in_j, v_l) == [0.0, 0.0, 0.0]
+    assert pc_l.active_ticks == pc_r.active_ticks == 0
+    assert pc_l.dissipated_j == pc_r.dissipated_j == 0.0
+
+
+def test_the_drift_controller_keeps_the_port_passive_and_returns_its_drift() -> None:
+    # A port that gives out energy with nothing coming in: the drift grows along the
+    # velocity (the spring then absorbs), the port's balance stays >= 0 up to one tick.
+    kp = 300.0
+    pc = DriftPC(DT, kp=kp)
+    out = 0.0
+    v = np.array([0.1, 0.0, 0.0])
+    for _ in range(200):
+        out += 1e-4  # 0.1 W out of the network
+        pc.step(out, 0.0, v)
+        assert 0.0 - out + pc.dissipated_j >= -1.5e-4  # one tick's flow at most
+    assert pc.drift_m[0] > 0.0
+    assert pc.drift_m[1] == pc.drift_m[2] == 0.0
+    # energy comes in: the drift returns, never faster than the cap, and the controller
+    # gives back no more than it took
+    peer = out + 1.0
+    for _ in range(20000):
+        prev = pc.drift_norm_m
+        pc.step(out, peer, v)
+        assert prev - pc.drift_norm_m <= pc.drift_return * DT + 1e-12
+        assert pc.dissipated_j >= -1e-12
+    assert pc.drift_norm_m < 1e-9
+
+
+def test_the_energy_stream_refuses_a_decreasing_value_and_restarts_per_incarnation() -> None:
+    ref = EnergyReference()
+    assert ref.offer(0.0, 11) == "new"
+    assert ref.offer(1.0, 11) == "ok"
+    assert ref.offer(0.5, 11) == "decreasing"
+    assert ref.peer_in_j == 1.0
+    assert ref.refused == 1
+    assert ref.offer(math.nan, 11) == "decreasing"
+    assert ref.offer(1.0, 11) == "ok"  # equal is fine
+    assert ref.offer(0.2, 12) == "new"  # a restarted peer: a new stream
+    assert ref.received_j == 0.0
+    assert ref.offer(0.7, 12) == "ok"
+    assert ref.received_j == pytest.approx(0.5)
