@@ -34,7 +34,9 @@ from telemap.protocol.codec import (
     decode_state,
     encode,
 )
+from telemap.protocol.commands import publish_command
 from telemap.protocol.errors import ProtocolError
+from telemap.protocol.inbox import MAX_PENDING_COMMANDS
 from telemap.protocol.injection import DelayLine, InjectionConfig, Injector
 from telemap.protocol.injection_args import (
     add_injection_arguments,
@@ -51,7 +53,7 @@ from telemap.protocol.keys import (
     objects_key,
     state_key,
 )
-from telemap.protocol.link import MAX_PENDING_COMMANDS, Link, publish_command
+from telemap.protocol.link import Link
 from telemap.protocol.lockstep import Lockstep
 from telemap.protocol.messages import (
     MAX_OBJECTS,

@@ -45,31 +45,24 @@ disappears its trackers reset, so a restarted peer is accepted from its first me
 Every message this link sends carries its :attr:`Link.incarnation` (the sites build
 their messages with it).
 
-Commands are reliable from the start: a command sent while no subscriber of the peer's
-command key is matched (the peer not up yet, or its declaration not yet propagated) is
-kept, in order, and put as soon as Zenoh reports a match (the publisher's matching
-listener); beyond :data:`MAX_UNMATCHED_COMMANDS` the oldest is dropped and counted
-(``cmd_unmatched_overflow``).
+Commands are reliable from the start (:mod:`telemap.protocol.commands`).
 """
 
 from __future__ import annotations
 
 import contextlib
-import threading
 import time
-from collections import deque
 from collections.abc import Callable
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
 from telemap.protocol.codec import (
     _encode_checked,
-    decode_command,
-    decode_objects,
-    decode_state,
     encode,
 )
+from telemap.protocol.commands import CommandOutbox
 from telemap.protocol.errors import ProtocolError
+from telemap.protocol.inbox import Inbox, PeerCallback
 from telemap.protocol.injection import InjectionConfig
 from telemap.protocol.keys import (
     COMMAND_QOS,
@@ -81,7 +74,7 @@ from telemap.protocol.keys import (
     state_key,
     validate_session_name,
 )
-from telemap.protocol.lockstep import LOCKSTEP_QOS, Lockstep, decode_frame, lockstep_key
+from telemap.protocol.lockstep import LOCKSTEP_QOS, Lockstep, lockstep_key
 from telemap.protocol.messages import (
     SITES,
     Command,
@@ -92,22 +85,15 @@ from telemap.protocol.messages import (
 )
 from telemap.protocol.scheduler import DelayedSender
 from telemap.protocol.stats import LinkStats
-from telemap.protocol.tracker import SequenceTracker
 
 if TYPE_CHECKING:
     import zenoh
 
-PeerCallback = Callable[[bool], object]
-
 _IDENTITY = InjectionConfig()
-MAX_PENDING_COMMANDS = 1024
-"""Commands kept until :meth:`Link.drain_commands`; beyond, the oldest is dropped and counted."""
-MAX_UNMATCHED_COMMANDS = 4096
-"""Commands kept for the peer while no subscriber of its command key is matched."""
 _monotonic_ns = time.monotonic_ns
 
 
-class Link:
+class Link(Inbox, CommandOutbox):
     """The link of ``own_site`` to ``peer_site`` in one telemap session.
 
     Args:
@@ -159,26 +145,10 @@ class Link:
         self.injection = injection if injection is not None else _IDENTITY
         self.lockstep = lockstep
         self.stats = LinkStats(own_site, peer_site)
-        self._incoming = self.stats.incoming  # shortcut for the hot callback
-        self._on_peer_change = on_peer_change
         self._closed = False
-
-        self._state_slot: tuple[EEState, int] | None = None
-        self._objects_slot: tuple[ObjectSet, int] | None = None
-        self._commands: deque[Command] = deque(maxlen=MAX_PENDING_COMMANDS)
+        self._init_inbox(on_peer_change)
         self.incarnation = new_incarnation() if incarnation is None else int(incarnation)
-        self._state_tracker = SequenceTracker()  # only the state callback checks it
-        self._objects_tracker = SequenceTracker()
-        self._cmd_trackers = {  # per sender; operator tools come and go without liveliness
-            "local": SequenceTracker(),
-            "remote": SequenceTracker(),
-            "operator": SequenceTracker(rebind_freely=True),
-        }
-        self._cmd_lock = threading.Lock()
-        self._cmd_matched = False
-        self._unmatched: deque[bytes] = deque()
-        self._peer_present = threading.Event()
-        self.peer_alive = False
+        self._init_outbox()
 
         self._sender: DelayedSender | None = None
         if lockstep is None and not self.injection.is_identity:
@@ -360,28 +330,6 @@ class Link:
             raise ProtocolError("value", "await_tick: this link is not in lockstep")
         return ls.await_tick(tick, self._deliver, stopped, self._flush_frame)
 
-    def _deliver(self, stream: str, payload: bytes, receive_ns: int) -> None:
-        if stream == "state":
-            self._receive_state(payload, receive_ns)
-        elif stream == "objects":
-            self._receive_objects(payload, receive_ns)
-        else:
-            self._receive_command(payload)
-
-    def _on_frame(self, sample: zenoh.Sample) -> None:
-        try:
-            frame = decode_frame(sample.payload.to_bytes())
-        except ProtocolError as exc:
-            self._count_incoming_drop(exc.reason)
-            return
-        if frame.site != self.peer_site:
-            self._count_incoming_drop("wrong_site")
-            return
-        assert self.lockstep is not None
-        reason = self.lockstep.on_frame(frame)
-        if reason is not None:
-            self._count_incoming_drop(reason)
-
     def _send(
         self, put: Callable[[bytes], None], payload: bytes, stream: str, *, reliable: bool
     ) -> None:
@@ -411,158 +359,6 @@ class Link:
     def _put_objects(self, payload: bytes) -> None:
         self._objects_pub.put(payload)
         self._sent["objects"] += 1
-
-    def _put_command(self, payload: bytes) -> None:
-        with self._cmd_lock:
-            if not self._cmd_matched or self._unmatched:
-                if len(self._unmatched) >= MAX_UNMATCHED_COMMANDS:
-                    self._unmatched.popleft()
-                    self._count_drop("cmd_unmatched_overflow")
-                self._unmatched.append(payload)
-                return
-            self._cmd_pub.put(payload)
-            self._sent["cmd"] += 1
-
-    def _on_matching(self, status: Any) -> None:
-        """Zenoh's matching listener of the command publisher: put what waited for a match."""
-        with self._cmd_lock:
-            self._cmd_matched = bool(status.matching)
-            while self._cmd_matched and self._unmatched and not self._closed:
-                with contextlib.suppress(Exception):  # must not kill Zenoh's thread
-                    self._cmd_pub.put(self._unmatched[0])
-                    self._sent["cmd"] += 1
-                self._unmatched.popleft()
-
-    @property
-    def unmatched_commands(self) -> int:
-        """Commands waiting for a matching subscriber of the peer's command key."""
-        return len(self._unmatched)
-
-    # ---------------------------------------------------------------- receiving
-
-    def latest_state(self) -> tuple[EEState, int] | None:
-        """The newest valid peer state and its receive time (monotonic [ns]), or None."""
-        return self._state_slot
-
-    def latest_objects(self) -> tuple[ObjectSet, int] | None:
-        """The newest valid peer object set and its receive time (monotonic [ns]), or None."""
-        return self._objects_slot
-
-    def drain_commands(self) -> list[Command]:
-        """Every command received since the last call, oldest first."""
-        out: list[Command] = []
-        q = self._commands
-        while q:
-            out.append(q.popleft())
-        return out
-
-    def wait_for_peer(self, timeout_s: float) -> bool:
-        """Block until the peer's liveliness token is seen (or ``timeout_s`` [s] passes)."""
-        return self._peer_present.wait(timeout_s)
-
-    def reset_peer(self) -> None:
-        """Forget the peer's incarnation and sequence numbers (its next message binds)."""
-        with self.stats.lock:
-            self._state_tracker.reset()
-            self._objects_tracker.reset()
-            self._cmd_trackers[self.peer_site].reset()
-
-    def _accept(self, stream: str, tracker: SequenceTracker, incarnation: int, seq: int) -> bool:
-        """The tracker's rule under ``stats.lock``: count what it refuses, and why."""
-        reason = tracker.check(incarnation, seq)
-        if reason is not None:
-            self.stats.incoming.dropped[reason] += 1
-            return False
-        self.stats.incoming.received[stream] += 1
-        return True
-
-    def _on_state(self, sample: zenoh.Sample) -> None:
-        """The hot callback (1 kHz): decode, check, swap the mailbox, then the statistics."""
-        self._receive_state(sample.payload.to_bytes(), _monotonic_ns())
-
-    def _receive_state(self, payload: bytes, now: int) -> None:
-        try:
-            msg = decode_state(payload)
-        except ProtocolError as exc:  # malformed, invalid, or not a state: counted
-            self._count_incoming_drop(exc.reason)
-            return
-        if msg.site != self.peer_site:
-            self._count_incoming_drop("wrong_site")
-            return
-        # No lock from here on: this callback is the only writer of the state sequence,
-        # the mailbox and the state statistics (Zenoh runs one subscriber's callbacks one
-        # at a time, on that subscriber's own thread), and each of its stores is atomic
-        # under the GIL. Drops share a Counter with the other callbacks: under the lock.
-        reason = self._state_tracker.check(msg.incarnation, msg.seq)
-        if reason is not None:
-            self._count_incoming_drop(reason)
-            return
-        self._state_slot = (msg, now)
-        self._incoming.record_state(now, msg.stamp_ns, msg.echo_stamp_ns, msg.echo_age_ns)
-
-    def _count_incoming_drop(self, reason: str) -> None:
-        with self.stats.lock:
-            self.stats.incoming.dropped[reason] += 1
-
-    def _on_objects(self, sample: zenoh.Sample) -> None:
-        self._receive_objects(sample.payload.to_bytes(), time.monotonic_ns())
-
-    def _receive_objects(self, payload: bytes, now: int) -> None:
-        try:
-            msg = decode_objects(payload)
-        except ProtocolError as exc:
-            self._count_incoming_drop(exc.reason)
-            return
-        with self.stats.lock:
-            if msg.site != self.peer_site:
-                self.stats.incoming.dropped["wrong_site"] += 1
-                return
-            if not self._accept("objects", self._objects_tracker, msg.incarnation, msg.seq):
-                return
-            self._objects_slot = (msg, now)
-
-    def _on_command(self, sample: zenoh.Sample) -> None:
-        self._receive_command(sample.payload.to_bytes())
-
-    def _receive_command(self, payload: bytes) -> None:
-        try:
-            msg = decode_command(payload)
-        except ProtocolError as exc:
-            self._count_incoming_drop(exc.reason)
-            return
-        with self.stats.lock:
-            tracker = self._cmd_trackers[msg.site]
-            if not self._accept("cmd", tracker, msg.incarnation, msg.seq):
-                return
-            if len(self._commands) == self._commands.maxlen:  # nobody drains: oldest goes
-                self.stats.incoming.dropped["cmd_overflow"] += 1
-        self._commands.append(msg)
-
-    def _on_liveliness(self, sample: zenoh.Sample) -> None:
-        import zenoh
-
-        alive = sample.kind == zenoh.SampleKind.PUT
-        if self.lockstep is not None:
-            return  # the lockstep decides (wait_matched, frames, its timeout): not timing
-        with self.stats.lock:
-            if alive == self.peer_alive:
-                return
-            self.peer_alive = alive
-            if alive:
-                self.stats.peer_appeared += 1
-            else:
-                self.stats.peer_disappeared += 1
-                self._state_tracker.reset()
-                self._objects_tracker.reset()
-                self._cmd_trackers[self.peer_site].reset()
-        if alive:
-            self._peer_present.set()
-        else:
-            self._peer_present.clear()
-        callback = self._on_peer_change
-        if callback is not None:
-            with contextlib.suppress(Exception):  # must not kill Zenoh's thread
-                callback(alive)
 
     # ---------------------------------------------------------------- lifecycle
 
@@ -621,34 +417,3 @@ class Link:
         tb: TracebackType | None,
     ) -> None:
         self.close()
-
-
-def publish_command(
-    session: zenoh.Session,
-    session_name: str,
-    target_site: str,
-    cmd: Command,
-    *,
-    match_timeout_s: float = 2.0,
-) -> bool:
-    """Send one command to ``target_site`` from a tool that is not a site (e.g. the demo).
-
-    Uses the command QoS (reliable, blocking); declares and undeclares a publisher, so
-    it is for occasional use, not for a loop. A fresh publisher has no matched subscriber
-    yet, and what it puts before the match is lost: it waits up to ``match_timeout_s``
-    [s] for one, then puts anyway. Returns whether a subscriber was matched.
-    """
-    if type(cmd) is not Command:
-        raise ProtocolError("type", f"publish_command: expected a Command, got {cmd!r}")
-    pub = session.declare_publisher(
-        command_key(session_name, target_site), **COMMAND_QOS.publisher_options()
-    )
-    try:
-        deadline = time.monotonic() + match_timeout_s
-        # zenoh 1.10's stub types matching_status as bool; at run time it is a MatchingStatus
-        while not (matched := pub.matching_status.matching) and time.monotonic() < deadline:  # type: ignore[attr-defined]
-            time.sleep(0.005)
-        pub.put(encode(cmd))
-        return matched
-    finally:
-        pub.undeclare()

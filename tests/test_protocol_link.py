@@ -37,7 +37,7 @@ from telemap.protocol import (
     publish_command,
     state_key,
 )
-from telemap.protocol.link import MAX_PENDING_COMMANDS
+from telemap.protocol.inbox import MAX_PENDING_COMMANDS
 
 PEER = Path(__file__).with_name("protocol_peer.py")
 ROOT = Path(__file__).resolve().parents[1]
