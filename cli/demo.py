@@ -111,6 +111,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--no-mtls", action="store_true",
         help="with --secure: the router asks no client certificate (passwords only)",
     )  # fmt: skip
+    parser.add_argument(
+        "--passivity", default="none", choices=("none", "tdpa"),
+        help="stability layer of both sites: none (the plain coupling) or tdpa (time "
+        "domain passivity, see telemap local --help)",
+    )  # fmt: skip
     parser.add_argument("--quiet", action="store_true", help="print only the summary")
 
 
@@ -381,6 +386,9 @@ def site_argv(
         argv += ["--realtime"]
     if args.clock != "realtime":
         argv += ["--clock", args.clock]
+    passivity = getattr(args, "passivity", "none")
+    if passivity != "none":
+        argv += ["--passivity", passivity]
     if args.no_record:
         argv += ["--no-record"]
     elif args.record is not None:
@@ -561,6 +569,8 @@ def merge_summaries(
     for site in ("local", "remote"):
         path = run_dir / f"{site}.json"
         sites[site] = json.loads(path.read_text()) if path.exists() else {}
+    from telemap.core.summary import stability_object
+
     local, remote = sites["local"], sites["remote"]
     dropped: dict[str, int] = {}
     for s in (local, remote):
@@ -589,6 +599,7 @@ def merge_summaries(
         "router": router,
         "secure": security is not None,
         "security": security,
+        "stability": stability_object(local, remote, getattr(args, "passivity", "none")),
         "sites": sites,
     }
 

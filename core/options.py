@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from telemap.core.mappings import MAPPINGS
+from telemap.core.passivity import MODES as PASSIVITY_MODES
 from telemap.core.recording.config import require_viewer_display
 from telemap.errors import ConfigError, TelemapError
 from telemap.units import format_duration, parse_duration_s, parse_length_m
@@ -64,6 +65,8 @@ class SiteOptions:
             the two processes go; :mod:`telemap.protocol.lockstep`).
         lockstep_timeout_s: In lockstep, wall-clock time [s] a tick may wait for the peer
             before the site stops with an error.
+        passivity: ``none`` (the plain coupling) or ``tdpa`` (the Time Domain Passivity
+            layer, :mod:`telemap.core.passivity`; both sites must use the same).
     """
 
     site: str
@@ -91,6 +94,7 @@ class SiteOptions:
     robot_model: str = "pinocchio"
     clock: str = "realtime"
     lockstep_timeout_s: float = 10.0
+    passivity: str = "none"
 
     def __post_init__(self) -> None:
         if self.site not in ("local", "remote"):
@@ -136,6 +140,10 @@ class SiteOptions:
             raise ConfigError(
                 f"--lockstep-timeout {format_duration(self.lockstep_timeout_s)}: must be in "
                 "[100ms, 3600s]"
+            )
+        if self.passivity not in PASSIVITY_MODES:
+            raise ConfigError(
+                f"--passivity {self.passivity!r}: choose one of {', '.join(PASSIVITY_MODES)}"
             )
         self._check_robot()
 
@@ -241,6 +249,13 @@ def add_site_arguments(parser: argparse.ArgumentParser, site: str) -> None:
         help="run the loop under SCHED_FIFO with its memory locked (mlockall), as "
         "libfranka's realtime mode; a warning where not permitted",
     )
+    g.add_argument(
+        "--passivity",
+        default="none",
+        choices=PASSIVITY_MODES,
+        help="stability layer: none (the plain coupling) or tdpa (time domain passivity "
+        "observers and controllers at both ports; both sites must use the same)",
+    )
     g = parser.add_argument_group("robot")
     g.add_argument(
         "--robot",
@@ -331,6 +346,7 @@ def options_from_args(args: argparse.Namespace, site: str) -> SiteOptions:
         robot_model=args.robot_model,
         clock=args.clock,
         lockstep_timeout_s=lockstep_timeout_s,
+        passivity=getattr(args, "passivity", "none"),
     )
 
 

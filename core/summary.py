@@ -116,7 +116,41 @@ OSCILLATION_CUTOFF_HZ = 2.0
 of a few seconds a move lies well below it)."""
 
 
-def oscillation_index(velocity_m_s: np.ndarray, rate_hz: float) -> dict[str, float]:
+STABILITY_CUTOFF_HZ = 1.0
+"""The stability index's cutoff [Hz]: the virtual operator's moves take a second or more
+(at 0 ms a pick-and-place keeps about 5 % of its velocity power above it); the plain
+coupling's delay oscillation (about 1 Hz at 200 ms one way) puts a fifth of it there."""
+STABILITY_INDEX_MAX = 0.10
+"""A site whose :func:`stability_of` index exceeds this is oscillating."""
+STABILITY_GROWTH_MAX = 2.0
+"""... and one whose oscillation's envelope grows by more than this (last quarter of the
+coupled time over the first) while above half the index threshold, too."""
+CHANNEL_ENERGY_MAX_J = 0.5
+"""The channel generated energy (both coupling wrenches' work on their arms, summed, more
+than this [J]): the coupling is not passive, whatever the index."""
+
+
+def stability_of(velocity_m_s: np.ndarray, rate_hz: float) -> dict[str, float]:
+    """The stability index of one end effector (see :data:`STABILITY_CUTOFF_HZ`).
+
+    ``index`` is the share of the velocity power above :data:`STABILITY_CUTOFF_HZ` and
+    ``envelope_growth`` the growth of that part (:func:`oscillation_index` with this
+    cutoff); NaN with fewer than 64 samples.
+    """
+    o = oscillation_index(velocity_m_s, rate_hz, cutoff_hz=STABILITY_CUTOFF_HZ)
+    return {"index": o["share_above_2hz"], "envelope_growth": o["envelope_growth"]}
+
+
+def site_unstable(index: float, growth: float) -> bool:
+    """The documented threshold on one site's index (NaN: not enough samples, stable)."""
+    if index > STABILITY_INDEX_MAX:
+        return True
+    return index > 0.5 * STABILITY_INDEX_MAX and growth > STABILITY_GROWTH_MAX
+
+
+def oscillation_index(
+    velocity_m_s: np.ndarray, rate_hz: float, cutoff_hz: float = OSCILLATION_CUTOFF_HZ
+) -> dict[str, float]:
     """How much an end effector oscillates, from its velocity samples (n, 3) at ``rate_hz``.
 
     - ``share_above_2hz``: the share of the velocity power (mean removed, all three axes
@@ -125,7 +159,8 @@ def oscillation_index(velocity_m_s: np.ndarray, rate_hz: float) -> dict[str, flo
     - ``envelope_growth``: the RMS of the velocity's part above the cutoff in the last
       quarter of the samples divided by that of the first quarter; > 1 means it grows.
 
-    Both are NaN with fewer than 64 samples.
+    Both are NaN with fewer than 64 samples. ``cutoff_hz`` replaces the 2 Hz (the keys
+    keep their names).
     """
     n = len(velocity_m_s)
     if n < 64:
@@ -135,7 +170,7 @@ def oscillation_index(velocity_m_s: np.ndarray, rate_hz: float) -> dict[str, flo
     freqs = np.fft.rfftfreq(n, d=1.0 / rate_hz)
     power = (np.abs(spectrum) ** 2).sum(axis=1)
     total = float(power.sum())
-    high = freqs > OSCILLATION_CUTOFF_HZ
+    high = freqs > cutoff_hz
     share = float(power[high].sum() / total) if total > 0.0 else 0.0
     spectrum[~high] = 0.0
     hp = np.fft.irfft(spectrum, n=n, axis=0)
@@ -144,6 +179,56 @@ def oscillation_index(velocity_m_s: np.ndarray, rate_hz: float) -> dict[str, flo
     last = math.sqrt(float((hp[-q:] ** 2).sum(axis=1).mean()))
     growth = last / first if first > 0.0 else math.nan
     return {"share_above_2hz": share, "envelope_growth": growth}
+
+
+def stability_object(
+    local: dict[str, Any], remote: dict[str, Any], passivity: str
+) -> dict[str, Any]:
+    """The ``stability`` object of a run's ``summary.json`` from the two site summaries.
+
+    ``oscillation_index`` per site (:func:`stability_of`), ``unstable`` when either site
+    is above the threshold (:func:`site_unstable`) or the channel generated more than
+    :data:`CHANNEL_ENERGY_MAX_J`; ``energy`` per port (the passivity observers', in every
+    mode), and the layer.
+    """
+    index: dict[str, Any] = {}
+    growth: dict[str, Any] = {}
+    energy: dict[str, Any] = {}
+    unstable = False
+    work = 0.0
+    for name, s in (("local", local), ("remote", remote)):
+        st = s.get("motion", {}).get("stability", {})
+        i = st.get("index")
+        g = st.get("envelope_growth")
+        i = float(i) if isinstance(i, (int, float)) else math.nan
+        g = float(g) if isinstance(g, (int, float)) else math.nan
+        index[name], growth[name] = i, g
+        unstable = unstable or site_unstable(i, g)
+        w = s.get("motion", {}).get("coupling_work_j")
+        work += float(w) if isinstance(w, (int, float)) else 0.0
+        p = s.get("passivity", {})
+        energy[name] = {k: p.get(k, math.nan) for k in ("in_j", "out_j", "dissipated_j")}
+        for k in ("max_damping_n_s_per_m", "damping_cap_n_s_per_m", "velocity_floor_m_s"):
+            if k in p:
+                energy[name][k] = p[k]
+        if "drift" in p:
+            energy[name]["drift"] = p["drift"]
+    generated = work > CHANNEL_ENERGY_MAX_J
+    return {
+        "oscillation_index": index,
+        "envelope_growth": growth,
+        "channel_generated_j": work,
+        "unstable": bool(unstable or generated),
+        "energy": energy,
+        "passivity": passivity,
+        "definition": (
+            f"index: share of the coupled end effector's velocity power above "
+            f"{STABILITY_CUTOFF_HZ:g} Hz; unstable: index > {STABILITY_INDEX_MAX:g} at either "
+            f"site, or > {0.5 * STABILITY_INDEX_MAX:g} with its envelope growing more than "
+            f"{STABILITY_GROWTH_MAX:g}x, or the channel generated more than "
+            f"{CHANNEL_ENERGY_MAX_J:g} J (both coupling wrenches' work summed)"
+        ),
+    }
 
 
 class MotionStats:
@@ -218,6 +303,7 @@ class MotionStats:
             "coupling_force_rms_n": math.sqrt(self._force_sq_sum / n) if n else math.nan,
             "coupling_work_j": self._work_j,
             "oscillation": oscillation_index(self._velocity[: self._n_v], rate_hz),
+            "stability": stability_of(self._velocity[: self._n_v], rate_hz),
         }
 
 

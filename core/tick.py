@@ -23,6 +23,16 @@ import numpy as np
 from telemap.core.grid_job import LiveGrid
 from telemap.core.mappings import MappingHolder
 from telemap.core.options import SiteOptions, log, monotonic_ns
+from telemap.core.passivity import (
+    DAMPING_MAX_N_S_PER_M,
+    DRIFT_MAX_M,
+    DRIFT_RETURN_M_S,
+    VELOCITY_FLOOR_M_S,
+    DriftPC,
+    EnergyReference,
+    ImpedancePC,
+    PortObserver,
+)
 from telemap.core.recording import Recorder
 from telemap.core.safety import Engagement, PeerWatchdog, Phase
 from telemap.core.summary import Peaks, TrackingError, dropped_both_ways
@@ -51,6 +61,12 @@ SCALARS = (
     "chart_n1",
 )
 """The time series a site records, in the order :meth:`SiteCore._statistics` fills them."""
+REMOTE_PC = "impedance"
+"""The remote port's passivity controller with ``--passivity tdpa``: ``impedance`` (a
+damping force through Jᵀ, as the local's) or ``drift`` (admittance type with position-drift
+compensation, :class:`telemap.core.passivity.DriftPC`). Impedance by default: in lockstep
+at 200 ms one way the drift controller chattered at its drift cap (velocity power above
+1 Hz 0.33/0.45 local/remote against 0.14/0.17 plain), the damper did not."""
 MAX_STALL_EVENTS = 50
 """Own stalls written as events; the summary counts all of them."""
 REENGAGE_TAIL_S = 0.5
@@ -167,6 +183,19 @@ class SiteCore:
         self._grid: LiveGrid | None = None
         if recorder is not None and grid_box_local_m is not None:
             self._grid = LiveGrid(grid_box_local_m)
+        # Passivity (core.passivity): the port's observer runs in every mode (the summary's
+        # energy); the controllers and the energy sent only with --passivity tdpa.
+        self.port = PortObserver(opts.dt_s)
+        self.tdpa = opts.passivity == "tdpa"
+        self.energy_ref = EnergyReference()
+        self._base_out_j = 0.0
+        self._base_pc_j = 0.0
+        self.impedance_pc: ImpedancePC | None = None
+        self.drift_pc: DriftPC | None = None
+        if self.tdpa and (opts.site == "local" or REMOTE_PC == "impedance"):
+            self.impedance_pc = ImpedancePC(opts.dt_s)
+        elif self.tdpa:
+            self.drift_pc = DriftPC(opts.dt_s, controller.gains.kp)
 
     # -- hooks ---------------------------------------------------------------------------
     def inputs(self, ee: CartesianState, now_ns: int) -> None:
@@ -279,9 +308,12 @@ class SiteCore:
         if self.engagement.coupled and self.peer_state is not None:
             target = self.target(ee, self.peer_state)
             tau = self.ctl.compute(target, ControlMode.TRACK)
+            tau = self._passivity(ee, tau)
         else:
             target_u, mode = self.uncoupled(ee)
             tau = self.ctl.compute(target_u, mode)
+            if self.drift_pc is not None:
+                self.drift_pc.reset()
         self.robot.write(tau)
         self.robot.step()
         if self.engagement.coupled:
@@ -292,6 +324,35 @@ class SiteCore:
         if self._grid is not None and self._grid.busy:
             self._grid_step()
         self.ticks += 1
+
+    def _passivity(self, ee: CartesianState, tau: FloatArray) -> FloatArray:
+        """Coupled tick: observe the port; with tdpa, run this side's controller.
+
+        The local side adds its damping force through Jᵀ (saturated like the law's torque);
+        the remote's drift moves its next target (:meth:`passivity_drift`).
+        """
+        v = ee.linear_velocity
+        pc_l, pc_r = self.impedance_pc, self.drift_pc
+        if pc_r is not None:
+            self.port.add(pc_r.network_force(self.ctl.last_wrench[:3]), v)
+            out = self.port.out_j - self._base_out_j + self._base_pc_j
+            pc_r.step(out, self.energy_ref.received_j, v)
+            return tau
+        self.port.add(self.ctl.last_wrench[:3], v)
+        if pc_l is None:
+            return tau
+        out = self.port.out_j - self._base_out_j + self._base_pc_j
+        fx, fy, fz = pc_l.step(out, self.energy_ref.received_j, v)
+        if pc_l.damping == 0.0:
+            return tau
+        J = self.ctl.model.terms.J
+        tau = tau + J[0] * fx + J[1] * fy + J[2] * fz
+        limit = self.ctl.limits.torque_max_nm
+        return np.clip(tau, -limit, limit)
+
+    def passivity_drift(self) -> list[float] | None:
+        """The remote passivity controller's drift [m] to subtract from the target, or None."""
+        return self.drift_pc.drift_m if self.drift_pc is not None else None
 
     def _stall(self, interval_ns: int, ee: CartesianState) -> None:
         """This site's loop did not run for ``interval_ns``: its own event, not the peer's."""
@@ -354,15 +415,40 @@ class SiteCore:
             # The link's tracker accepted a new state (one tracker: see protocol.tracker).
             self._last_slot = latest
             msg, receive_ns = latest
-            self.watchdog.observe(receive_ns)
-            self.peer_state = msg
-            self.peer_receive_ns = receive_ns
+            if self._energy_ok(msg):
+                self.watchdog.observe(receive_ns)
+                self.peer_state = msg
+                self.peer_receive_ns = receive_ns
         objs = self.link.latest_objects()
         if objs is not None and objs[0].seq != self._peer_objects_seq:
             self._peer_objects_seq = objs[0].seq
             self.peer_objects(objs[0])
         for cmd in self.link.drain_commands():
             self._command(cmd)
+
+    def _energy_ok(self, msg: EEState) -> bool:
+        """The peer's cumulative input energy does not decrease (per incarnation).
+
+        A decreasing value is refused like a bad message: counted in the link's dropped
+        (``energy_decreasing``), the last valid state kept. A new incarnation starts a new
+        stream: this port's own energies are counted from here (core.passivity).
+        """
+        verdict = self.energy_ref.offer(msg.passivity_energy_j, msg.incarnation)
+        if verdict == "decreasing":
+            self._incoming.dropped["energy_decreasing"] += 1
+            if self.energy_ref.refused <= MAX_STALL_EVENTS:
+                self.event(
+                    f"refused a {self.peer} state: its passivity energy "
+                    f"{msg.passivity_energy_j!r} J is below the last "
+                    f"{self.energy_ref.peer_in_j!r} J",
+                    "WARN",
+                )
+            return False
+        if verdict == "new":
+            self._base_out_j = self.port.out_j
+            pc = self.impedance_pc or self.drift_pc
+            self._base_pc_j = pc.dissipated_j if pc is not None else 0.0
+        return True
 
     def peer_objects(self, msg: ObjectSet) -> None:
         """The peer's object set: reorder to our ids, then offer it to the mapping."""
@@ -403,6 +489,7 @@ class SiteCore:
             ready=self.engagement.ready,
             sim_time_s=self.time_s,
             incarnation=self.link.incarnation,
+            passivity_energy_j=self.port.in_j if self.tdpa else 0.0,
             **extras,
         )
         self.link.publish_state(state)
@@ -476,6 +563,39 @@ class SiteCore:
             self.rec.static_lines(f"{self.site}/world/grid", image)
 
     # -- events and summary ----------------------------------------------------------------
+    def passivity_summary(self) -> dict[str, Any]:
+        """This port's energies and the passivity controller's figures (core.passivity)."""
+        pc_l, pc_r = self.impedance_pc, self.drift_pc
+        pc = pc_l or pc_r
+        out: dict[str, Any] = {
+            "mode": "tdpa" if self.tdpa else "none",
+            "in_j": self.port.in_j,
+            "out_j": self.port.out_j,
+            "dissipated_j": pc.dissipated_j if pc is not None else 0.0,
+            "in_axes_j": list(self.port.in_axes_j),
+            "out_axes_j": list(self.port.out_axes_j),
+            "peer_in_j": self.energy_ref.peer_in_j,
+            "refused_decreasing": self.energy_ref.refused,
+        }
+        if pc is not None:
+            out.update(
+                controller="impedance"
+                if pc_l is not None
+                else "admittance with drift compensation",
+                max_damping_n_s_per_m=pc.max_damping,
+                active_ticks=pc.active_ticks,
+                damping_cap_n_s_per_m=DAMPING_MAX_N_S_PER_M,
+                velocity_floor_m_s=VELOCITY_FLOOR_M_S,
+            )
+        if pc_r is not None:
+            out["drift"] = {
+                "max_m": pc_r.max_drift_m,
+                "final_m": pc_r.drift_norm_m,
+                "cap_m": DRIFT_MAX_M,
+                "return_m_per_s": DRIFT_RETURN_M_S,
+            }
+        return out
+
     def event(self, text: str, level: str = "INFO") -> None:
         """A link or safety event: a log line, and a text entry in the recording."""
         line = f"[t={self.time_s:7.3f}s] {text}"
@@ -527,6 +647,7 @@ class SiteCore:
             "max_torque_nm": self.ctl.max_abs_tau_nm,
             "max_torque_rate_nm_per_s": self.ctl.max_tau_rate_nm_per_s,
             "max_ee_speed_m_per_s": self.ctl.max_ee_speed_mps,
+            "passivity": self.passivity_summary(),
             "law_backend": native.BACKEND,  # "c", or "python" (robot._native not built)
             "events": self.events[-200:],
         }

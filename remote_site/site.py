@@ -179,7 +179,20 @@ class RemoteSite(SiteCore):
 
     def target(self, ee: CartesianState, peer: EEState) -> CartesianTarget:
         self._braking = True  # if the coupling stops, brake first
-        return self._target(ee, peer)
+        t = self._target(ee, peer)
+        d = self.passivity_drift()
+        if d is None or not (d[0] or d[1] or d[2]):
+            return t
+        # --passivity tdpa: the remote passivity controller's drift (core.passivity.DriftPC)
+        # moves the target back along the arm's motion; the mapped target is still what
+        # the tracking error is measured against.
+        x, y, z = t.position_m.tolist()
+        return CartesianTarget(
+            np.array((x - d[0], y - d[1], z - d[2])),
+            t.linear_velocity,
+            t.rotation,
+            t.angular_velocity,
+        )
 
     def chart_n1(self) -> float:
         peer = self.peer_state

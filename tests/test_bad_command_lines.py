@@ -50,6 +50,7 @@ BAD: dict[str, str] = {
     "--lease": "10ms",
     "--connect-timeout": "forever",
     "--clock": "sundial",  # the sites' and the experiment's
+    "--passivity": "springs",  # the sites' and the demo's
     "--lockstep-timeout": "forever",
     "--latency": "-5ms",
     "--jitter": "fast",
@@ -209,7 +210,10 @@ def test_a_bad_value_gives_exit_2_and_one_line_naming_option_and_value(
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--layer", "none,passivity"], "--layer: 'passivity' is not available yet; use none"),
+        (
+            ["--layer", "none,passivity"],
+            "--layer: 'passivity' is not available yet; use none, tdpa",
+        ),
         (["--latency", "0ms,fast"], "--latency: cannot read 'fast' as a duration"),
         (["--quick", "--trials", "0"], "--trials: expected an integer >= 1, got 0"),
         (["{sweep}", "--seed", "-1"], "--seed: expected an integer >= 0, got -1"),

@@ -21,7 +21,7 @@ axis missing from a grid takes the top-level value (or the default)::
     latency_l2r = ["10ms"]    # optional, per direction (product with latency_r2l)
     jitter = ["0ms"]
     loss = ["0%"]
-    layers = ["none"]         # the stability layer; "passivity" once it exists
+    layers = ["none", "tdpa"] # the stability layer: none, or time domain passivity
 
 Every value is validated here, before any trial starts; a bad one raises
 :class:`~telemap.errors.ConfigError` with one line naming its key.
@@ -48,8 +48,10 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 MAPPINGS = ("locally-linear", "diffeomorphic", "direct")
-LAYERS = ("none",)
+LAYERS = ("none", "tdpa")
+"""The stability layers (a trial's ``--passivity``, :mod:`telemap.core.passivity`)."""
 FUTURE_LAYERS = ("passivity",)
+"""Refused as not available yet: the generic name; the layer that exists is ``tdpa``."""
 SCENARIO_NAMES = tuple(sorted(SCENARIOS))
 CLOCKS = ("lockstep", "realtime")
 FUTURE_CLOCKS: tuple[str, ...] = ()

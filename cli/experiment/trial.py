@@ -75,6 +75,8 @@ def demo_args(config: dict[str, Any], record: bool) -> argparse.Namespace:
         argv += ["--loss", f"{config['loss'] * 100:g}%"]
     if not record:
         argv += ["--no-record"]
+    if config.get("layer", "none") != "none":
+        argv += ["--passivity", config["layer"]]
     parser = argparse.ArgumentParser(prog="telemap experiment (trial)")
     demo.add_arguments(parser)
     return parser.parse_args(argv)
@@ -225,6 +227,21 @@ def row_of(config: dict[str, Any], summary: dict[str, Any], wall_s: float) -> di
         sim_time_s=sim_s,
         wall_time_s=wall_s,
         real_time_factor=sim_s / wall_s if wall_s > 0 else math.nan,
+    )
+    st = summary.get("stability") or {}
+    index = st.get("oscillation_index", {})
+    energy = st.get("energy", {})
+    row.update(
+        unstable=bool(st.get("unstable", False)),
+        stability_index_local=_num(index.get("local")),
+        stability_index_remote=_num(index.get("remote")),
+        channel_generated_j=_num(st.get("channel_generated_j")),
+        passivity=str(st.get("passivity", config.get("layer", "none"))),
+        **{
+            f"energy_{k}_{site}": _num(energy.get(site, {}).get(k))
+            for site in ("local", "remote")
+            for k in ("in_j", "out_j", "dissipated_j")
+        },
     )
     return row
 
