@@ -68,7 +68,7 @@ ee_states = st.builds(
     holding=st.booleans(),
     clutched=st.booleans(),
     sim_time_s=st.floats(0, 1e6),
-    passivity_energy_j=finite,
+    passivity_energy_j=st.floats(0, 1e6),  # cumulative energy: never negative
 )
 
 
