@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -133,3 +134,44 @@ def test_the_energy_stream_refuses_a_decreasing_value_and_restarts_per_incarnati
     assert ref.received_j == 0.0
     assert ref.offer(0.7, 12) == "ok"
     assert ref.received_j == pytest.approx(0.5)
+
+
+def test_a_negative_or_non_finite_energy_field_is_refused_when_built_or_decoded() -> None:
+    from telemap.protocol import EEState, ProtocolError
+
+    for bad in (-1e-9, math.nan, math.inf):
+        with pytest.raises(ProtocolError, match="passivity_energy_j"):
+            EEState(
+                site="local", seq=1, stamp_ns=1, position_m=(0.0, 0.0, 0.0),
+                orientation_wxyz=(1.0, 0.0, 0.0, 0.0), passivity_energy_j=bad,
+            )  # fmt: skip
+
+
+def test_a_site_refuses_a_decreasing_energy_like_a_bad_message_and_keeps_the_last_state() -> None:
+    from collections import Counter
+    from types import SimpleNamespace
+
+    from telemap.core.tick import SiteCore
+    from telemap.protocol import EEState
+
+    site: Any = object.__new__(SiteCore)
+    site.energy_ref = EnergyReference()
+    site._incoming = SimpleNamespace(dropped=Counter())
+    site.port = PortObserver(DT)
+    site.impedance_pc, site.drift_pc = ImpedancePC(DT), None
+    site.peer = "remote"
+    events: list[str] = []
+    site.event = lambda text, level="INFO": events.append(text)
+
+    def state(energy: float) -> EEState:
+        return EEState(
+            site="remote", seq=1, stamp_ns=1, position_m=(0.0, 0.0, 0.0),
+            orientation_wxyz=(1.0, 0.0, 0.0, 0.0), passivity_energy_j=energy, incarnation=5,
+        )  # fmt: skip
+
+    assert site._energy_ok(state(0.0))
+    assert site._energy_ok(state(2.0))
+    assert not site._energy_ok(state(1.0))
+    assert site._incoming.dropped["energy_decreasing"] == 1
+    assert site.energy_ref.received_j == 2.0
+    assert any("passivity energy" in e for e in events)
