@@ -46,6 +46,11 @@ def run(latency_ms: int, layer: str, duration: str, runs: Path) -> dict[str, obj
     }
 
 
+def _mm(value: object) -> str:
+    """A length [m] as mm, or n/a (a run that ended early has none)."""
+    return f"{value * 1e3:6.1f} mm" if isinstance(value, (int, float)) else "   n/a"
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--latencies", default=",".join(map(str, LATENCIES_MS)))
@@ -61,7 +66,7 @@ def main() -> int:
                 print(
                     f"{lat:5d} ms {layer:5s} index local {r['index_local']:.3f} remote "
                     f"{r['index_remote']:.3f} channel {r['channel_generated_j']:+7.2f} J "
-                    f"unstable {r['unstable']!s:5s} rms {r['tracking_error_rms_m'] * 1e3:6.1f} mm",
+                    f"unstable {r['unstable']!s:5s} rms {_mm(r['tracking_error_rms_m'])}",
                     flush=True,
                 )
     OUT.parent.mkdir(parents=True, exist_ok=True)
