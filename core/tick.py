@@ -645,6 +645,8 @@ class SiteCore:
             "objects_refused": self.holder.refused,
             "mapping_rebuilds": self.holder.rebuilds,
             "max_torque_nm": self.ctl.max_abs_tau_nm,
+            # ticks in which each safety limit acted (robot.controller.LIMITS)
+            "safety_limit_ticks": dict(self.ctl.limit_ticks),
             "max_torque_rate_nm_per_s": self.ctl.max_tau_rate_nm_per_s,
             "max_ee_speed_m_per_s": self.ctl.max_ee_speed_mps,
             "passivity": self.passivity_summary(),

@@ -212,7 +212,7 @@ def test_a_bad_value_gives_exit_2_and_one_line_naming_option_and_value(
     [
         (
             ["--layer", "none,passivity"],
-            "--layer: 'passivity' is not available yet; use none, tdpa",
+            "--layer: 'passivity' is not one of none, tdpa",
         ),
         (["--latency", "0ms,fast"], "--latency: cannot read 'fast' as a duration"),
         (["--quick", "--trials", "0"], "--trials: expected an integer >= 1, got 0"),

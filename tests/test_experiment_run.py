@@ -152,6 +152,7 @@ def test_a_lockstep_trial_gives_the_same_row_with_a_cpu_hog_beside_it(tmp_path: 
     assert rows[0]["clock"] == "lockstep"
     assert rows[0]["clean_exit"]
     assert rows[0]["drops"] > 0  # the seeded 5 % loss, in ticks
+    assert isinstance(rows[0]["safety_limit_ticks"], int)
     assert rows[0]["path_length_remote_m"] > 0
     assert (tmp_path / "run0" / "summary.json").read_text() == (
         tmp_path / "run1" / "summary.json"

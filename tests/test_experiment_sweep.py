@@ -52,10 +52,12 @@ def test_a_bad_sweep_file_gets_one_error_line_naming_the_key(
     assert not (tmp_path / "out" / "trials.parquet").exists()
 
 
-def test_the_future_layer_is_refused_as_not_available_yet_and_lockstep_is_the_default() -> None:
+def test_the_layers_and_clocks_that_exist_and_lockstep_is_the_default() -> None:
     assert build_sweep({}).clock == "lockstep"
     assert build_sweep({"clock": "realtime"}).clock == "realtime"
-    with pytest.raises(ConfigError, match="not available yet"):
+    both = build_sweep({"grid": [{"layers": ["none", "tdpa"]}]})
+    assert {t["layer"] for t in both.trials} == {"none", "tdpa"}
+    with pytest.raises(ConfigError, match="is not one of none, tdpa"):
         build_sweep({"layers": ["passivity"]})
 
 
@@ -71,7 +73,8 @@ def test_the_shipped_sweeps_hold_the_papers_grid_and_the_latency_range() -> None
     lat = load_sweep(ROOT / "experiments" / "latency.toml")
     one_way = sorted({t["latency_l2r_ms"] for t in lat.trials})
     assert one_way[0] == 0.0
-    assert one_way[-1] == 400.0
+    assert one_way[-1] == 1000.0  # the plain coupling fails long before; the layer is tried
+    assert {t["layer"] for t in lat.trials} == {"none", "tdpa"}
 
 
 def test_seeds_and_keys_are_derived_from_the_base_seed_cell_and_index() -> None:

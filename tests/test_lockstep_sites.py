@@ -20,6 +20,7 @@ import pytest
 from site_procs import Router, run_demo, start_site, stop, wait_for_line
 
 from telemap.core.summary import results_of
+from telemap.robot.controller import LIMITS
 
 ARGS = (
     "--clock", "lockstep", "--duration", "3s", "--latency", "20ms", "--jitter", "5ms",
@@ -62,6 +63,7 @@ def test_lockstep_gives_byte_identical_results_with_a_cpu_hog_beside_it(tmp_path
             assert s["holds"] == 0
             assert s["dropped"]["loss"] > 0  # 5 % of the states, decided in ticks
             assert 15.0 <= s["latency_from_peer_ms"]["p50"] <= 25.0
+            assert set(s["safety_limit_ticks"]) == set(LIMITS)
     # a real run, not an empty one: both engaged, the operator moved the remote arm
     events = json.loads((tmp_path / "quiet" / "remote.json").read_text())["events"]
     assert any("-> engaged" in e for e in events)

@@ -40,7 +40,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--latency-r2l", default=None, help="remote to local only, e.g. 80ms")
     g.add_argument("--jitter", default=None, help="e.g. 0ms,5ms")
     g.add_argument("--loss", default=None, help="e.g. 0%%,5%%")
-    g.add_argument("--layer", default=None, help="stability layer: none")
+    g.add_argument(
+        "--layer", "--passivity", dest="layer", default=None,
+        help="stability layer: none (the plain coupling), tdpa (time domain passivity), or "
+        "both: none,tdpa",
+    )  # fmt: skip
     g = parser.add_argument_group("execution")
     g.add_argument("--workers", type=int, default=None, help="trials at once (default: cores / 2)")
     g.add_argument(

@@ -32,6 +32,7 @@ METRICS = (
     "round_trip_p50_ms",
     "drops",
     "holds",
+    "safety_limit_ticks",
     "sim_time_s",
 )
 """The metrics summarised per cell (every row column that is not configuration or wall)."""

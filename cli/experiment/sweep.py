@@ -50,7 +50,7 @@ else:  # pragma: no cover
 MAPPINGS = ("locally-linear", "diffeomorphic", "direct")
 LAYERS = ("none", "tdpa")
 """The stability layers (a trial's ``--passivity``, :mod:`telemap.core.passivity`)."""
-FUTURE_LAYERS = ("passivity",)
+FUTURE_LAYERS: tuple[str, ...] = ()
 """Refused as not available yet: the generic name; the layer that exists is ``tdpa``."""
 SCENARIO_NAMES = tuple(sorted(SCENARIOS))
 CLOCKS = ("lockstep", "realtime")

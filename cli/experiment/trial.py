@@ -223,6 +223,10 @@ def row_of(config: dict[str, Any], summary: dict[str, Any], wall_s: float) -> di
         round_trip_p50_ms=_num(summary.get("round_trip_ms", {}).get("p50")),
         drops=int(sum(summary.get("dropped", {}).values())),
         holds=int(sum(summary.get("holds", {}).values())),
+        safety_limit_ticks=int(
+            sum(local.get("safety_limit_ticks", {}).values())
+            + sum(remote.get("safety_limit_ticks", {}).values())
+        ),
         clean_exit=all(summary.get("exit_codes", {}).get(s) == 0 for s in ("local", "remote")),
         sim_time_s=sim_s,
         wall_time_s=wall_s,
