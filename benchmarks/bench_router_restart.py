@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks._common import print_table, write_results
-from telemap.cli.demo import free_port, stop_process
+from telemap.cli.processes import free_port, stop_process
 
 TARGET_S = 1.0
 _T = re.compile(r"\[t=\s*([0-9.]+)s\] (.*)$")

@@ -19,21 +19,31 @@ file 0600) and removes it at the end. The summary says whether and how the run w
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
-import math
-import os
-import signal
-import socket
-import ssl
 import subprocess
 import sys
 import time
 import uuid
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
+from telemap.cli.demo_secure import (
+    PRIVATE,
+    Secured,
+    check_secured,
+    make_throw_away,
+    remove_throw_away,
+    secured_from_args,
+    tls_context,
+)
+from telemap.cli.demo_summary import direction_value, merge_summaries, print_summary
+from telemap.cli.processes import (
+    HOST,
+    STARTUP_TIMEOUT_S,
+    child_env,
+    free_port,
+    stop_process,
+    wait_ready,
+)
 from telemap.core.recording.config import require_viewer_display
 from telemap.errors import ConfigError
 from telemap.signals import stop_on_signals
@@ -41,14 +51,6 @@ from telemap.units import parse_duration_s, parse_fraction
 
 MAPPINGS = ("locally-linear", "diffeomorphic", "direct")
 DIRECTIONS = {"local": "l2r", "remote": "r2l"}  # each site injects on what it sends
-STARTUP_TIMEOUT_S = 60.0
-HOST = "127.0.0.1"
-"""The loopback address of the demo's router (``telemap certs`` makes it valid for it)."""
-THROW_AWAY = "throw-away"
-"""The origin of a set the demo makes itself: a bare ``--secure`` (no DIR, which argparse
-gives as ``True``, a const it does not pass to ``type``) without ``$TELEMAP_SECURE``."""
-PRIVATE = "private"
-"""The run's folder for a throw-away set of certificates (removed at the end)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -119,47 +121,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="print only the summary")
 
 
-@dataclass(frozen=True)
-class Secured:
-    """How a secured demo runs.
-
-    Attributes:
-        directory: The ``telemap certs`` directory; None: a throw-away set, made at start.
-        origin: Where it comes from: ``--secure``, ``$TELEMAP_SECURE`` or ``throw-away``.
-        mtls: The router asks every site for a certificate signed by the CA.
-    """
-
-    directory: Path | None
-    origin: str
-    mtls: bool
-
-
-def secured_from_args(args: argparse.Namespace) -> Secured | None:
-    """``--secure DIR``, a bare ``--secure`` or ``$TELEMAP_SECURE``; None: plain TCP.
-
-    Raises:
-        ConfigError: ``--no-mtls`` without security.
-    """
-    from telemap.protocol.security import ENV_DIR, secure_dir_from
-
-    mtls = not args.no_mtls
-    if isinstance(args.secure, Path):
-        return Secured(args.secure, "--secure", mtls)
-    env = secure_dir_from(None)
-    if env is not None:
-        return Secured(env, f"${ENV_DIR}", mtls)
-    if args.secure is True:
-        return Secured(None, THROW_AWAY, mtls)
-    if args.no_mtls:
-        raise ConfigError("--no-mtls: only with --secure (without it the demo runs plain TCP)")
-    return None
-
-
-def _direction_value(args: argparse.Namespace, name: str, direction: str) -> str | None:
-    value: str | None = getattr(args, f"{name}_{direction}")
-    return value if value is not None else getattr(args, name)
-
-
 def _option_of(args: argparse.Namespace, name: str, direction: str) -> str:
     """The demo option that set ``name`` for ``direction`` (for the message)."""
     own = getattr(args, f"{name}_{direction}") is not None
@@ -182,10 +143,10 @@ def _check(
     parse_duration_s(args.duration, name="--duration")
     for direction in DIRECTIONS.values():
         for name in ("latency", "jitter"):
-            v = _direction_value(args, name, direction)
+            v = direction_value(args, name, direction)
             if v is not None:
                 parse_duration_s(v, default_unit="ms", name=_option_of(args, name, direction))
-        loss = _direction_value(args, "loss", direction)
+        loss = direction_value(args, "loss", direction)
         if loss is not None:
             parse_fraction(loss, name=_option_of(args, "loss", direction))
     if args.spawn_viewer:
@@ -212,141 +173,6 @@ def _check(
     for site in DIRECTIONS:
         argv = site_argv(args, site, endpoint, run_dir, "check", session, secure=directory)[3:]
         prepare_site(build_parser(argv).parse_args(argv), site)
-
-
-def check_secured(secured: Secured, session: str) -> None:
-    """The secure directory holds every file the router and both sites read, and they fit.
-
-    Each role's key belongs to its certificate, every certificate is signed by ``ca.pem``
-    and the router's is valid for :data:`HOST`; each site has its own password file (the
-    demo runs both sites, so one ``$TELEMAP_PASSWORD`` cannot serve, and it is not passed
-    on). For a throw-away set: the package that makes it is installed.
-
-    Raises:
-        ConfigError, ProtocolError: One line naming ``--secure`` and the directory.
-    """
-    from telemap.protocol.security import FILES, Security
-
-    if secured.directory is None:
-        try:
-            import cryptography  # noqa: F401
-        except ImportError:
-            raise ConfigError(
-                "--secure: a throw-away set needs the cryptography package (pip install "
-                "'telemap[secure]'), or give --secure DIR"
-            ) from None
-        return
-    directory = secured.directory
-    Security(directory, "router", session=session, mtls=secured.mtls)
-    option = f"--secure {str(directory)!r}"
-    for site in DIRECTIONS:
-        Security(directory, site)
-        if not (directory / FILES[f"{site}_password"]).is_file():
-            raise ConfigError(
-                f"{option} has no {FILES[f'{site}_password']} (the demo runs both sites, "
-                "each with its own password file; $TELEMAP_PASSWORD is not passed on)"
-            )
-    for role in ("router", *DIRECTIONS):
-        try:
-            tls_context(directory, role)
-        except (OSError, ssl.SSLError) as exc:
-            raise ConfigError(
-                f"{option}: {role}.pem, {role}.key and ca.pem do not load together ({exc})"
-            ) from None
-    _check_certificates(directory, option)
-
-
-def _check_certificates(directory: Path, option: str) -> None:
-    """Every certificate is signed by ``ca.pem``; the router's is valid for :data:`HOST`.
-
-    Needs the cryptography package; without it zenoh checks the same at connect time.
-    """
-    import ipaddress
-
-    try:
-        from cryptography import x509
-    except ImportError:
-        return
-    ca = x509.load_pem_x509_certificate((directory / "ca.pem").read_bytes())
-    for role in ("router", *DIRECTIONS):
-        cert = x509.load_pem_x509_certificate((directory / f"{role}.pem").read_bytes())
-        try:
-            cert.verify_directly_issued_by(ca)
-        except Exception:  # ValueError, TypeError, InvalidSignature: all mean "not by ca.pem"
-            raise ConfigError(f"{option}: {role}.pem is not signed by its ca.pem") from None
-        if role == "router":
-            try:
-                san = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName)
-                ips = san.value.get_values_for_type(x509.IPAddress)
-            except x509.ExtensionNotFound:
-                ips = []
-            if ipaddress.ip_address(HOST) not in ips:
-                raise ConfigError(
-                    f"{option}: router.pem is not valid for {HOST}, where the demo's router "
-                    "listens (telemap certs DIR makes one that is)"
-                )
-
-
-def tls_context(directory: Path, role: str) -> ssl.SSLContext:
-    """A TLS client context trusting ``ca.pem`` and presenting ``<role>.pem``.
-
-    Raises:
-        OSError, ssl.SSLError: A file is missing, unreadable or does not fit.
-    """
-    ctx = ssl.create_default_context(cafile=str(directory / "ca.pem"))
-    ctx.load_cert_chain(directory / f"{role}.pem", directory / f"{role}.key")
-    return ctx
-
-
-def make_throw_away(directory: Path) -> list[Path]:
-    """Write a throw-away ``telemap certs`` set into ``directory`` (mode 0700, files 0600).
-
-    Returns:
-        The files written (to remove at the end).
-
-    Raises:
-        ConfigError: The directory cannot be made or written.
-    """
-    from telemap.cli.certs import make
-
-    try:
-        directory.mkdir(mode=0o700, exist_ok=True)
-        directory.chmod(0o700)  # whatever the umask, or an older folder's mode
-        written = make(directory, [], force=True)
-        for path in written:
-            path.chmod(0o600)
-    except OSError as exc:
-        raise ConfigError(
-            f"--secure: cannot write a throw-away set to {str(directory)!r} ({exc.strerror})"
-        ) from None
-    return written
-
-
-def remove_throw_away(directory: Path, written: list[Path]) -> None:
-    """Remove the throw-away set's files, and its folder if nothing else is in it."""
-    for path in written:
-        path.unlink(missing_ok=True)
-    with contextlib.suppress(OSError):  # not empty: someone else's files stay
-        directory.rmdir()
-
-
-def child_env() -> dict[str, str]:
-    """Environment for the router and site processes: they import the telemap we run.
-
-    ``python -m`` puts the working directory first on ``sys.path``, so a child started in a
-    directory holding a ``telemap`` folder (or any module named like one of our
-    dependencies) would import that instead of the installed namespace. ``PYTHONSAFEPATH``
-    (Python >= 3.11) keeps the working directory off the path; the installed ``telemap``
-    (editable or not) is found through site-packages like in this process.
-    """
-    return dict(os.environ, PYTHONUNBUFFERED="1", PYTHONSAFEPATH="1")
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that is free now."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def site_argv(
@@ -377,7 +203,7 @@ def site_argv(
         "--injection-seed", str(2 * args.seed + (0 if site == "local" else 1)),
     ]  # fmt: skip
     for name in ("latency", "jitter", "loss"):
-        value = _direction_value(args, name, direction)
+        value = direction_value(args, name, direction)
         if value is not None:
             argv += [f"--{name}={value}"]
     if args.outage:
@@ -402,54 +228,6 @@ def site_argv(
     elif args.spawn_viewer:
         argv += ["--connect-viewer", args.connect or "rerun+http://127.0.0.1:9876/proxy"]
     return argv
-
-
-def stop_process(proc: subprocess.Popen[bytes], timeout_s: float = 5.0) -> int:
-    """SIGINT ``proc``, wait up to ``timeout_s`` [s], SIGKILL it if still there; its exit code."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    return int(proc.returncode)
-
-
-def _wait_ready(
-    proc: subprocess.Popen[bytes], port: int, timeout_s: float, tls: ssl.SSLContext | None = None
-) -> None:
-    """Wait until the router on ``port`` answers (with ``tls``: completes a TLS handshake).
-
-    Raises:
-        ConfigError: The router exited, did not listen in time, or its certificate was
-            refused.
-    """
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise ConfigError(f"the router exited with code {proc.returncode} before listening")
-        if _answers(port, tls):
-            return
-        time.sleep(0.05)
-    raise ConfigError(f"the router did not listen on port {port} within {timeout_s:.0f} s")
-
-
-def _answers(port: int, tls: ssl.SSLContext | None) -> bool:
-    """The router accepts a connection on ``port``; with ``tls`` it also completes a TLS
-    handshake (a connection closed before it would log a warning in the router)."""
-    try:
-        with socket.create_connection((HOST, port), timeout=5.0) as s:
-            if tls is not None:
-                with tls.wrap_socket(s, server_hostname=HOST):
-                    pass
-    except ssl.SSLCertVerificationError as exc:
-        raise ConfigError(
-            f"the router's TLS certificate was refused: {exc.verify_message}"
-        ) from None
-    except OSError:
-        return False
-    return True
 
 
 def run(args: argparse.Namespace) -> int:
@@ -506,7 +284,7 @@ def run(args: argparse.Namespace) -> int:
             procs["router"] = subprocess.Popen(
                 router + (["--realtime"] if args.realtime else []), env=env, stdout=out
             )
-            _wait_ready(procs["router"], port, STARTUP_TIMEOUT_S, tls)
+            wait_ready(procs["router"], port, STARTUP_TIMEOUT_S, tls)
             for site in ("remote", "local"):
                 argv = site_argv(args, site, endpoint, run_dir, run_id, session, secure=secure)
                 procs[site] = subprocess.Popen(argv, env=env, stdout=out)
@@ -541,112 +319,3 @@ def run(args: argparse.Namespace) -> int:
     if interrupted:
         return 130
     return 0 if codes.get("local") == 0 and codes.get("remote") == 0 else 1
-
-
-def _injected_ms(args: argparse.Namespace, direction: str) -> float:
-    value = _direction_value(args, "latency", direction)
-    return 0.0 if value is None else parse_duration_s(value, default_unit="ms") * 1e3
-
-
-def merge_summaries(
-    run_dir: Path,
-    args: argparse.Namespace,
-    codes: dict[str, int],
-    *,
-    router: str | None = None,
-    security: dict[str, Any] | None = None,
-) -> Any:
-    """Merge ``local.json`` and ``remote.json`` (written by the sites) into one summary.
-
-    Args:
-        run_dir: Where the sites wrote them.
-        args: The demo's options.
-        codes: Each process's exit code.
-        router: The router's endpoint.
-        security: How the run was secured (None: plain TCP), see :func:`run`.
-    """
-    sites: dict[str, Any] = {}
-    for site in ("local", "remote"):
-        path = run_dir / f"{site}.json"
-        sites[site] = json.loads(path.read_text()) if path.exists() else {}
-    from telemap.core.summary import stability_object
-
-    local, remote = sites["local"], sites["remote"]
-    dropped: dict[str, int] = {}
-    for s in (local, remote):
-        for reason, n in s.get("dropped", {}).items():
-            dropped[reason] = dropped.get(reason, 0) + int(n)
-    return {
-        "duration_s": max(local.get("duration_s", 0.0), remote.get("duration_s", 0.0)),
-        "scenario": args.scenario,
-        "mapping": args.mapping,
-        "seed": args.seed,
-        "tracking_error_rms_m": remote.get("tracking_error_rms_m", math.nan),
-        "tracking_error_max_m": remote.get("tracking_error_max_m", math.nan),
-        "latency_ms": {
-            "local_to_remote": remote.get("latency_from_peer_ms", {}),
-            "remote_to_local": local.get("latency_from_peer_ms", {}),
-        },
-        "round_trip_ms": local.get("round_trip_ms", {}),
-        "injected_latency_ms": {
-            "local_to_remote": _injected_ms(args, "l2r"),
-            "remote_to_local": _injected_ms(args, "r2l"),
-        },
-        "dropped": dropped,
-        "holds": {"local": local.get("holds", 0), "remote": remote.get("holds", 0)},
-        "task": remote.get("task", {"completed": False, "progress": 0.0, "duration_s": None}),
-        "exit_codes": codes,
-        "router": router,
-        "secure": security is not None,
-        "security": security,
-        "stability": stability_object(local, remote, getattr(args, "passivity", "none")),
-        "sites": sites,
-    }
-
-
-def _fmt(value: Any, scale: float = 1.0, unit: str = "") -> str:
-    if isinstance(value, (int, float)) and math.isfinite(value):
-        return f"{value * scale:.2f}{unit}"
-    return "n/a"
-
-
-def print_summary(summary: Any, run_dir: Path) -> None:
-    """Print the run's summary in a few lines."""
-    task = summary["task"]
-    lat = summary["latency_ms"]
-    inj = summary["injected_latency_ms"]
-    print(f"\ntelemap demo: {summary['scenario']} with the {summary['mapping']} mapping")
-    print(
-        f"  task        completed={task.get('completed')} progress={_fmt(task.get('progress'))}"
-        f" time={_fmt(task.get('duration_s'), unit=' s')}"
-    )
-    print(
-        f"  tracking    rms={_fmt(summary['tracking_error_rms_m'], 1e3, ' mm')}"
-        f" max={_fmt(summary['tracking_error_max_m'], 1e3, ' mm')}"
-    )
-    for key, label in (("local_to_remote", "local→remote"), ("remote_to_local", "remote→local")):
-        d = lat.get(key, {})
-        print(
-            f"  latency     {label}: p50={_fmt(d.get('p50'), unit=' ms')}"
-            f" p99={_fmt(d.get('p99'), unit=' ms')} (injected {_fmt(inj[key], unit=' ms')})"
-        )
-    rtt = summary.get("round_trip_ms", {})
-    p50, p99 = _fmt(rtt.get("p50"), unit=" ms"), _fmt(rtt.get("p99"), unit=" ms")
-    print(f"  round trip  p50={p50} p99={p99}")
-    print(f"  dropped     {summary['dropped'] or 'none'}   holds {summary['holds']}")
-    print(f"  exit codes  {summary['exit_codes']}")
-    sec = summary.get("security")
-    if sec:
-        certs = (
-            f"throw-away (removed) from {sec['certificates']}"
-            if sec["removed"]
-            else (f"{sec['certificates']} ({sec['origin']})")
-        )
-        print(
-            f"  secured     {summary['router']}: TLS "
-            f"{'with' if sec['mtls'] else 'without'} client certificates, passwords, "
-            f"access control deny-by-default for session {sec['session']}; certificates {certs}"
-        )
-    elif summary.get("router"):
-        print(f"  router      {summary['router']}, not secured (see --secure)")
-    print(f"  results     {run_dir}/ (summary.json, *.rrd: telemap view {run_dir})")

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from telemap.cli.demo import stop_process
+from telemap.cli.processes import stop_process
 
 PREFIX = "tmlab"
 HERE = Path(__file__).resolve().parent

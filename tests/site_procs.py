@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from telemap.cli.demo import free_port, stop_process
+from telemap.cli.processes import free_port, stop_process
 
 
 def telemap(*args: str) -> list[str]:

@@ -19,7 +19,8 @@ from site_procs import env, run_demo, stop, telemap, wait_for_line
 
 from telemap.cli import main
 from telemap.cli.certs import make
-from telemap.cli.demo import _answers, make_throw_away, remove_throw_away, tls_context
+from telemap.cli.demo_secure import make_throw_away, remove_throw_away, tls_context
+from telemap.cli.processes import answers
 from telemap.protocol import ProtocolError
 from telemap.protocol.session import SessionConfig, open_session
 
@@ -64,7 +65,7 @@ def test_secure_demo_runs_secured_end_to_end(certs: Path, tmp_path: Path) -> Non
         with pytest.raises(ProtocolError, match="no router accepted this client"):
             open_session(plain).close()  # the router speaks TLS only
         # ... and it was there: it completes a handshake with the set's CA and a site's cert
-        assert _answers(port, tls_context(certs, "local"))
+        assert answers(port, tls_context(certs, "local"))
         code = proc.wait(timeout=240)
     finally:
         stop(proc)

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import pytest
 
-from telemap.cli.demo import free_port
+from telemap.cli.processes import free_port
 from telemap.robot.gains import SafetyLimits
 from tests import netlab
 

@@ -20,7 +20,7 @@ import pytest
 from site_procs import env, stop, telemap
 
 from telemap.cli.certs import make
-from telemap.cli.demo import free_port
+from telemap.cli.processes import free_port
 from telemap.protocol import ProtocolError
 from telemap.protocol.security import Security, access_control
 from telemap.protocol.session import SessionConfig, open_session

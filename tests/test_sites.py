@@ -332,7 +332,7 @@ def test_demo_children_import_the_telemap_the_demo_runs(tmp_path: Path) -> None:
     import sys
 
     import telemap
-    from telemap.cli.demo import child_env
+    from telemap.cli.processes import child_env
 
     fake = tmp_path / "telemap"
     fake.mkdir()

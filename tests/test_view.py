@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from telemap.cli import main
-from telemap.cli.demo import free_port
+from telemap.cli.processes import free_port
 from telemap.core.recording import Recorder, RecordingConfig
 
 

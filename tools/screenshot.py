@@ -31,7 +31,7 @@ import urllib.request
 from pathlib import Path
 from typing import Any
 
-from telemap.cli.demo import free_port
+from telemap.cli.processes import free_port
 from telemap.errors import ConfigError
 
 

@@ -76,7 +76,7 @@ def run_local(
     on_error: OnError,
 ) -> None:
     """Run ``trials`` on this machine, ``workers`` at a time (see the module docstring)."""
-    from telemap.cli.demo import child_env
+    from telemap.cli.processes import child_env
 
     stopping = threading.Event()
     live: set[subprocess.Popen[str]] = set()

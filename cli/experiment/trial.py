@@ -111,17 +111,17 @@ def run_trial(config: dict[str, Any], out_dir: str | Path, record: bool = False)
         record: Record the first trial of the cell with Rerun.
 
     Raises:
-        ConfigError: The configuration asks for something not available (a clock).
+        ConfigError: The router did not start.
         TrialInterrupted: Stopped from outside before its end.
     """
-    from telemap.cli.demo import (
+    from telemap.cli.demo import site_argv
+    from telemap.cli.demo_summary import merge_summaries
+    from telemap.cli.processes import (
         STARTUP_TIMEOUT_S,
-        _wait_ready,
         child_env,
         free_port,
-        merge_summaries,
-        site_argv,
         stop_process,
+        wait_ready,
     )
 
     run_dir = trial_dir(Path(out_dir), config, record)
@@ -148,7 +148,7 @@ def run_trial(config: dict[str, Any], out_dir: str | Path, record: bool = False)
             procs["router"] = subprocess.Popen(
                 [sys.executable, "-m", "telemap", "router", "--listen", endpoint], **popen
             )
-            _wait_ready(procs["router"], port, STARTUP_TIMEOUT_S)
+            wait_ready(procs["router"], port, STARTUP_TIMEOUT_S)
             run_id = f"{config['cell']}-{config['key']}"
             remote = site_argv(args, "remote", endpoint, run_dir, run_id, session)
             remote += ["--stop-after-task", f"{config['settle_s']:g}s"]
