@@ -8,6 +8,9 @@ the remote site logs their image under Φ, which takes tens of ms for the whole 
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import numpy as np
 import numpy.typing as npt
 
@@ -78,3 +81,54 @@ class LiveGrid:
             return None
         self._job = None
         return done
+
+
+class GridDrawing:
+    """One site's grid in its recording: log it once the mapping is ready, then map one
+    line per tick (:attr:`busy`) and log the image when all are mapped.
+
+    Args:
+        recorder: The site's :class:`telemap.core.recording.Recorder`.
+        site: ``"local"`` (the straight grid) or ``"remote"`` (its image under Φ).
+        box_local_m: (lo, hi) corners [m] of the local workspace box.
+        on_event: ``on_event(text, level)``: a grid that cannot be drawn is an event.
+    """
+
+    def __init__(
+        self,
+        recorder: Any,
+        site: str,
+        box_local_m: tuple[FloatArray, FloatArray],
+        on_event: Callable[[str, str], None],
+    ) -> None:
+        self._rec = recorder
+        self._site = site
+        self._grid = LiveGrid(box_local_m)
+        self._on_event = on_event
+
+    @property
+    def busy(self) -> bool:
+        """Lines of the image are still to be mapped (call :meth:`step`)."""
+        return self._grid.busy
+
+    def start(self, mapping: Mapping | None, local_objects: FloatArray | None) -> None:
+        """The mapping is ready: lift the grid to the objects' mean height and log it (the
+        local site at once; the remote one when its image is mapped)."""
+        if mapping is None:
+            return
+        z = float(np.mean(local_objects[:, 2])) if local_objects is not None else None
+        lines = self._grid.begin(
+            mapping, self._grid.floor_z_m if z is None else z, mapped=self._site == "remote"
+        )
+        if lines is not None:
+            self._rec.static_lines(f"{self._site}/world/grid", lines)
+
+    def step(self) -> None:
+        """Map the next line of the image; log the grid when all are mapped."""
+        try:
+            image = self._grid.step()
+        except MappingError as exc:
+            self._on_event(f"grid not drawn: {exc}", "WARN")
+            return
+        if image is not None:
+            self._rec.static_lines(f"{self._site}/world/grid", image)

@@ -20,23 +20,14 @@ from typing import Any
 
 import numpy as np
 
-from telemap.core.grid_job import LiveGrid
+from telemap.core.grid_job import GridDrawing
 from telemap.core.mappings import MappingHolder
 from telemap.core.options import SiteOptions, log, monotonic_ns
-from telemap.core.passivity import (
-    DAMPING_MAX_N_S_PER_M,
-    DRIFT_MAX_M,
-    DRIFT_RETURN_M_S,
-    VELOCITY_FLOOR_M_S,
-    DriftPC,
-    EnergyReference,
-    ImpedancePC,
-    PortObserver,
-)
 from telemap.core.recording import Recorder
+from telemap.core.reengagement import ReengagementPeaks
 from telemap.core.safety import Engagement, PeerWatchdog, Phase
-from telemap.core.summary import Peaks, TrackingError, dropped_both_ways
-from telemap.mapping import MappingError
+from telemap.core.site_passivity import SitePassivity
+from telemap.core.summary import TrackingError, dropped_both_ways
 from telemap.protocol import Command, CommandKind, EEState, Link, ObjectSet, Site
 from telemap.robot import (
     CartesianState,
@@ -61,19 +52,8 @@ SCALARS = (
     "chart_n1",
 )
 """The time series a site records, in the order :meth:`SiteCore._statistics` fills them."""
-REMOTE_PC = "impedance"
-"""The remote port's passivity controller with ``--passivity tdpa``: ``impedance`` (a
-damping force through Jᵀ, as the local's) or ``drift`` (admittance type with position-drift
-compensation, :class:`telemap.core.passivity.DriftPC`). Impedance by default: in lockstep
-at 200 ms one way the drift controller chattered at its drift cap (velocity power above
-1 Hz 0.33/0.45 local/remote against 0.14/0.17 plain), the damper did not."""
 MAX_STALL_EVENTS = 50
 """Own stalls written as events; the summary counts all of them."""
-REENGAGE_TAIL_S = 0.5
-"""A re-engagement's figures run until this long after it is engaged again [s]."""
-WARMUP_S = 1.0
-"""The fault-free reference starts this long after the first engagement [s] (the operator
-starts 0.2 s after it; the first engagement's own transient is not a reference)."""
 VECTORS = ("ee", "target")
 """The 3-vectors a site records: its end effector and its controller's target [m]."""
 
@@ -163,14 +143,9 @@ class SiteCore:
         self.stall_max_ns = 0
         self.stall_total_ns = 0
         # Re-engagement (from a hold to REENGAGE_TAIL_S after engaged) vs fault-free ticks.
-        self.reengagements = 0
-        self.reengage_peaks = Peaks()
-        self.fault_free_peaks = Peaks()
-        self._reengaging = False
-        self._engaged_at_s = math.inf
-        self._first_engaged_s = math.inf
+        self.reengagement = ReengagementPeaks()
         # The part of the law's force that is the uncoupled arm's own damping, fading out
-        # while engaging (the local site sets it): not coupling force (see _peaks).
+        # while engaging (the local site sets it): not coupling force (see core.reengagement).
         self.uncoupled_force = np.zeros(3)
         self._scalars = np.zeros(len(SCALARS))
         self._vectors = np.zeros((2, 3))
@@ -179,23 +154,13 @@ class SiteCore:
         self.grid_box_local_m = grid_box_local_m
         self._grid_logged = False
         # The grid's lines are built here (a few ms) rather than in a tick; their image
-        # under Φ is mapped one line per tick (see _grid_step).
-        self._grid: LiveGrid | None = None
+        # under Φ is mapped one line per tick (core.grid_job).
+        self._grid: GridDrawing | None = None
         if recorder is not None and grid_box_local_m is not None:
-            self._grid = LiveGrid(grid_box_local_m)
-        # Passivity (core.passivity): the port's observer runs in every mode (the summary's
-        # energy); the controllers and the energy sent only with --passivity tdpa.
-        self.port = PortObserver(opts.dt_s)
-        self.tdpa = opts.passivity == "tdpa"
-        self.energy_ref = EnergyReference()
-        self._base_out_j = 0.0
-        self._base_pc_j = 0.0
-        self.impedance_pc: ImpedancePC | None = None
-        self.drift_pc: DriftPC | None = None
-        if self.tdpa and (opts.site == "local" or REMOTE_PC == "impedance"):
-            self.impedance_pc = ImpedancePC(opts.dt_s)
-        elif self.tdpa:
-            self.drift_pc = DriftPC(opts.dt_s, controller.gains.kp)
+            self._grid = GridDrawing(recorder, opts.site, grid_box_local_m, self.event)
+        # Passivity (core.site_passivity): the port is observed in every mode; the
+        # controller and the energy sent only with --passivity tdpa.
+        self.passivity = SitePassivity(opts, controller)
 
     # -- hooks ---------------------------------------------------------------------------
     def inputs(self, ee: CartesianState, now_ns: int) -> None:
@@ -277,7 +242,9 @@ class SiteCore:
         self.engagement.settled = self.settled()
         ready = self.holder.ready
         if ready and not self._grid_logged:
-            self._log_grid()
+            self._grid_logged = True
+            if self._grid is not None:
+                self._grid.start(self.holder.mapping, self.holder.local_objects)
         fresh = alive and self.watchdog.fresh(now_ns) and ready
         before = self.engagement.phase
         peer = self.peer_state
@@ -289,7 +256,7 @@ class SiteCore:
             peer_coupled=peer is not None and peer.engaged,
         )
         if phase is not before:
-            self._phase_changed(before, phase)
+            self.reengagement.phase_changed(before, phase, self.time_s)
         if phase is Phase.ENGAGING and before is not Phase.ENGAGING and self.peer_state:
             self.on_engage(ee, self.peer_state)
         gap = self.watchdog.gap_ns(now_ns)
@@ -308,51 +275,26 @@ class SiteCore:
         if self.engagement.coupled and self.peer_state is not None:
             target = self.target(ee, self.peer_state)
             tau = self.ctl.compute(target, ControlMode.TRACK)
-            tau = self._passivity(ee, tau)
+            tau = self.passivity.coupled(ee, tau)
         else:
             target_u, mode = self.uncoupled(ee)
             tau = self.ctl.compute(target_u, mode)
-            if self.drift_pc is not None:
-                self.drift_pc.reset()
+            self.passivity.uncoupled()
         self.robot.write(tau)
         self.robot.step()
         if self.engagement.coupled:
-            self._peaks()
+            self.reengagement.add(self.time_s, self.engagement.phase, self.ctl,
+                                  self.uncoupled_force)  # fmt: skip
         self._prev_position[:] = ee.position_m
         self._publish(ee, now_ns)
         self._statistics(ee, js)
         if self._grid is not None and self._grid.busy:
-            self._grid_step()
+            self._grid.step()
         self.ticks += 1
-
-    def _passivity(self, ee: CartesianState, tau: FloatArray) -> FloatArray:
-        """Coupled tick: observe the port; with tdpa, run this side's controller.
-
-        The local side adds its damping force through Jᵀ (saturated like the law's torque);
-        the remote's drift moves its next target (:meth:`passivity_drift`).
-        """
-        v = ee.linear_velocity
-        pc_l, pc_r = self.impedance_pc, self.drift_pc
-        if pc_r is not None:
-            self.port.add(pc_r.network_force(self.ctl.last_wrench[:3]), v)
-            out = self.port.out_j - self._base_out_j + self._base_pc_j
-            pc_r.step(out, self.energy_ref.received_j, v)
-            return tau
-        self.port.add(self.ctl.last_wrench[:3], v)
-        if pc_l is None:
-            return tau
-        out = self.port.out_j - self._base_out_j + self._base_pc_j
-        fx, fy, fz = pc_l.step(out, self.energy_ref.received_j, v)
-        if pc_l.damping == 0.0:
-            return tau
-        J = self.ctl.model.terms.J
-        tau = tau + J[0] * fx + J[1] * fy + J[2] * fz
-        limit = self.ctl.limits.torque_max_nm
-        return np.clip(tau, -limit, limit)
 
     def passivity_drift(self) -> list[float] | None:
         """The remote passivity controller's drift [m] to subtract from the target, or None."""
-        return self.drift_pc.drift_m if self.drift_pc is not None else None
+        return self.passivity.drift_m
 
     def _stall(self, interval_ns: int, ee: CartesianState) -> None:
         """This site's loop did not run for ``interval_ns``: its own event, not the peer's."""
@@ -371,43 +313,6 @@ class SiteCore:
             f"meanwhile){more}",
             "WARN",
         )
-
-    def _phase_changed(self, before: Phase, phase: Phase) -> None:
-        """Bookkeeping of the re-engagement window (see :meth:`_peaks`)."""
-        if phase is Phase.ENGAGING and before is Phase.HOLDING:
-            self.reengagements += 1
-            self._reengaging = True
-            self._engaged_at_s = math.inf
-        elif phase is Phase.ENGAGED:
-            self._engaged_at_s = self.time_s
-            self._first_engaged_s = min(self._first_engaged_s, self.time_s)
-        elif phase is Phase.HOLDING:
-            self._reengaging = False
-
-    def _peaks(self) -> None:
-        """Peak coupling force, torque rate and EE speed: re-engaging vs fault-free ticks.
-
-        Re-engaging: from the tick a hold ends to :data:`REENGAGE_TAIL_S` after ENGAGED
-        again. Fault-free: every other ENGAGED tick from :data:`WARMUP_S` after the first
-        engagement on (before the first fault and after each re-engagement's tail).
-        """
-        fx, fy, fz = self.ctl.last_wrench[:3].tolist()
-        wrench = math.sqrt(fx * fx + fy * fy + fz * fz)
-        ux, uy, uz = self.uncoupled_force.tolist()
-        fx, fy, fz = fx - ux, fy - uy, fz - uz
-        force = math.sqrt(fx * fx + fy * fy + fz * fz)
-        if self._reengaging and self.time_s > self._engaged_at_s + REENGAGE_TAIL_S:
-            self._reengaging = False
-        if self._reengaging:
-            peaks = self.reengage_peaks
-        elif (
-            self.engagement.phase is Phase.ENGAGED
-            and self.time_s >= self._first_engaged_s + WARMUP_S
-        ):
-            peaks = self.fault_free_peaks
-        else:
-            return  # the first engagement and the warm-up
-        peaks.add(force, self.ctl.last_tau_rate_nm_per_s, self.ctl.last_ee_speed_mps, wrench)
 
     def _receive(self, now_ns: int) -> None:
         latest = self.link.latest_state()
@@ -430,25 +335,20 @@ class SiteCore:
         """The peer's cumulative input energy does not decrease (per incarnation).
 
         A decreasing value is refused like a bad message: counted in the link's dropped
-        (``energy_decreasing``), the last valid state kept. A new incarnation starts a new
-        stream: this port's own energies are counted from here (core.passivity).
+        (``energy_decreasing``), the last valid state kept.
         """
-        verdict = self.energy_ref.offer(msg.passivity_energy_j, msg.incarnation)
-        if verdict == "decreasing":
+        if self.passivity.offer(msg.passivity_energy_j, msg.incarnation):
+            return True
+        with self.link.stats.lock:  # shared with the link's callbacks
             self._incoming.dropped["energy_decreasing"] += 1
-            if self.energy_ref.refused <= MAX_STALL_EVENTS:
-                self.event(
-                    f"refused a {self.peer} state: its passivity energy "
-                    f"{msg.passivity_energy_j!r} J is below the last "
-                    f"{self.energy_ref.peer_in_j!r} J",
-                    "WARN",
-                )
-            return False
-        if verdict == "new":
-            self._base_out_j = self.port.out_j
-            pc = self.impedance_pc or self.drift_pc
-            self._base_pc_j = pc.dissipated_j if pc is not None else 0.0
-        return True
+        if self.passivity.refused <= MAX_STALL_EVENTS:
+            self.event(
+                f"refused a {self.peer} state: its passivity energy "
+                f"{msg.passivity_energy_j!r} J is below the last "
+                f"{self.passivity.peer_in_j!r} J",
+                "WARN",
+            )
+        return False
 
     def peer_objects(self, msg: ObjectSet) -> None:
         """The peer's object set: reorder to our ids, then offer it to the mapping."""
@@ -489,7 +389,7 @@ class SiteCore:
             ready=self.engagement.ready,
             sim_time_s=self.time_s,
             incarnation=self.link.incarnation,
-            passivity_energy_j=self.port.in_j if self.tdpa else 0.0,
+            passivity_energy_j=self.passivity.energy_sent_j,
             **extras,
         )
         self.link.publish_state(state)
@@ -535,67 +435,7 @@ class SiteCore:
             self._vectors[1] = self.ctl.last_target_position_m
             self.rec.sample(self.time_s, s, self._vectors, ee.quat_wxyz, js.q, js.gripper_width_m)
 
-    def _log_grid(self) -> None:
-        """Log the mapping's grid once (static): straight in the local workspace, and its
-        image under Φ in the remote one — the paper's Figure 3, live (see
-        :mod:`telemap.core.grid_job`: the image is mapped one line per tick).
-        """
-        self._grid_logged = True
-        m, grid = self.holder.mapping, self._grid
-        if self.rec is None or grid is None or m is None:
-            return
-        X = self.holder.local_objects
-        z = float(np.mean(X[:, 2])) if X is not None else grid.floor_z_m
-        lines = grid.begin(m, z, mapped=self.site == "remote")
-        if lines is not None:
-            self.rec.static_lines(f"{self.site}/world/grid", lines)
-
-    def _grid_step(self) -> None:
-        """Map the next line of the grid in progress; log the grid when all are mapped."""
-        if self._grid is None or self.rec is None:
-            return
-        try:
-            image = self._grid.step()
-        except MappingError as exc:
-            self.event(f"grid not drawn: {exc}", "WARN")
-            return
-        if image is not None:
-            self.rec.static_lines(f"{self.site}/world/grid", image)
-
     # -- events and summary ----------------------------------------------------------------
-    def passivity_summary(self) -> dict[str, Any]:
-        """This port's energies and the passivity controller's figures (core.passivity)."""
-        pc_l, pc_r = self.impedance_pc, self.drift_pc
-        pc = pc_l or pc_r
-        out: dict[str, Any] = {
-            "mode": "tdpa" if self.tdpa else "none",
-            "in_j": self.port.in_j,
-            "out_j": self.port.out_j,
-            "dissipated_j": pc.dissipated_j if pc is not None else 0.0,
-            "in_axes_j": list(self.port.in_axes_j),
-            "out_axes_j": list(self.port.out_axes_j),
-            "peer_in_j": self.energy_ref.peer_in_j,
-            "refused_decreasing": self.energy_ref.refused,
-        }
-        if pc is not None:
-            out.update(
-                controller="impedance"
-                if pc_l is not None
-                else "admittance with drift compensation",
-                max_damping_n_s_per_m=pc.max_damping,
-                active_ticks=pc.active_ticks,
-                damping_cap_n_s_per_m=DAMPING_MAX_N_S_PER_M,
-                velocity_floor_m_s=VELOCITY_FLOOR_M_S,
-            )
-        if pc_r is not None:
-            out["drift"] = {
-                "max_m": pc_r.max_drift_m,
-                "final_m": pc_r.drift_norm_m,
-                "cap_m": DRIFT_MAX_M,
-                "return_m_per_s": DRIFT_RETURN_M_S,
-            }
-        return out
-
     def event(self, text: str, level: str = "INFO") -> None:
         """A link or safety event: a log line, and a text entry in the recording."""
         line = f"[t={self.time_s:7.3f}s] {text}"
@@ -628,20 +468,7 @@ class SiteCore:
                 "max_ms": self.stall_max_ns * 1e-6,
                 "total_ms": self.stall_total_ns * 1e-6,
             },
-            "reengagement": {
-                "count": self.reengagements,
-                **self.reengage_peaks.summary(),
-                "fault_free": {
-                    **self.fault_free_peaks.summary(),
-                    "definition": (
-                        f"engaged ticks from {WARMUP_S:g} s after the first engagement, "
-                        f"outside every re-engagement (hold to {REENGAGE_TAIL_S:g} s after "
-                        "engaged again)"
-                    ),
-                },
-                "torque_rate_limit_nm_per_s": self.ctl.limits.torque_rate_max_nm_per_s,
-                "last_ramp_s": self.engagement.ramp_s,
-            },
+            "reengagement": self.reengagement.summary(self.ctl, self.engagement),
             "objects_refused": self.holder.refused,
             "mapping_rebuilds": self.holder.rebuilds,
             "max_torque_nm": self.ctl.max_abs_tau_nm,
@@ -649,7 +476,7 @@ class SiteCore:
             "safety_limit_ticks": dict(self.ctl.limit_ticks),
             "max_torque_rate_nm_per_s": self.ctl.max_tau_rate_nm_per_s,
             "max_ee_speed_m_per_s": self.ctl.max_ee_speed_mps,
-            "passivity": self.passivity_summary(),
+            "passivity": self.passivity.summary(),
             "law_backend": native.BACKEND,  # "c", or "python" (robot._native not built)
             "events": self.events[-200:],
         }

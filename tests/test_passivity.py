@@ -148,17 +148,21 @@ def test_a_negative_or_non_finite_energy_field_is_refused_when_built_or_decoded(
 
 
 def test_a_site_refuses_a_decreasing_energy_like_a_bad_message_and_keeps_the_last_state() -> None:
+    import threading
     from collections import Counter
     from types import SimpleNamespace
 
+    from telemap.core.site_passivity import SitePassivity
     from telemap.core.tick import SiteCore
     from telemap.protocol import EEState
 
     site: Any = object.__new__(SiteCore)
-    site.energy_ref = EnergyReference()
+    site.passivity = SitePassivity(
+        SimpleNamespace(dt_s=DT, passivity="tdpa", site="local"),  # type: ignore[arg-type]
+        SimpleNamespace(),  # type: ignore[arg-type]  (the local's damper needs no gains)
+    )
     site._incoming = SimpleNamespace(dropped=Counter())
-    site.port = PortObserver(DT)
-    site.impedance_pc, site.drift_pc = ImpedancePC(DT), None
+    site.link = SimpleNamespace(stats=SimpleNamespace(lock=threading.Lock()))
     site.peer = "remote"
     events: list[str] = []
     site.event = lambda text, level="INFO": events.append(text)
@@ -173,5 +177,5 @@ def test_a_site_refuses_a_decreasing_energy_like_a_bad_message_and_keeps_the_las
     assert site._energy_ok(state(2.0))
     assert not site._energy_ok(state(1.0))
     assert site._incoming.dropped["energy_decreasing"] == 1
-    assert site.energy_ref.received_j == 2.0
+    assert site.passivity.energy_ref.received_j == 2.0
     assert any("passivity energy" in e for e in events)

@@ -1,0 +1,160 @@
+"""One site's passivity layer: its port's observer, its controller, the peer's energy.
+
+The arithmetic is :mod:`telemap.core.passivity` (pure floats); this is what a site does
+with it every tick (:class:`telemap.core.tick.SiteCore` holds one :class:`SitePassivity`):
+
+- every coupled tick, observe the port (the law's coupling force and the arm's velocity),
+  in every mode, for the summary's energies;
+- with ``--passivity tdpa``: run this side's controller against the newest energy the peer
+  sent (a damper through Jᵀ, saturated like the law's torque, or the remote's drift), and
+  send this port's cumulative input energy with the state;
+- accept the peer's energy only if it does not decrease within one peer incarnation (a new
+  incarnation starts a new stream: this port's energies count from there).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from telemap.core.options import SiteOptions
+from telemap.core.passivity import (
+    DAMPING_MAX_N_S_PER_M,
+    DRIFT_MAX_M,
+    DRIFT_RETURN_M_S,
+    VELOCITY_FLOOR_M_S,
+    DriftPC,
+    EnergyReference,
+    ImpedancePC,
+    PortObserver,
+)
+from telemap.robot import CartesianState, ImpedanceController
+
+__all__ = ["REMOTE_PC", "SitePassivity"]
+
+FloatArray = np.ndarray
+
+REMOTE_PC = "impedance"
+"""The remote port's passivity controller with ``--passivity tdpa``: ``impedance`` (a
+damping force through Jᵀ, as the local's) or ``drift`` (admittance type with position-drift
+compensation, :class:`telemap.core.passivity.DriftPC`). Impedance by default: in lockstep
+at 200 ms one way the drift controller chattered at its drift cap (velocity power above
+1 Hz 0.33/0.45 local/remote against 0.14/0.17 plain), the damper did not."""
+
+
+class SitePassivity:
+    """The passivity layer of one site (see the module docstring).
+
+    Args:
+        opts: The site's options (``passivity``, ``site``, ``dt_s``).
+        controller: The site's impedance controller (its wrench, Jacobian, limits).
+    """
+
+    def __init__(self, opts: SiteOptions, controller: ImpedanceController) -> None:
+        self.ctl = controller
+        self.port = PortObserver(opts.dt_s)
+        self.tdpa = opts.passivity == "tdpa"
+        self.energy_ref = EnergyReference()
+        self._base_out_j = 0.0
+        self._base_pc_j = 0.0
+        self.impedance_pc: ImpedancePC | None = None
+        self.drift_pc: DriftPC | None = None
+        if self.tdpa and (opts.site == "local" or REMOTE_PC == "impedance"):
+            self.impedance_pc = ImpedancePC(opts.dt_s)
+        elif self.tdpa:
+            self.drift_pc = DriftPC(opts.dt_s, controller.gains.kp)
+
+    @property
+    def energy_sent_j(self) -> float:
+        """What this site's state carries: its port's cumulative input energy (0 without tdpa)."""
+        return self.port.in_j if self.tdpa else 0.0
+
+    @property
+    def drift_m(self) -> list[float] | None:
+        """The remote controller's drift [m] to subtract from the target, or None."""
+        return self.drift_pc.drift_m if self.drift_pc is not None else None
+
+    @property
+    def refused(self) -> int:
+        """Peer states refused for a decreasing energy."""
+        return self.energy_ref.refused
+
+    @property
+    def peer_in_j(self) -> float:
+        """The newest accepted peer input energy [J]."""
+        return self.energy_ref.peer_in_j
+
+    def offer(self, energy_j: float, incarnation: int) -> bool:
+        """The peer's energy of a new state: False if it decreased (refuse the state)."""
+        verdict = self.energy_ref.offer(energy_j, incarnation)
+        if verdict == "decreasing":
+            return False
+        if verdict == "new":
+            self._base_out_j = self.port.out_j
+            pc = self.impedance_pc or self.drift_pc
+            self._base_pc_j = pc.dissipated_j if pc is not None else 0.0
+        return True
+
+    def coupled(self, ee: CartesianState, tau: FloatArray) -> FloatArray:
+        """A coupled tick: observe the port; with tdpa, run this side's controller.
+
+        Returns the torque to send: ``tau``, plus the local damper's force through Jᵀ
+        (saturated like the law's torque); the remote's drift moves its next target.
+        """
+        v = ee.linear_velocity
+        pc_l, pc_r = self.impedance_pc, self.drift_pc
+        if pc_r is not None:
+            self.port.add(pc_r.network_force(self.ctl.last_wrench[:3]), v)
+            out = self.port.out_j - self._base_out_j + self._base_pc_j
+            pc_r.step(out, self.energy_ref.received_j, v)
+            return tau
+        self.port.add(self.ctl.last_wrench[:3], v)
+        if pc_l is None:
+            return tau
+        out = self.port.out_j - self._base_out_j + self._base_pc_j
+        fx, fy, fz = pc_l.step(out, self.energy_ref.received_j, v)
+        if pc_l.damping == 0.0:
+            return tau
+        J = self.ctl.model.terms.J
+        tau = tau + J[0] * fx + J[1] * fy + J[2] * fz
+        limit = self.ctl.limits.torque_max_nm
+        return np.asarray(np.clip(tau, -limit, limit))
+
+    def uncoupled(self) -> None:
+        """A tick without coupling: the remote's drift starts again from zero."""
+        if self.drift_pc is not None:
+            self.drift_pc.reset()
+
+    def summary(self) -> dict[str, Any]:
+        """This port's energies and the controller's figures (the site summary's ``passivity``)."""
+        pc_l, pc_r = self.impedance_pc, self.drift_pc
+        pc = pc_l or pc_r
+        out: dict[str, Any] = {
+            "mode": "tdpa" if self.tdpa else "none",
+            "in_j": self.port.in_j,
+            "out_j": self.port.out_j,
+            "dissipated_j": pc.dissipated_j if pc is not None else 0.0,
+            "in_axes_j": list(self.port.in_axes_j),
+            "out_axes_j": list(self.port.out_axes_j),
+            "peer_in_j": self.energy_ref.peer_in_j,
+            "refused_decreasing": self.energy_ref.refused,
+        }
+        if pc is not None:
+            out.update(
+                controller="impedance"
+                if pc_l is not None
+                else "admittance with drift compensation",
+                max_damping_n_s_per_m=pc.max_damping,
+                active_ticks=pc.active_ticks,
+                damping_cap_n_s_per_m=DAMPING_MAX_N_S_PER_M,
+                velocity_floor_m_s=VELOCITY_FLOOR_M_S,
+            )
+        if pc_r is not None:
+            out["drift"] = {
+                "max_m": pc_r.max_drift_m,
+                "final_m": pc_r.drift_norm_m,
+                "cap_m": DRIFT_MAX_M,
+                "return_m_per_s": DRIFT_RETURN_M_S,
+            }
+        return out
