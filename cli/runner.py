@@ -104,15 +104,41 @@ def task_done_stopper(core: Any, settle_s: float) -> Any:
     return on_tick
 
 
+def build_site(
+    opts: SiteOptions, scenario: Any, ws: Any, robot: Any, ctl: Any, link: Any, recorder: Any
+) -> Any:
+    """The site core of ``opts.site``: a :class:`~telemap.local_site.site.LocalSite` (the
+    virtual operator, if any) or a :class:`~telemap.remote_site.site.RemoteSite` (perception,
+    and the task monitor in simulation), as ``telemap local``/``remote`` run it."""
+    from telemap.local_site.site import LocalSite
+    from telemap.remote_site.site import RemoteSite
+    from telemap.robot.monitor import TaskMonitor
+
+    common: dict[str, Any] = {
+        "opts": opts, "robot": robot, "controller": ctl, "link": link, "recorder": recorder,
+        "object_ids": ws.object_ids,
+        "grid_box_local_m": (scenario.local.workspace_min_m, scenario.local.workspace_max_m),
+    }  # fmt: skip
+    if opts.site == "local":
+        return LocalSite(
+            operator_factory=operator_factory(opts, scenario),
+            object_positions_m=ws.positions_m,
+            **common,
+        )
+    return RemoteSite(
+        perception=perception_of(opts, ws, robot),
+        monitor=TaskMonitor(scenario, robot) if opts.robot == "sim" else None,
+        initial_objects_m=ws.positions_m,
+        **common,
+    )
+
+
 def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
     """Run one site until ``--duration`` is over or a signal arrives; returns 0 on a clean stop."""
     from telemap.core.loop import run_loop
     from telemap.core.recording import Recorder, RecordingConfig, SceneSpec, log_static_setup
     from telemap.core.tick import SCALARS, VECTORS
-    from telemap.local_site.site import LocalSite
     from telemap.protocol import Link, Lockstep, open_session
-    from telemap.remote_site.site import RemoteSite
-    from telemap.robot.monitor import TaskMonitor
 
     # A 1 kHz loop shares the GIL with Zenoh's callbacks and the recorder thread: hand the
     # GIL over often, so no other Python thread can hold the loop up for the default 5 ms.
@@ -176,31 +202,7 @@ def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
                     else None
                 )
                 try:
-                    common: dict[str, Any] = {
-                        "opts": opts,
-                        "robot": sim,
-                        "controller": ctl,
-                        "link": link,
-                        "recorder": recorder,
-                        "object_ids": ws.object_ids,
-                        "grid_box_local_m": (
-                            scenario.local.workspace_min_m,
-                            scenario.local.workspace_max_m,
-                        ),
-                    }
-                    if opts.site == "local":
-                        core = LocalSite(
-                            operator_factory=operator_factory(opts, scenario),
-                            object_positions_m=ws.positions_m,
-                            **common,
-                        )
-                    else:
-                        core = RemoteSite(
-                            perception=perception_of(opts, ws, sim),
-                            monitor=TaskMonitor(scenario, sim) if opts.robot == "sim" else None,
-                            initial_objects_m=ws.positions_m,
-                            **common,
-                        )
+                    core = build_site(opts, scenario, ws, sim, ctl, link, recorder)
                     if recorder is not None:
                         log_static_setup(recorder)
                         recorder.objects(0.0, ws.positions_m, list(ws.object_ids))

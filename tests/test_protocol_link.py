@@ -13,7 +13,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -61,16 +61,6 @@ def _until(cond: Callable[[], bool], timeout_s: float = 5.0) -> bool:
             return True
         time.sleep(0.005)
     return cond()
-
-
-@pytest.fixture
-def sessions() -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    with (
-        open_session(SessionConfig(listen=(endpoint,))) as a,
-        open_session(SessionConfig(connect=(endpoint,))) as b,
-    ):
-        yield a, b
 
 
 def _delay_threads() -> set[str]:

@@ -10,12 +10,10 @@ from __future__ import annotations
 import random
 import threading
 import time
-from collections.abc import Iterator
 
 import msgspec
 import pytest
 import zenoh
-from protocol_peer import free_port
 
 from telemap.protocol import (
     EEState,
@@ -23,8 +21,6 @@ from telemap.protocol import (
     Injector,
     Link,
     ProtocolError,
-    SessionConfig,
-    open_session,
 )
 from telemap.protocol.lockstep import (
     Frame,
@@ -36,16 +32,6 @@ from telemap.protocol.lockstep import (
 )
 
 PERIOD_NS = 1_000_000
-
-
-@pytest.fixture
-def sessions() -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    with (
-        open_session(SessionConfig(listen=(endpoint,))) as a,
-        open_session(SessionConfig(connect=(endpoint,))) as b,
-    ):
-        yield a, b
 
 
 def _state(site: str, seq: int, tick: int) -> EEState:

@@ -16,12 +16,9 @@ from typing import Any
 from site_procs import free_port
 
 from telemap.cli import build_parser
-from telemap.cli.runner import build_robot, operator_factory, perception_of, prepare_site
+from telemap.cli.runner import build_robot, build_site, prepare_site
 from telemap.core.safety import Phase
-from telemap.local_site.site import LocalSite
 from telemap.protocol import Link, open_session
-from telemap.remote_site.site import RemoteSite
-from telemap.robot.monitor import TaskMonitor
 
 
 @contextlib.contextmanager
@@ -38,26 +35,7 @@ def _site(
     peer = "remote" if site == "local" else "local"
     try:
         with open_session(session_cfg) as zs, Link(zs, opts.session, site, peer, injection) as link:
-            common: dict[str, Any] = {
-                "opts": opts, "robot": sim, "controller": ctl, "link": link, "recorder": None,
-                "object_ids": ws.object_ids,
-                "grid_box_local_m": (
-                    scenario.local.workspace_min_m, scenario.local.workspace_max_m
-                ),
-            }  # fmt: skip
-            if site == "local":
-                yield LocalSite(
-                    operator_factory=operator_factory(opts, scenario),
-                    object_positions_m=ws.positions_m,
-                    **common,
-                )
-            else:
-                yield RemoteSite(
-                    perception=perception_of(opts, ws, sim),
-                    monitor=TaskMonitor(scenario, sim),
-                    initial_objects_m=ws.positions_m,
-                    **common,
-                )
+            yield build_site(opts, scenario, ws, sim, ctl, link, None)
     finally:
         sim.close()
 

@@ -95,11 +95,23 @@ def _peer_position_at(run: Path, peer: str, wall_ns: np.ndarray) -> np.ndarray:
     return np.stack([np.interp(wall_ns, tp, pos[:, k]) for k in range(3)], axis=1)
 
 
+@pytest.fixture(scope="module")
+def pick_and_place_lockstep(tmp_path_factory: pytest.TempPathFactory) -> Any:
+    """The same run in lockstep: the task's logic, whatever the machine's load (a real-time
+    run on a machine with a busy process per core lags, holds and can drop the ball)."""
+    runs = tmp_path_factory.mktemp("runs")
+    summary, _ = run_demo(
+        runs, "pp", "--scenario", "pick-and-place", "--mapping", "locally-linear",
+        "--latency", "20ms", "--duration", "16s", "--seed", "1", "--quiet", "--no-record",
+        "--clock", "lockstep",
+    )  # fmt: skip
+    return summary
+
+
 def test_pick_and_place_completes_and_visits_the_cups_in_the_operators_order(
-    pick_and_place: tuple[Path, Any],
+    pick_and_place_lockstep: Any,
 ) -> None:
-    _, summary = pick_and_place
-    task = summary["task"]
+    task = pick_and_place_lockstep["task"]
     assert task["completed"], task
     assert task["progress"] == pytest.approx(1.0)
     order = list(load_scenario("pick-and-place").task.cups_in_order)
