@@ -58,3 +58,14 @@ def test_bad_configs_are_refused() -> None:
         RecordingConfig(run_id="")
     with pytest.raises(ConfigError, match="flush period"):
         RecordingConfig(run_id="x", flush_period_s=0.0)
+
+
+def test_the_blueprint_opens_a_run_at_its_newest_tick_on_the_sim_time_timeline() -> None:
+    """A finished run opens at its end (whole plots, the robots where they stopped), a live
+    one follows the newest tick: not t = 0, where nothing has happened yet."""
+    from telemap.core.recording.writer import blueprint
+
+    panel = blueprint().time_panel
+    assert panel is not None
+    assert str(panel.timeline) == "sim_time"
+    assert str(panel.play_state).lower() == "following"

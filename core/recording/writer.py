@@ -235,7 +235,9 @@ def blueprint() -> Any:
             ),
             row_shares=[3, 1.4],
         ),
-        rrb.TimePanel(timeline="sim_time", state="collapsed"),
+        # following: a live viewer shows the newest tick, a finished run opens at its end
+        # (whole plots, the robots where they stopped), not at t = 0
+        rrb.TimePanel(timeline="sim_time", state="collapsed", play_state="following"),
         collapse_panels=True,
     )
 
