@@ -14,12 +14,8 @@ import sys
 import threading
 from types import FrameType
 
-from telemap.protocol.session import (
-    DEFAULT_ROUTER_ENDPOINT,
-    add_session_arguments,
-    open_session,
-    session_config_from_args,
-)
+from telemap.protocol.session import DEFAULT_ROUTER_ENDPOINT, open_session
+from telemap.protocol.session_args import add_session_arguments, session_config_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -19,7 +19,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from telemap.core.options import SiteOptions, log, options_from_args
+from telemap.core.options import SiteOptions, log
+from telemap.core.site_args import options_from_args
 from telemap.core.summary import write_summary
 from telemap.errors import TelemapError
 from telemap.signals import stop_on_signals
@@ -263,7 +264,7 @@ def command(site: str) -> Any:
     """``telemap local`` / ``telemap remote``: their ``add_arguments`` and ``run``."""
     from types import SimpleNamespace
 
-    from telemap.core.options import add_site_arguments
+    from telemap.core.site_args import add_site_arguments
 
     def add_arguments(parser: argparse.ArgumentParser) -> None:
         add_site_arguments(parser, site)

@@ -14,7 +14,8 @@ Public API (everything a site, the demo or an experiment needs)::
         Lockstep,                                           # the lockstep clock's wire
     )
 
-Modules: :mod:`~protocol.messages` (with the per-field checks of :mod:`~protocol.fields`),
+Modules: :mod:`~protocol.messages` (the state in :mod:`~protocol.state`, what all messages
+share in :mod:`~protocol.schema`, the per-field checks in :mod:`~protocol.fields`),
 :mod:`~protocol.codec`, :mod:`~protocol.keys`
 (key expressions and their QoS), :mod:`~protocol.session`, :mod:`~protocol.injection`
 (the model), :mod:`~protocol.injection_args` (its command-line options),
@@ -71,12 +72,8 @@ from telemap.protocol.messages import (
     new_incarnation,
 )
 from telemap.protocol.scheduler import DelayedSender
-from telemap.protocol.session import (
-    SessionConfig,
-    add_session_arguments,
-    open_session,
-    session_config_from_args,
-)
+from telemap.protocol.session import SessionConfig, open_session
+from telemap.protocol.session_args import add_session_arguments, session_config_from_args
 from telemap.protocol.stats import LinkStats
 
 __all__ = [

@@ -91,7 +91,7 @@ def test_compose_commands_parse_with_the_real_command_line(service: str) -> None
     args = build_parser(argv).parse_args(argv)
     assert args.command == service
     if service != "router":
-        from telemap.core.options import options_from_args
+        from telemap.core.site_args import options_from_args
         from telemap.protocol import injection_config_from_args, session_config_from_args
 
         opts = options_from_args(args, service)  # every value valid, as the site checks it
