@@ -16,6 +16,7 @@ import argparse
 import contextlib
 import os
 import sys
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -132,6 +133,30 @@ def build_site(
         initial_objects_m=ws.positions_m,
         **common,
     )
+
+
+@contextlib.contextmanager
+def site_in_process(
+    argv: list[str], prepare_robot: Callable[[Any], None] | None = None
+) -> Iterator[Any]:
+    """The site ``telemap ARGV`` would run (``argv[0]`` is ``local`` or ``remote``), built in
+    this process with its robot, session and link, but no loop and no recording: for tools
+    and tests that tick it themselves. ``prepare_robot(robot)`` runs before the site is
+    built (e.g. to give the simulator a Franka's ``fault`` attribute)."""
+    from telemap.cli import build_parser
+    from telemap.protocol import Link, open_session
+
+    site = argv[0]
+    opts, session_cfg, injection = prepare_site(build_parser(argv).parse_args(argv), site)
+    scenario, ws, robot, ctl = build_robot(opts)
+    if prepare_robot is not None:
+        prepare_robot(robot)
+    peer = "remote" if site == "local" else "local"
+    try:
+        with open_session(session_cfg) as zs, Link(zs, opts.session, site, peer, injection) as link:
+            yield build_site(opts, scenario, ws, robot, ctl, link, None)
+    finally:
+        robot.close()
 
 
 def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:

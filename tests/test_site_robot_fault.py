@@ -15,10 +15,8 @@ from typing import Any
 
 from site_procs import free_port
 
-from telemap.cli import build_parser
-from telemap.cli.runner import build_robot, build_site, prepare_site
+from telemap.cli.runner import site_in_process
 from telemap.core.safety import Phase
-from telemap.protocol import Link, open_session
 
 
 @contextlib.contextmanager
@@ -27,17 +25,12 @@ def _site(
 ) -> Iterator[Any]:
     where = ["--listen", endpoint] if listen else ["--connect", endpoint]
     argv = [site, "--mode", "peer", *where, "--session", session, "--no-record"]
-    args = build_parser(argv).parse_args(argv)
-    opts, session_cfg, injection = prepare_site(args, site)
-    scenario, ws, sim, ctl = build_robot(opts)
-    if can_fault:
+
+    def give_fault(sim: Any) -> None:
         sim.fault = None  # what a Franka backend has: None while torque control runs
-    peer = "remote" if site == "local" else "local"
-    try:
-        with open_session(session_cfg) as zs, Link(zs, opts.session, site, peer, injection) as link:
-            yield build_site(opts, scenario, ws, sim, ctl, link, None)
-    finally:
-        sim.close()
+
+    with site_in_process(argv, give_fault if can_fault else None) as core:
+        yield core
 
 
 def _run(sites: tuple[Any, Any], until: Any, max_ticks: int) -> None:

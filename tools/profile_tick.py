@@ -14,40 +14,14 @@ time goes.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import cProfile
 import gc
 import pstats
-import socket
 import sys
 import time
-from collections.abc import Iterator
-from typing import Any
 
-from telemap.cli import build_parser
-from telemap.cli.runner import build_robot, build_site, prepare_site
-from telemap.protocol import Link, open_session
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-@contextlib.contextmanager
-def _site(site: str, endpoint: str, extra: list[str], *, listen: bool) -> Iterator[Any]:
-    where = ["--listen", endpoint] if listen else ["--connect", endpoint]
-    argv = [site, "--mode", "peer", *where, "--session", "profile", "--no-record", *extra]
-    args = build_parser(argv).parse_args(argv)
-    opts, session_cfg, injection = prepare_site(args, site)
-    scenario, ws, sim, ctl = build_robot(opts)
-    peer = "remote" if site == "local" else "local"
-    try:
-        with open_session(session_cfg) as zs, Link(zs, opts.session, site, peer, injection) as link:
-            yield build_site(opts, scenario, ws, sim, ctl, link, None)
-    finally:
-        sim.close()
+from telemap.cli.processes import free_port
+from telemap.cli.runner import site_in_process
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -57,11 +31,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenario", default="pick-and-place")
     p.add_argument("--top", type=int, default=35)
     args = p.parse_args(argv)
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     extra = ["--scenario", args.scenario]
+    common = ["--mode", "peer", "--session", "profile", "--no-record", *extra]
     with (
-        _site("remote", endpoint, extra, listen=True) as remote,
-        _site("local", endpoint, extra, listen=False) as local,
+        site_in_process(["remote", "--listen", endpoint, *common]) as remote,
+        site_in_process(["local", "--connect", endpoint, *common]) as local,
     ):
         sites = (local, remote)
         for _ in range(20000):  # until both are coupled (about 1 s of ticks)
