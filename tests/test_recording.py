@@ -1,5 +1,6 @@
 """Recorder: buffered samples reach the .rrd file, read back with Rerun's own reader."""
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -7,6 +8,7 @@ import pytest
 
 from telemap import ConfigError
 from telemap.core.recording import Recorder, RecordingConfig, read_entities, read_scalars
+from telemap.core.recording.writer import WRITER_NICE
 
 
 def test_samples_events_and_objects_are_read_back(tmp_path: Path) -> None:
@@ -69,3 +71,17 @@ def test_the_blueprint_opens_a_run_at_its_newest_tick_on_the_sim_time_timeline()
     assert panel is not None
     assert str(panel.timeline) == "sim_time"
     assert str(panel.play_state).lower() == "following"
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_BATCH"), reason="SCHED_BATCH is Linux's")
+def test_the_writer_process_and_its_threads_run_as_batch_at_nice_10(tmp_path: Path) -> None:
+    """The writer must not preempt a control loop when a column block wakes it up."""
+    cfg = RecordingConfig(path=tmp_path / "w.rrd", run_id="w")
+    with Recorder(cfg, "local", scalars=("age_ms",)) as rec:
+        pid = rec._proc.pid
+        tids = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+        assert len(tids) > 1  # Rerun's threads have started
+        for tid in tids:
+            assert os.sched_getscheduler(tid) == os.SCHED_BATCH
+            assert os.getpriority(os.PRIO_PROCESS, tid) == WRITER_NICE == 10
+    assert rec.errors == 0

@@ -4,7 +4,7 @@ A single ``rr.log`` call costs ~50–100 µs and a ``send_columns`` call a few h
 too much for a 1 kHz loop that also controls a robot. So the loop only writes numbers into
 preallocated column buffers (:meth:`Recorder.sample`, a few array stores); every
 ``flush_period_s`` the filled rows are queued, and a sender thread pipes them to a writer
-**process** (nice +10) that owns the Rerun stream and sends them with ``send_columns``
+**process** (SCHED_BATCH, nice +10) that owns the Rerun stream and sends them with ``send_columns``
 (one call per entity, all rows at once). Rare things (events, object sets) take the same
 way. Rerun's Python work thus takes neither the loop's GIL nor, on a contended CPU, its
 core.

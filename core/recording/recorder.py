@@ -62,9 +62,10 @@ class Recorder:
 
     The loop's side (:meth:`sample`, :meth:`event`, ...) only stores numbers or queues a
     tuple. A sender thread pickles full buffers into a pipe to a **writer process**, which
-    owns the Rerun recording stream and runs at a lower priority (nice +10): all of Rerun's
-    Python work (Arrow conversion in ``send_columns``) happens outside the control loop's
-    process, so it takes neither the loop's GIL nor, when the CPU is contended, its core.
+    owns the Rerun recording stream and runs at a lower priority (SCHED_BATCH, nice +10):
+    all of Rerun's Python work (Arrow conversion in ``send_columns``) happens outside the
+    control loop's process, so it takes neither the loop's GIL nor, when the CPU is
+    contended, its core.
 
     Args:
         config: Where to record.

@@ -1,12 +1,15 @@
 """The recording's writer process: it owns the Rerun stream and logs what the site pipes to it.
 
 Started by :class:`telemap.core.recording.recorder.Recorder` as
-``python -m telemap.core.recording.writer FD`` (FD: its end of the duplex pipe), it runs at
-nice +10 so that the scheduler favours the control loop. It reads the configuration
-first, opens the sinks, answers ``"ready"``, then turns every item (columns of samples,
-events, object sets, static lines and axes) into Rerun calls until the site sends None
-or goes away; last it flushes the sinks (the file sink writes its footer) and sends back
-its tally (rows sent, errors). The entity layout is in :mod:`telemap.core.recording`.
+``python -m telemap.core.recording.writer FD`` (FD: its end of the duplex pipe), it runs
+under ``SCHED_BATCH`` at nice +10: the scheduler favours the control loop, and the
+writer never preempts a loop when the pipe wakes it up (``SCHED_IDLE`` would, on a
+machine kept busy by something else, starve it for minutes: the recording could not
+finish). It reads the configuration first, opens the sinks, answers ``"ready"``, then
+turns every item (columns of samples, events, object sets, static lines and axes) into
+Rerun calls until the site sends None or goes away; last it flushes the sinks (the file
+sink writes its footer) and sends back its tally (rows sent, errors).
+The entity layout is in :mod:`telemap.core.recording`.
 """
 
 from __future__ import annotations
@@ -45,9 +48,8 @@ def _writer_main(
     The robot and the static scene are logged before it answers ``"ready"``; if Rerun
     cannot load the URDF it answers ``("error", why)`` instead and stops.
     """
-    with contextlib.suppress(OSError):
-        os.nice(WRITER_NICE)
-    import rerun as rr
+    _lowest_priority()
+    import rerun as rr  # its threads, started below, inherit the policy
 
     stream = rr.RecordingStream("telemap", recording_id=config.run_id)
     sinks: list[Any] = []
@@ -86,6 +88,26 @@ def _writer_main(
     with contextlib.suppress(OSError):
         conn.send((writer.rows_sent, writer.errors))
     conn.close()
+
+
+def _lowest_priority() -> None:
+    """Put this thread (and the threads it starts later) under SCHED_BATCH at nice +10.
+
+    Measured with ``benchmarks.bench_sites`` (router and both sites on 2 cores at 1 kHz,
+    back to back on one VM): p99 period jitter with recording 1.28–1.71 ms at nice +10
+    alone, 0.69–0.79 ms with SCHED_BATCH added, 0.58–0.82 ms without recording. A batch
+    task is not allowed to preempt a running one when it wakes up, which is what the
+    writer did each time a column block arrived.
+    """
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]  # numpy's threads too
+    except OSError:  # not Linux: this thread, nice alone
+        tids = [0]
+    for tid in tids:
+        with contextlib.suppress(AttributeError, OSError):
+            os.sched_setscheduler(tid, os.SCHED_BATCH, os.sched_param(0))
+        with contextlib.suppress(OSError):
+            os.setpriority(os.PRIO_PROCESS, tid, WRITER_NICE)
 
 
 class _Writer:
