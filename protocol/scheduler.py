@@ -1,11 +1,16 @@
 """Real-time delivery of a :class:`~protocol.injection.DelayLine`: one thread, precise sleeps.
 
 The thread waits on a condition variable until about :data:`SPIN_NS` before the earliest
-delivery time, then sleeps in short slices and finally yields (``time.sleep(0)``, which
-releases the GIL) until the monotonic clock reaches it, so that deliveries land within a
-fraction of a millisecond of their schedule without burning a core between messages. It
-calls the item's send function outside the lock, and records the lateness (actual −
-scheduled delivery) of each.
+delivery time, then sleeps once until :data:`YIELD_NS` before it and finally yields
+(``time.sleep(0)``, which releases the GIL) until the monotonic clock reaches it, so that
+deliveries land within a fraction of a millisecond of their schedule without burning a
+core between messages. On Linux the thread's timer slack is set to 1 µs
+(``prctl(PR_SET_TIMERSLACK)``; the default is 50 µs), so that one sleep wakes close to
+its deadline. At 1 kHz with 20 ms of delay a message is always due within the next
+millisecond: the thread's CPU was 12.8 % of a core with 100 µs sleep slices and 250 µs
+of yielding per message, 8.4–9.4 % with this (``/proc/self/task/TID/stat``, a loaded
+machine); most of the rest is the per-message Python. It calls the item's send function
+outside the lock, and records the lateness (actual − scheduled delivery) of each.
 
 Threading: :meth:`DelayedSender.submit` is called by the control loop; the send
 functions run on the scheduler thread (Zenoh ``Publisher.put`` is thread-safe).
@@ -14,6 +19,8 @@ functions run on the scheduler thread (Zenoh ``Publisher.put`` is thread-safe).
 
 from __future__ import annotations
 
+import ctypes
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -24,8 +31,9 @@ from telemap.protocol.stats import Histogram
 SPIN_NS = 1_000_000
 """How long before a delivery the thread stops waiting and starts short sleeps [ns]."""
 
-_SLICE_S = 100e-6
-_YIELD_NS = 250_000
+YIELD_NS = 20_000
+"""How long before a delivery the thread stops sleeping and yields until it is due [ns]."""
+_PR_SET_TIMERSLACK = 29
 
 SendFn = Callable[[bytes], object]
 
@@ -109,6 +117,7 @@ class DelayedSender:
         self._thread.join(timeout_s)
 
     def _run(self) -> None:
+        _fine_timer_slack()
         cond = self._cond
         line = self._line
         mono = time.monotonic_ns
@@ -128,15 +137,12 @@ class DelayedSender:
                 target = line.next_due()
             if target is None:
                 continue
-            # Approach the target: short sleeps, then yields (the GIL is released in both).
-            while True:
-                left = target - mono()
-                if left <= 0:
-                    break
-                if left > _YIELD_NS:
-                    time.sleep(_SLICE_S)
-                else:
-                    time.sleep(0)
+            # Approach the target: one sleep, then yields (the GIL is released in both).
+            left = target - mono()
+            if left > YIELD_NS:
+                time.sleep((left - YIELD_NS) * 1e-9)
+            while mono() < target:
+                time.sleep(0)
             with cond:
                 batch = line.pop_due_with_time(mono())
             for due, (send, payload) in batch:
@@ -150,3 +156,13 @@ class DelayedSender:
                     with self._stats_lock:
                         self._lateness.add(late)
                 self.delivered += 1
+
+
+def _fine_timer_slack() -> None:
+    """Set the calling thread's timer slack to 1 µs (Linux; elsewhere nothing)."""
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_TIMERSLACK, 1000, 0, 0, 0)
+        except (OSError, AttributeError):  # no libc to ask: the default slack
+            pass

@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import statistics
+import sys
 import threading
 import time
+from pathlib import Path
+
+import pytest
 
 from telemap.protocol import InjectionConfig
 from telemap.protocol.scheduler import DelayedSender
@@ -91,3 +95,19 @@ def test_a_failing_send_does_not_kill_the_thread() -> None:
         sender.close()
     assert got == [b"good"]
     assert [str(e) for e in errors] == ["boom"]
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="timer slack is Linux's")
+def test_the_delivery_thread_sleeps_with_a_fine_timer_slack() -> None:
+    """One sleep then wakes close to its deadline (the default slack is 50 µs)."""
+    sender = DelayedSender(InjectionConfig(delay_s=0.02))
+    try:
+        deadline = time.monotonic() + 5.0
+        tid = sender._thread.native_id
+        path = Path(f"/proc/{tid}/timerslack_ns")
+        while path.read_text().strip() != "1000" and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert path.read_text().strip() == "1000"
+        assert Path("/proc/self/timerslack_ns").read_text().strip() != "1000"  # only it
+    finally:
+        sender.close()
