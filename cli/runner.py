@@ -163,7 +163,7 @@ def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
     """Run one site until ``--duration`` is over or a signal arrives; returns 0 on a clean stop."""
     from telemap.core.loop import run_loop
     from telemap.core.recording import Recorder, RecordingConfig, SceneSpec, log_static_setup
-    from telemap.core.tick import SCALARS, VECTORS
+    from telemap.core.site_base import SCALARS, VECTORS
     from telemap.protocol import Link, Lockstep, open_session
 
     # A 1 kHz loop shares the GIL with Zenoh's callbacks and the recorder thread: hand the

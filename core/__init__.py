@@ -16,6 +16,8 @@ session, flushes the recording and writes ``<run-dir>/<site>.json``.
 
 Modules: :mod:`~telemap.core.options` (validated options, command line),
 :mod:`~telemap.core.tick` (:class:`~telemap.core.tick.SiteCore`: the tick and its hooks),
+:mod:`~telemap.core.site_base` (what a site holds, built once, and its record: samples,
+events, summary),
 :mod:`~telemap.core.loop` (the paced loop and its timing figures),
 :mod:`~telemap.core.summary` (tracking error, percentiles, ``<site>.json``),
 :mod:`~telemap.core.grid_job` (the mapping's grid drawn live),
