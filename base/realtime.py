@@ -8,6 +8,15 @@ privilege (root, ``CAP_SYS_NICE`` / ``CAP_IPC_LOCK``, or the ``rtprio`` / ``meml
 limits of ``/etc/security/limits.conf``); where one is refused the loop runs on without it
 and the result says why, in one line, for the site to print as a warning.
 
+:func:`pin_to_cpu` pins every thread of the process to one CPU (``--cpu``; the demo with
+``--realtime`` puts the local site on one CPU and the remote site on another). Without
+it, on this 2-core VM, the two sites' SCHED_FIFO loops meet on one core while a
+non-realtime thread of either (Zenoh's receive path, the delay thread) holds its
+process's GIL: the loop then waits for a thread that the other loop keeps off the CPU.
+Measured back to back (``telemap demo --realtime``, 20 s, 20 ms each way, machine loaded
+by other work): p99 period jitter 1.9–2.1 ms and 9–11 % of ticks late unpinned, 0.18–0.33
+ms and 0.1–0.4 % pinned.
+
 The process's other threads (Zenoh's runtime, started with the session, which carry the
 peer's states to the loop's mailbox) get a higher normal priority (nice
 :data:`NETWORK_NICE`), not SCHED_FIFO: on a loaded machine a nice-0 network thread would
@@ -23,6 +32,8 @@ import ctypes
 import os
 import sys
 from dataclasses import dataclass
+
+from telemap.errors import ConfigError
 
 DEFAULT_PRIORITY = 80
 """SCHED_FIFO priority of the loop (libfranka's default is 80; 1..99, 99 highest)."""
@@ -117,6 +128,42 @@ def enter_realtime(
         except (OSError, AttributeError) as exc:
             problems.append(f"mlockall unavailable ({exc})")
     return RealtimeStatus(fifo, locked, tuple(problems))
+
+
+def allowed_cpus() -> set[int]:
+    """The CPUs this process may run on (all of them where the OS cannot say)."""
+    if hasattr(os, "sched_getaffinity"):
+        return set(os.sched_getaffinity(0))
+    return set(range(os.cpu_count() or 1))
+
+
+def check_cpu(cpu: int) -> None:
+    """Refuse a ``--cpu`` this process may not run on, naming the ones it may.
+
+    Raises:
+        ConfigError: ``cpu`` is not one of :func:`allowed_cpus`, or pinning is not
+            available here.
+    """
+    if not hasattr(os, "sched_setaffinity"):
+        raise ConfigError(f"--cpu {cpu}: pinning to a CPU is not available on {sys.platform}")
+    allowed = allowed_cpus()
+    if type(cpu) is not int or cpu not in allowed:
+        raise ConfigError(
+            f"--cpu {cpu}: not a CPU this process may run on "
+            f"(one of {', '.join(map(str, sorted(allowed)))})"
+        )
+
+
+def pin_to_cpu(cpu: int) -> None:
+    """Pin every thread of this process to ``cpu``; threads started later inherit it.
+
+    Raises:
+        ConfigError: As :func:`check_cpu`.
+    """
+    check_cpu(cpu)
+    for entry in os.listdir("/proc/self/task"):
+        with contextlib.suppress(OSError):  # a thread that ended meanwhile
+            os.sched_setaffinity(int(entry), {cpu})
 
 
 def _other_threads_nice(nice: int, include_me: bool = False) -> list[str]:

@@ -46,6 +46,7 @@ from telemap.cli.processes import (
 )
 from telemap.core.recording.config import require_viewer_display
 from telemap.errors import ConfigError
+from telemap.realtime import allowed_cpus
 from telemap.signals import stop_on_signals
 from telemap.units import parse_duration_s, parse_fraction
 
@@ -99,7 +100,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--realtime",
         action="store_true",
-        help="run both sites' loops under SCHED_FIFO with memory locked (see telemap local)",
+        help="run both sites' loops under SCHED_FIFO with memory locked (see telemap local); "
+        "with two or more CPUs, the local site is pinned to the first and the remote site to "
+        "the second (telemap local --cpu)",
     )
     parser.add_argument(
         "--secure", nargs="?", type=Path, const=True, default=None, metavar="DIR",
@@ -210,6 +213,9 @@ def site_argv(
         argv += [f"--outage={args.outage}"]
     if args.realtime:
         argv += ["--realtime"]
+        cpus = sorted(allowed_cpus())
+        if len(cpus) >= 2:  # the two SCHED_FIFO loops never share a core
+            argv += ["--cpu", str(cpus[0 if site == "local" else 1])]
     if args.clock != "realtime":
         argv += ["--clock", args.clock]
     passivity = getattr(args, "passivity", "none")

@@ -22,7 +22,7 @@ from telemap.core.options import log, monotonic_ns
 from telemap.core.tick import SiteCore
 from telemap.errors import TelemapError
 from telemap.rate import tighten_timer_slack
-from telemap.realtime import enter_realtime, leave_realtime
+from telemap.realtime import enter_realtime, leave_realtime, pin_to_cpu
 from telemap.signals import StopFlag
 
 WARMUP_S = 3.0
@@ -42,6 +42,8 @@ def run_loop(
     """
     opts = core.opts
     tighten_timer_slack()
+    if opts.cpu is not None:
+        pin_to_cpu(opts.cpu)  # before SCHED_FIFO: the loop never runs on another core
     realtime = enter_realtime() if opts.realtime else None
     if realtime is not None and (warning := realtime.warning()) is not None:
         log(opts.site, f"warning: {warning}")
@@ -97,6 +99,7 @@ def run_loop(
     timing_summary = {
         "rate_hz": opts.rate_hz,
         "realtime": None if realtime is None else realtime.as_dict(),
+        "cpu": opts.cpu,
         "period_ms": periods.summary(),
         "work_ms": work.summary(),
         "jitter_ms": jitter.summary(),

@@ -12,6 +12,7 @@ from telemap.core.mappings import MAPPINGS
 from telemap.core.passivity import MODES as PASSIVITY_MODES
 from telemap.core.recording.config import require_viewer_display
 from telemap.errors import ConfigError, TelemapError
+from telemap.realtime import check_cpu
 from telemap.units import format_duration
 
 MAX_DURATION_S = 1e7
@@ -53,6 +54,8 @@ class SiteOptions:
             arm in MuJoCo's viewer) or ``none``.
         realtime: Run the loop under SCHED_FIFO with its memory locked
             (:func:`telemap.realtime.enter_realtime`), with a warning where refused.
+        cpu: Pin every thread of the site's process to this CPU (``--cpu``; see
+            :func:`telemap.realtime.pin_to_cpu`), or None to let the kernel place them.
         stop_after_task_s: Remote site only: stop this long [s] after the task completed
             (``--stop-after-task``), or None to run the whole duration.
         robot: ``sim`` (MuJoCo) or ``franka`` (a real Panda through pylibfranka).
@@ -87,6 +90,7 @@ class SiteOptions:
     objects_period_s: float = 1.0 / 30.0
     operator: str = "virtual"
     realtime: bool = False
+    cpu: int | None = None
     stop_after_task_s: float | None = None
     robot: str = "sim"
     robot_host: str | None = None
@@ -116,6 +120,8 @@ class SiteOptions:
             raise ConfigError(f"--threshold must be in (0, 1) m, got {self.threshold_m}")
         if self.neighbors is not None and self.neighbors < 4:
             raise ConfigError(f"--neighbors must be at least 4, got {self.neighbors}")
+        if self.cpu is not None:
+            check_cpu(self.cpu)
         if self.seed < 0:
             raise ConfigError(f"--seed {self.seed}: must be an integer >= 0")
         if self.sample_every < 1:

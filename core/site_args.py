@@ -76,6 +76,14 @@ def add_site_arguments(parser: argparse.ArgumentParser, site: str) -> None:
         "libfranka's realtime mode; a warning where not permitted",
     )
     g.add_argument(
+        "--cpu",
+        type=int,
+        default=None,
+        metavar="N",
+        help="pin the site's process (all its threads) to CPU N, e.g. beside --realtime "
+        "so that the two sites' loops never share a core (default: the kernel places them)",
+    )
+    g.add_argument(
         "--passivity",
         default="none",
         choices=PASSIVITY_MODES,
@@ -167,6 +175,7 @@ def options_from_args(args: argparse.Namespace, site: str) -> SiteOptions:
             else parse_duration_s(args.stop_after_task, name="--stop-after-task")
         ),
         realtime=args.realtime,
+        cpu=args.cpu,
         robot=args.robot,
         robot_host=args.robot_host,
         robot_model=args.robot_model,

@@ -32,6 +32,7 @@ BAD: dict[str, str] = {
     "--threshold": "wide",
     "--neighbors": "2",
     "--seed": "-1",
+    "--cpu": "99",
     "--operator": "robot",
     "--duration": "1e9",
     "--rate": "5",

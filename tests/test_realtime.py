@@ -1,0 +1,75 @@
+"""``--realtime`` and ``--cpu``: SCHED_FIFO, locked memory, one CPU per site, real processes."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from telemap.errors import ConfigError
+from telemap.realtime import allowed_cpus, check_cpu
+from tests.site_procs import run_demo
+
+linux_only = pytest.mark.skipif(
+    not hasattr(os, "sched_setaffinity"), reason="CPU affinity is Linux's"
+)
+
+_PIN_PROBE = """
+import json, os, sys, threading, time
+from telemap.realtime import pin_to_cpu
+stop = threading.Event()
+before = [threading.Thread(target=stop.wait) for _ in range(3)]
+for t in before:
+    t.start()
+pin_to_cpu(int(sys.argv[1]))
+after = threading.Thread(target=stop.wait)
+after.start()
+time.sleep(0.05)
+tasks = {t: sorted(os.sched_getaffinity(int(t))) for t in os.listdir("/proc/self/task")}
+stop.set()
+print(json.dumps({"tasks": tasks, "after": after.native_id}))
+"""
+
+
+@linux_only
+def test_pinning_puts_every_thread_and_the_later_ones_on_the_cpu() -> None:
+    cpu = max(allowed_cpus())
+    out = subprocess.run(
+        [sys.executable, "-c", _PIN_PROBE, str(cpu)],
+        capture_output=True, text=True, timeout=60, check=True,
+    )  # fmt: skip
+    probe = json.loads(out.stdout)
+    assert len(probe["tasks"]) >= 5  # main, three before, one after
+    assert all(cpus == [cpu] for cpus in probe["tasks"].values()), probe
+    assert str(probe["after"]) in probe["tasks"]
+
+
+@linux_only
+def test_a_cpu_the_process_may_not_use_is_refused_naming_the_allowed_ones() -> None:
+    allowed = allowed_cpus()
+    bad = max(allowed) + 1
+    with pytest.raises(ConfigError, match=rf"--cpu {bad}: not a CPU .*one of {min(allowed)}"):
+        check_cpu(bad)
+    with pytest.raises(ConfigError, match="--cpu -1"):
+        check_cpu(-1)
+
+
+@linux_only
+@pytest.mark.skipif(len(allowed_cpus()) < 2, reason="needs two CPUs")
+def test_a_realtime_demo_runs_each_site_under_fifo_on_a_cpu_of_its_own(tmp_path: Path) -> None:
+    summary, out = run_demo(
+        tmp_path, "rt", "--duration", "2s", "--realtime", "--no-record", "--latency", "5ms"
+    )
+    timing = {site: summary["sites"][site]["timing"] for site in ("local", "remote")}
+    first, second = sorted(allowed_cpus())[:2]
+    assert timing["local"]["cpu"] == first
+    assert timing["remote"]["cpu"] == second
+    for site in ("local", "remote"):
+        rt = timing[site]["realtime"]
+        # root (as on the CI machine) gets SCHED_FIFO 80; elsewhere the refusal is named
+        assert rt["fifo_priority"] == 80 or any("SCHED_FIFO" in p for p in rt["problems"]), rt
+    assert summary["exit_codes"] == {"local": 0, "remote": 0, "router": 0}, out
