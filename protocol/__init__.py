@@ -20,7 +20,8 @@ share in :mod:`~protocol.schema`, the per-field checks in :mod:`~protocol.fields
 (key expressions and their QoS), :mod:`~protocol.session`, :mod:`~protocol.injection`
 (the model), :mod:`~protocol.injection_args` (its command-line options),
 :mod:`~protocol.scheduler` (real-time delivery thread), :mod:`~protocol.stats`,
-:mod:`~protocol.tracker` (which messages of a stream are accepted), :mod:`~protocol.link`,
+:mod:`~protocol.tracker` (which messages of a stream are accepted), :mod:`~protocol.link`
+(sending in :mod:`~protocol.outbox`, receiving in :mod:`~protocol.inbox`),
 :mod:`~protocol.lockstep` (frames and conservative synchronisation in ticks),
 :mod:`~telemap.cli.router` (the ``telemap router`` subcommand).
 Zenoh itself is imported only when a session or link is used.

@@ -1,8 +1,13 @@
 """A site's link to its peer over Zenoh: publish own streams, receive the peer's, stats.
 
-One :class:`Link` per site process. It declares its publishers, subscribers and
-liveliness token once, at construction, and undeclares them in :meth:`close` (or at the
-end of a ``with`` block); the caller owns and closes the Zenoh session afterwards::
+One :class:`Link` per site process, built on three bases: the receiving half
+:class:`~protocol.inbox.Inbox` (mailboxes, trackers, callbacks), the sending half
+:class:`~protocol.outbox.Outbox` (checks and routes the own streams) and
+:class:`~protocol.commands.CommandOutbox` (commands kept until the peer is matched). The
+Link itself declares the publishers, subscribers and liveliness token they use once, at
+construction, closes lockstep ticks, reports its statistics, and undeclares everything in
+:meth:`close` (or at the end of a ``with`` block); the caller owns and closes the Zenoh
+session afterwards::
 
     with open_session(cfg) as session, Link(session, "demo", "local", "remote", inj) as link:
         while running:
@@ -56,10 +61,6 @@ from collections.abc import Callable
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
-from telemap.protocol.codec import (
-    _encode_checked,
-    encode,
-)
 from telemap.protocol.commands import CommandOutbox
 from telemap.protocol.errors import ProtocolError
 from telemap.protocol.inbox import Inbox, PeerCallback
@@ -77,12 +78,10 @@ from telemap.protocol.keys import (
 from telemap.protocol.lockstep import LOCKSTEP_QOS, Lockstep, lockstep_key
 from telemap.protocol.messages import (
     SITES,
-    Command,
-    EEState,
-    ObjectSet,
     Site,
     new_incarnation,
 )
+from telemap.protocol.outbox import Outbox
 from telemap.protocol.scheduler import DelayedSender
 from telemap.protocol.stats import LinkStats
 
@@ -93,7 +92,7 @@ _IDENTITY = InjectionConfig()
 _monotonic_ns = time.monotonic_ns
 
 
-class Link(Inbox, CommandOutbox):
+class Link(Inbox, Outbox, CommandOutbox):
     """The link of ``own_site`` to ``peer_site`` in one telemap session.
 
     Args:
@@ -228,60 +227,6 @@ class Link(Inbox, CommandOutbox):
         self._declared.append(entity)
         return entity
 
-    # ------------------------------------------------------------------ sending
-
-    def publish_state(self, msg: EEState) -> None:
-        """Publish this site's state (latest-value QoS; injection applies).
-
-        Raises:
-            ProtocolError: ``msg`` is not an EEState of this site.
-        """
-        if type(msg) is not EEState or msg.site != self.own_site:
-            raise ProtocolError(
-                "wrong_site",
-                f"publish_state: expected an EEState of site {self.own_site!r}, got {msg!r}",
-            )
-        if self._direct:  # identity injection: encode and put, nothing else
-            self._state_put(_encode_checked(msg))  # msg is an EEState: checked above
-            self._sent["state"] += 1
-            return
-        self._send(self._put_state, encode(msg), "state", reliable=False)
-
-    def publish_objects(self, msg: ObjectSet) -> None:
-        """Publish this site's object set (republish it periodically; injection applies).
-
-        Raises:
-            ProtocolError: ``msg`` is not an ObjectSet of this site.
-        """
-        if type(msg) is not ObjectSet or msg.site != self.own_site:
-            raise ProtocolError(
-                "wrong_site",
-                f"publish_objects: expected an ObjectSet of site {self.own_site!r}, got {msg!r}",
-            )
-        self._send(self._put_objects, encode(msg), "objects", reliable=False)
-
-    def send_command(self, cmd: Command) -> None:
-        """Send a command to the peer (reliable, blocking; delayed but never lost).
-
-        Raises:
-            ProtocolError: ``cmd`` is not a Command.
-        """
-        if type(cmd) is not Command:
-            raise ProtocolError("type", f"send_command: expected a Command, got {cmd!r}")
-        self._send(self._put_command, encode(cmd), "cmd", reliable=True)
-
-    def echo(self, now_ns: int | None = None) -> tuple[int, int]:
-        """``(echo_stamp_ns, echo_age_ns)`` to put in the next outgoing :class:`EEState`.
-
-        The stamp of the newest accepted peer state and how long ago it arrived [ns];
-        ``(0, 0)`` before the first one.
-        """
-        slot = self._state_slot
-        if slot is None:
-            return 0, 0
-        now = time.monotonic_ns() if now_ns is None else now_ns
-        return slot[0].stamp_ns, max(0, now - slot[1])
-
     # ------------------------------------------------------------------ lockstep
 
     def wait_matched(self, timeout_s: float, stopped: Callable[[], bool] | None = None) -> bool:
@@ -329,36 +274,6 @@ class Link(Inbox, CommandOutbox):
         if ls is None:
             raise ProtocolError("value", "await_tick: this link is not in lockstep")
         return ls.await_tick(tick, self._deliver, stopped, self._flush_frame)
-
-    def _send(
-        self, put: Callable[[bytes], None], payload: bytes, stream: str, *, reliable: bool
-    ) -> None:
-        if self._closed:
-            raise ProtocolError("closed", f"link {self.own_site}->{self.peer_site} is closed")
-        if self._sender is not None:
-            due = self._sender.submit(put, payload, reliable=reliable)
-            if due is None:
-                self._count_drop(self._sender.last_drop_reason or "shutdown")
-        elif self.lockstep is not None:
-            ls = self.lockstep
-            if ls.offer(stream, payload, reliable=reliable) is None:  # type: ignore[arg-type]
-                self._count_drop(ls.injector.last_drop_reason or "shutdown")
-            else:
-                self._sent[stream] += 1
-        else:
-            put(payload)
-
-    def _count_drop(self, reason: str) -> None:
-        with self.stats.lock:
-            self.stats.outgoing.dropped[reason] += 1
-
-    def _put_state(self, payload: bytes) -> None:
-        self._state_pub.put(payload)
-        self._sent["state"] += 1
-
-    def _put_objects(self, payload: bytes) -> None:
-        self._objects_pub.put(payload)
-        self._sent["objects"] += 1
 
     # ---------------------------------------------------------------- lifecycle
 
