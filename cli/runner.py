@@ -299,7 +299,7 @@ def command(site: str) -> Any:
 
         opts, session_cfg, injection = prepare_site(args, site)
         if opts.robot == "franka":  # an unreachable robot is refused before any directory
-            from telemap.robot.franka import probe_fci
+            from telemap.robot.franka_connect import probe_fci
 
             probe_fci(opts.robot_host or "")
         if opts.run_dir is not None:

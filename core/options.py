@@ -161,7 +161,7 @@ class SiteOptions:
                 f"--robot-model {self.robot_model!r}: choose one of {', '.join(ROBOT_MODELS)}"
             )
         if self.robot_host is not None:  # its form, whatever --robot (no pylibfranka needed)
-            from telemap.robot.franka import check_host
+            from telemap.robot.franka_connect import check_host
 
             try:
                 check_host(self.robot_host)

@@ -1,7 +1,7 @@
 """What a site needs around a real Franka: the backend, the checked model, the objects.
 
 :func:`open_franka` is the one call of the site runner (``telemap local|remote --robot
-franka --robot-host HOST``): connect (:func:`telemap.robot.franka.connect`), compare the
+franka --robot-host HOST``): connect (:func:`telemap.robot.franka_connect.connect`), compare the
 Pinocchio model with the robot's at the current posture
 (:func:`telemap.robot.franka_model.check_models`, refused beyond the stated tolerances),
 and return the backend with the model the controller runs on (gravity left to libfranka).
@@ -16,7 +16,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from telemap.robot.errors import RobotError
-from telemap.robot.franka import FrankaBackend, FrankaConfig, connect
+from telemap.robot.franka import FrankaBackend
+from telemap.robot.franka_connect import FrankaConfig, connect
 from telemap.robot.franka_model import FrankaModel, check_models, without_gravity
 from telemap.robot.model import PandaModel
 from telemap.robot.types import Pose

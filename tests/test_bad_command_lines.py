@@ -260,7 +260,7 @@ def test_experiment_refuses_in_one_line_naming_the_flag_before_writing(
 )  # fmt: skip
 def test_a_robot_host_is_an_address_or_a_host_name_by_its_form_alone(host: str, ok: bool) -> None:
     from telemap.robot.errors import RobotError
-    from telemap.robot.franka import check_host
+    from telemap.robot.franka_connect import check_host
 
     if ok:
         assert check_host(host) == host

@@ -36,8 +36,8 @@ from telemap.core.clock import WallClock, tick_source  # noqa: E402
 from telemap.core.loop import run_loop  # noqa: E402
 from telemap.errors import TelemapError  # noqa: E402
 from telemap.robot.errors import RobotError  # noqa: E402
-from telemap.robot.franka import (  # noqa: E402
-    FrankaBackend,
+from telemap.robot.franka import FrankaBackend  # noqa: E402
+from telemap.robot.franka_connect import (  # noqa: E402
     FrankaConfig,
     RobotConnectionError,
     connect,
