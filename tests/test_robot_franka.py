@@ -393,7 +393,8 @@ def test_run_loop_reports_the_hold_and_resets_the_controller_after_recovery() ->
     resets: list[int] = []
     core = SimpleNamespace(
         opts=SimpleNamespace(
-                rate_hz=1000.0, duration_s=0.02, realtime=False, site="local", clock="realtime"
+                rate_hz=1000.0, duration_s=0.02, realtime=False, cpu=None, site="local",
+                clock="realtime",
             ),
         robot=b, ticks=0, slack_ms=0.0, events=events,
         ctl=SimpleNamespace(reset=lambda: resets.append(core.ticks)),
