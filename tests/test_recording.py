@@ -85,3 +85,29 @@ def test_the_writer_process_and_its_threads_run_as_batch_at_nice_10(tmp_path: Pa
             assert os.sched_getscheduler(tid) == os.SCHED_BATCH
             assert os.getpriority(os.PRIO_PROCESS, tid) == WRITER_NICE == 10
     assert rec.errors == 0
+
+
+def test_a_file_only_recording_sends_few_large_chunks_and_keeps_every_row(
+    tmp_path: Path,
+) -> None:
+    """The file sink holds an index entry per chunk until its footer: 0.5 s chunks grew the
+    writer by ~6 MB a minute. To a file alone, blocks of FILE_BLOCK_S of simulated time."""
+    from rerun.chunk import RrdReader
+
+    from telemap.core.recording.writer import FILE_BLOCK_S
+
+    path = tmp_path / "f.rrd"
+    cfg = RecordingConfig(path=path, run_id="f", capacity=500, flush_period_s=10.0)
+    n = 12_000  # 12 s at 1 ms, handed over in 24 blocks of 500 rows
+    with Recorder(cfg, "local", scalars=("age_ms",)) as rec:
+        for i in range(n):
+            rec.sample(i * 1e-3, [float(i)], np.zeros((2, 3)), np.array([1.0, 0, 0, 0]))
+    chunks = [
+        c for c in RrdReader(str(path)).store().stream() if c.entity_path == "/plots/age_ms/local"
+    ]
+    assert FILE_BLOCK_S == 10.0
+    assert len(chunks) == 2  # 10 s, then the rest at the end (24 without coalescing)
+    _t, v = read_scalars(path, "plots/age_ms/local")
+    np.testing.assert_allclose(v, np.arange(n, dtype=float))
+    assert rec.errors == 0
+    assert rec.rows_sent == n

@@ -32,6 +32,13 @@ if TYPE_CHECKING:
 WRITER_NICE = 10
 """Nice increment of the writer process: the scheduler favours the control loop."""
 SITE_COLORS = {"local": (66, 135, 245), "remote": (245, 120, 66)}
+FILE_BLOCK_S = 10.0
+"""Recording to a file only, the writer sends the site's column blocks to Rerun in blocks
+of this much simulated time [s] (live, to a viewer, each block as it comes). Every
+``send_columns`` call becomes one chunk of the ``.rrd`` file, and the file sink keeps an
+index entry per chunk in memory until it writes the footer: with the site's 0.5 s blocks
+the writer grew by about 6 MB a minute (``benchmarks.bench_soak``; rerun-sdk alone:
+``tools/rerun_memory.py``, 14.8 MB per 57 600 chunks against 1.3 MB per 2 880)."""
 
 
 def _writer_main(
@@ -62,6 +69,8 @@ def _writer_main(
     if sinks:
         stream.set_sinks(*sinks, default_blueprint=blueprint())
     writer = _Writer(rr, stream, site, scalar_names, vector_names, wall_anchor_ns)
+    if config.connect_url is None and not config.spawn_viewer:
+        writer.block_s = FILE_BLOCK_S  # nobody watches live: fewer, larger chunks
     if scene is not None:
         from telemap.core.recording.draw import SceneDrawing
 
@@ -83,6 +92,10 @@ def _writer_main(
             writer.handle(item)
         except Exception:  # one bad item must not lose the rest of the recording
             writer.errors += 1
+    try:
+        writer.send_pending()
+    except Exception:
+        writer.errors += 1
     stream.flush()
     stream.disconnect()  # closes the file sink, which writes the footer
     with contextlib.suppress(OSError):
@@ -130,11 +143,29 @@ class _Writer:
         self.scene: SceneDrawing | None = None
         self.rows_sent = 0
         self.errors = 0
+        self.block_s = 0.0
+        self._pending: list[tuple[np.ndarray, ...]] = []
+
+    def send_pending(self) -> None:
+        """Send the column blocks held back (see :data:`FILE_BLOCK_S`) as one block."""
+        if not self._pending:
+            return
+        blocks, self._pending = self._pending, []
+        if len(blocks) == 1:
+            self.columns(*blocks[0])
+        else:
+            self.columns(*(np.concatenate(parts) for parts in zip(*blocks, strict=True)))
 
     def handle(self, item: tuple[Any, ...]) -> None:
         rr, stream, kind = self.rr, self.stream, item[0]
         if kind == "columns":
-            self.columns(*item[1:])
+            if self.block_s <= 0.0:
+                self.columns(*item[1:])
+                return
+            self._pending.append(item[1:])
+            first, last = self._pending[0][0], item[1]
+            if len(first) and len(last) and last[-1] - first[0] >= self.block_s:
+                self.send_pending()
         elif kind == "event":
             _, t, text, level = item
             stream.set_time("sim_time", duration=t)
