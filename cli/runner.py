@@ -85,6 +85,10 @@ def operator_factory(opts: SiteOptions, scenario: Any) -> Any:
     aim = Aim.REMOTE_VIEW if opts.mapping == "direct" else Aim.LOCAL_OBJECTS
 
     def make(start_s: float) -> Any:
+        if scenario.task.kind == "free-space":  # one reach, then the hand lets go
+            from telemap.robot.operator_free import FreeSpaceOperator
+
+            return FreeSpaceOperator(scenario, seed=opts.seed, start_s=start_s)
         return VirtualOperator(scenario, seed=opts.seed, aim=aim, start_s=start_s)
 
     return make

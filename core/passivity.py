@@ -36,6 +36,16 @@ W = E_out − E_in^peer − E_pc with a variable damper:
   :data:`DRIFT_RETURN_M_S` at most, with the energy that costs taken from the surplus, so
   the remote ends where the mapping puts it.
 
+A bounded reserve (an energy tank with an upper level, as in Franken, Stramigioli, Misra,
+Secchi, Macchelli 2011): the surplus a port may still give, E_in^peer + E_pc − E_out, is
+kept at most :data:`RESERVE_J`; what lies above is forgotten (counted in ``forgotten_j``,
+as if the network had dissipated it), which only makes the condition stricter, so the
+network stays passive. Without it the energy a delayed position-position coupling absorbs
+while the operator drags the arm against the lagging peer (8 J in a 1.5 s reach at 200 ms
+one way) becomes a budget the remote may later give back as an oscillation: the arms left
+alone after the hand lets go rang for 7 s at 200 ms one way with the unbounded reference,
+and came to rest within about 2 s with 0.05 J.
+
 Limits (in the site summary): α ≤ :data:`DAMPING_MAX_N_S_PER_M`; the speed in the
 division is at least :data:`VELOCITY_FLOOR_M_S` (below it the damper dissipates less than
 the deficit, and the rest stays a deficit for the next ticks: no division by a vanishing
@@ -61,6 +71,9 @@ DAMPING_MAX_N_S_PER_M = 200.0
 τ = m / α ≈ 25 ms at the Panda's ~5 kg effective mass, far from the 1 kHz loop's limit)."""
 VELOCITY_FLOOR_M_S = 1e-3
 """The speed a deficit is divided by is at least this [m/s]."""
+RESERVE_J = 0.05
+"""Largest surplus a port keeps [J] (the spring energy of 1.8 cm of stretch at kp = 300 N/m):
+see the module docstring."""
 DRIFT_MAX_M = 0.05
 """Largest remote drift per axis [m]."""
 DRIFT_RETURN_M_S = 0.02
@@ -114,6 +127,7 @@ class ImpedancePC:
         dt_s: Control period [s].
         damping_max: α's cap [N s/m].
         velocity_floor: Least speed a deficit is divided by [m/s].
+        reserve_j: Largest surplus kept [J] (``math.inf``: the unbounded reference).
     """
 
     def __init__(
@@ -121,10 +135,14 @@ class ImpedancePC:
         dt_s: float,
         damping_max: float = DAMPING_MAX_N_S_PER_M,
         velocity_floor: float = VELOCITY_FLOOR_M_S,
+        reserve_j: float = RESERVE_J,
     ) -> None:
         self._dt = dt_s
         self.damping_max = damping_max
         self.velocity_floor = velocity_floor
+        self.reserve_j = reserve_j
+        self.forgotten_j = 0.0
+        """The surplus above the reserve, forgotten so far [J]."""
         self.dissipated_j = 0.0
         self.max_damping = 0.0
         self.active_ticks = 0
@@ -140,7 +158,10 @@ class ImpedancePC:
             velocity_m_s: The arm's velocity [m/s] (3,).
         """
         f = self.force_n
-        deficit = out_j - peer_in_j - self.dissipated_j
+        deficit = out_j - peer_in_j - self.dissipated_j + self.forgotten_j
+        if deficit < -self.reserve_j:  # a surplus above the reserve is forgotten
+            self.forgotten_j -= deficit + self.reserve_j
+            deficit = -self.reserve_j
         if not deficit > 0.0:  # also NaN: never act on a bad number
             f[0] = f[1] = f[2] = 0.0
             self.damping = 0.0
@@ -172,7 +193,7 @@ class DriftPC:
     Args:
         dt_s: Control period [s].
         kp: The coupling stiffness [N/m] (the law's translational kp).
-        damping_max, velocity_floor: As for :class:`ImpedancePC`.
+        damping_max, velocity_floor, reserve_j: As for :class:`ImpedancePC`.
         drift_max: |d| cap per axis [m].
         drift_return: Fastest drift compensation [m/s].
     """
@@ -183,6 +204,7 @@ class DriftPC:
         kp: float,
         damping_max: float = DAMPING_MAX_N_S_PER_M,
         velocity_floor: float = VELOCITY_FLOOR_M_S,
+        reserve_j: float = RESERVE_J,
         drift_max: float = DRIFT_MAX_M,
         drift_return: float = DRIFT_RETURN_M_S,
     ) -> None:
@@ -190,6 +212,8 @@ class DriftPC:
         self.kp = kp
         self.damping_max = damping_max
         self.velocity_floor = velocity_floor
+        self.reserve_j = reserve_j
+        self.forgotten_j = 0.0
         self.drift_max = drift_max
         self.drift_return = drift_return
         self.drift_m = [0.0, 0.0, 0.0]
@@ -223,9 +247,12 @@ class DriftPC:
         vx, vy, vz = velocity_m_s.tolist() if hasattr(velocity_m_s, "tolist") else velocity_m_s
         d, kp, dt = self.drift_m, self.kp, self._dt
         self.dissipated_j += kp * (d[0] * vx + d[1] * vy + d[2] * vz) * dt
-        w = peer_in_j - out_j + self.dissipated_j  # the energy this port may still give
+        w = peer_in_j - out_j + self.dissipated_j - self.forgotten_j  # what it may still give
         if not math.isfinite(w):
             return d
+        if w > self.reserve_j:  # a surplus above the reserve is forgotten
+            self.forgotten_j += w - self.reserve_j
+            w = self.reserve_j
         v2 = vx * vx + vy * vy + vz * vz
         if w < 0.0:
             speed = math.sqrt(max(v2, self.velocity_floor * self.velocity_floor))

@@ -23,6 +23,7 @@ from telemap.core.passivity import (
     DAMPING_MAX_N_S_PER_M,
     DRIFT_MAX_M,
     DRIFT_RETURN_M_S,
+    RESERVE_J,
     VELOCITY_FLOOR_M_S,
     DriftPC,
     EnergyReference,
@@ -40,7 +41,11 @@ REMOTE_PC = "impedance"
 damping force through Jᵀ, as the local's) or ``drift`` (admittance type with position-drift
 compensation, :class:`telemap.core.passivity.DriftPC`). Impedance by default: in lockstep
 at 200 ms one way the drift controller chattered at its drift cap (velocity power above
-1 Hz 0.33/0.45 local/remote against 0.14/0.17 plain), the damper did not."""
+1 Hz 0.33/0.45 local/remote against 0.14/0.17 plain), the damper did not; with the bounded
+reserve it still runs into its 5 cm cap on every axis (pick-and-place: index 0.37/0.51,
+tracking error 42 mm against 16 mm with the damper; free space: envelope growth 0.19/0.44
+against 0.09/0.14). A drift kept as a spring offset acts like a preload that gives its
+energy back when the velocity turns, so it grows again the other way."""
 
 
 class SitePassivity:
@@ -93,7 +98,7 @@ class SitePassivity:
         if verdict == "new":
             self._base_out_j = self.port.out_j
             pc = self.impedance_pc or self.drift_pc
-            self._base_pc_j = pc.dissipated_j if pc is not None else 0.0
+            self._base_pc_j = pc.dissipated_j - pc.forgotten_j if pc is not None else 0.0
         return True
 
     def coupled(self, ee: CartesianState, tau: FloatArray) -> FloatArray:
@@ -149,6 +154,8 @@ class SitePassivity:
                 active_ticks=pc.active_ticks,
                 damping_cap_n_s_per_m=DAMPING_MAX_N_S_PER_M,
                 velocity_floor_m_s=VELOCITY_FLOOR_M_S,
+                reserve_j=RESERVE_J,
+                forgotten_j=pc.forgotten_j,
             )
         if pc_r is not None:
             out["drift"] = {

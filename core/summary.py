@@ -121,13 +121,20 @@ STABILITY_CUTOFF_HZ = 1.0
 (at 0 ms a pick-and-place keeps about 5 % of its velocity power above it); the plain
 coupling's delay oscillation (about 1 Hz at 200 ms one way) puts a fifth of it there."""
 STABILITY_INDEX_MAX = 0.10
-"""A site whose :func:`stability_of` index exceeds this is oscillating."""
+"""A site whose :func:`stability_of` index exceeds this is oscillating (unless the
+oscillation dies out: :data:`STABILITY_DECAY_MAX`)."""
+STABILITY_DECAY_MAX = 0.5
+"""... an oscillation whose envelope falls to less than this (last quarter of the coupled
+time over the first) is a transient dying out, not an instability: the free-space case's
+arms ringing down after the hand let go (growth 0.2 with ``--passivity tdpa`` at 200 ms
+one way, against 4-5 for the plain coupling's growing oscillation)."""
 STABILITY_GROWTH_MAX = 2.0
 """... and one whose oscillation's envelope grows by more than this (last quarter of the
 coupled time over the first) while above half the index threshold, too."""
 CHANNEL_ENERGY_MAX_J = 0.5
-"""The channel generated energy (both coupling wrenches' work on their arms, summed, more
-than this [J]): the coupling is not passive, whatever the index."""
+"""The channel generated energy (both coupling wrenches' work on their arms, summed, less
+what the passivity layer's impedance-type dampers dissipated beside them — they are part
+of the network — more than this [J]): the coupling is not passive, whatever the index."""
 
 
 def stability_of(velocity_m_s: np.ndarray, rate_hz: float) -> dict[str, float]:
@@ -144,7 +151,7 @@ def stability_of(velocity_m_s: np.ndarray, rate_hz: float) -> dict[str, float]:
 def site_unstable(index: float, growth: float) -> bool:
     """The documented threshold on one site's index (NaN: not enough samples, stable)."""
     if index > STABILITY_INDEX_MAX:
-        return True
+        return not growth < STABILITY_DECAY_MAX  # NaN growth: no verdict of decay
     return index > 0.5 * STABILITY_INDEX_MAX and growth > STABILITY_GROWTH_MAX
 
 
@@ -207,8 +214,14 @@ def stability_object(
         w = s.get("motion", {}).get("coupling_work_j")
         work += float(w) if isinstance(w, (int, float)) else 0.0
         p = s.get("passivity", {})
+        if p.get("controller") == "impedance":  # its damper acts beside the coupling wrench
+            d = p.get("dissipated_j")
+            work -= float(d) if isinstance(d, (int, float)) else 0.0
         energy[name] = {k: p.get(k, math.nan) for k in ("in_j", "out_j", "dissipated_j")}
-        for k in ("max_damping_n_s_per_m", "damping_cap_n_s_per_m", "velocity_floor_m_s"):
+        for k in (
+            "max_damping_n_s_per_m", "damping_cap_n_s_per_m", "velocity_floor_m_s",
+            "reserve_j", "forgotten_j",
+        ):  # fmt: skip
             if k in p:
                 energy[name][k] = p[k]
         if "drift" in p:
@@ -224,9 +237,11 @@ def stability_object(
         "definition": (
             f"index: share of the coupled end effector's velocity power above "
             f"{STABILITY_CUTOFF_HZ:g} Hz; unstable: index > {STABILITY_INDEX_MAX:g} at either "
-            f"site, or > {0.5 * STABILITY_INDEX_MAX:g} with its envelope growing more than "
-            f"{STABILITY_GROWTH_MAX:g}x, or the channel generated more than "
-            f"{CHANNEL_ENERGY_MAX_J:g} J (both coupling wrenches' work summed)"
+            f"site unless its envelope falls below {STABILITY_DECAY_MAX:g}x (last quarter "
+            f"over the first: dying out), or > {0.5 * STABILITY_INDEX_MAX:g} with it growing "
+            f"more than {STABILITY_GROWTH_MAX:g}x, or the channel generated more than "
+            f"{CHANNEL_ENERGY_MAX_J:g} J (both coupling wrenches' work summed, less what the "
+            f"passivity layer's dampers dissipated)"
         ),
     }
 

@@ -8,6 +8,8 @@
   order they were collected.
 - valves: progress = Σ min(angle / target, 1) / valves; a valve counts as turned at 95 % of
   the target angle; ``visited`` = valves in the order they were turned.
+- free-space: progress 1 once the gripper came over the goal cup (as pick-and-place visits
+  it); never completed (the run is about what the coupling does after the hand let go).
 """
 
 from __future__ import annotations
@@ -80,6 +82,8 @@ class TaskMonitor:
             progress, done = self._pick_and_place()
         elif kind == "moving-balls":
             progress, done = self._moving_balls()
+        elif kind == "free-space":
+            progress, done = self._free_space()
         else:
             progress, done = self._valves()
         t = self.sim.time_s
@@ -123,6 +127,14 @@ class TaskMonitor:
         done = bool(self._grasped and on_goal and all(steps))
         steps.append(done)
         return sum(steps) / len(steps), done
+
+    def _free_space(self) -> tuple[float, bool]:
+        tcp, _ = self.sim.tcp_pose()
+        goal = self.sim.ws.object(self.task.goal).position_m
+        d = tcp[:2] - goal[:2]
+        if d @ d < VISIT_RADIUS_M**2 and -0.01 <= tcp[2] - goal[2] <= VISIT_HEIGHT_M:
+            self._note(self.task.goal)
+        return (1.0 if self.task.goal in self._visited else 0.0), False
 
     def _moving_balls(self) -> tuple[float, bool]:
         t = self.task

@@ -16,6 +16,9 @@ Kinds of task (:data:`KINDS`):
   balls move (``remote.motion``: seeded smooth random motion). Landmarks: balls + container.
 - ``valves``: turn every valve of ``task.valves`` in order by ``task.angle_deg``.
   Landmarks: the valves.
+- ``free-space``: move the hand over cup ``task.goal`` and let go of the handle there (the
+  delay-stability case of issue 13: the arms are left to the coupling alone). Landmarks:
+  the cups.
 
 They are read from TOML by :func:`telemap.robot.scene.load_scenario`, which validates them.
 """
@@ -45,7 +48,7 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 
 #: Kinds of task.
-KINDS = ("pick-and-place", "moving-balls", "valves")
+KINDS = ("pick-and-place", "moving-balls", "valves", "free-space")
 #: Kinds of object.
 OBJECT_KINDS = ("cup", "ball", "container", "valve")
 
@@ -162,11 +165,12 @@ class TaskSpec:
     """What the operator must do (see the module docstring for each kind).
 
     Attributes:
-        kind: ``pick-and-place``, ``moving-balls`` or ``valves``.
+        kind: ``pick-and-place``, ``moving-balls``, ``valves`` or ``free-space``.
         ball: pick-and-place: the ball's id.
         start: pick-and-place: the cup the ball lies on.
         via: pick-and-place: cups to pass over, in order.
-        goal: pick-and-place: the cup to place the ball on.
+        goal: pick-and-place: the cup to place the ball on; free-space: the cup the hand
+            lets go over.
         balls: moving-balls: balls to collect, in order.
         container: moving-balls: the container's id.
         valves: valves: valves to turn, in order.

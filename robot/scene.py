@@ -46,7 +46,9 @@ __all__ = ["SCENARIOS", "load_scenario"]
 FloatArray = NDArray[np.float64]
 
 #: Scenario names shipped in ``robot/scenes`` (``load_scenario(name)``).
-SCENARIOS = ("pick-and-place", "moving-balls", "valves-c1", "valves-c2", "valves-c3")
+SCENARIOS = (
+    "pick-and-place", "moving-balls", "valves-c1", "valves-c2", "valves-c3", "free-space",
+)  # fmt: skip
 _ALIASES = {"valves": "valves-c1"}
 _COLORS = {
     "red": (0.85, 0.1, 0.1, 1.0),
@@ -334,6 +336,11 @@ def _task(
         for b in t.balls:
             need(b, "balls", ("ball",))
         need(t.container, "container", ("container",))
+        return t
+    if kind == "free-space":
+        r.known_keys(doc, "task", {"goal"})
+        t = TaskSpec(kind, goal=r.string(doc, "goal", "task"))
+        need(t.goal, "goal", ("cup",))
         return t
     r.known_keys(doc, "task", {"valves", "angle_deg"})
     t = TaskSpec(

@@ -10,6 +10,7 @@ import pytest
 
 from telemap.core.passivity import (
     DAMPING_MAX_N_S_PER_M,
+    RESERVE_J,
     DriftPC,
     EnergyReference,
     ImpedancePC,
@@ -78,6 +79,30 @@ def test_a_vanishing_velocity_is_floored_and_the_deficit_carries_over() -> None:
     assert all(math.isfinite(x) for x in f)
     assert pc.dissipated_j < 1.0  # still owed
     assert pc.step(math.nan, 0.0, np.ones(3)) == [0.0, 0.0, 0.0]
+
+
+def test_a_surplus_above_the_reserve_is_forgotten_and_what_exceeds_it_is_dissipated() -> None:
+    # The peer gave 10 J, nothing left yet: only RESERVE_J of it stays a budget. Then the
+    # port gives out RESERVE_J + 0.01 J: the damper dissipates the 0.01 J in one tick.
+    v = np.array([0.3, 0.0, 0.0])
+    pc = ImpedancePC(DT)
+    assert pc.step(0.0, 10.0, v) == [0.0, 0.0, 0.0]
+    assert pc.forgotten_j == pytest.approx(10.0 - RESERVE_J)
+    f = pc.step(RESERVE_J + 0.01, 10.0, v)
+    assert f[0] < 0.0
+    assert f[1] == f[2] == 0.0
+    assert pc.dissipated_j == pytest.approx(0.01)
+    # the unbounded reference keeps the whole 10 J and does not act
+    unbounded = ImpedancePC(DT, reserve_j=math.inf)
+    unbounded.step(0.0, 10.0, v)
+    assert unbounded.step(RESERVE_J + 0.01, 10.0, v) == [0.0, 0.0, 0.0]
+    # the drift controller likewise: a drift along v, none with the unbounded reference
+    pc_r, pc_inf = DriftPC(DT, kp=300.0), DriftPC(DT, kp=300.0, reserve_j=math.inf)
+    for p in (pc_r, pc_inf):
+        p.step(0.0, 10.0, v)
+        p.step(RESERVE_J + 0.01, 10.0, v)
+    assert pc_r.drift_m[0] > 0.0
+    assert pc_inf.drift_m == [0.0, 0.0, 0.0]
 
 
 def test_with_a_lossless_delay_free_channel_the_controllers_never_act() -> None:

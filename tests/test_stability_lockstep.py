@@ -1,0 +1,110 @@
+"""Delay stability in lockstep (deterministic): the free-space case at 200 ms one way.
+
+The operator reaches over a cup and lets go of the handle (``robot/scenes/free-space.toml``),
+so after that only the coupling acts on the arms: what they do is the channel's. With the
+plain coupling the oscillation grows and the channel generates energy; with ``--passivity
+tdpa`` the arms ring down and the channel stays passive. Asserted on the documented metric
+(:func:`telemap.core.summary.site_unstable`, the ``stability`` object of ``summary.json``).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+from site_procs import run_demo
+
+from telemap.core.summary import (
+    CHANNEL_ENERGY_MAX_J,
+    STABILITY_DECAY_MAX,
+    STABILITY_GROWTH_MAX,
+    STABILITY_INDEX_MAX,
+    site_unstable,
+    stability_object,
+)
+
+ARGS = (
+    "--clock", "lockstep", "--scenario", "free-space", "--latency", "200ms",
+    "--duration", "8s", "--no-record", "--seed", "0",
+)  # fmt: skip
+
+
+def test_the_threshold_counts_an_oscillation_that_dies_out_as_stable() -> None:
+    assert site_unstable(STABILITY_INDEX_MAX * 1.5, 1.0)
+    assert not site_unstable(STABILITY_INDEX_MAX * 1.5, STABILITY_DECAY_MAX * 0.9)
+    assert site_unstable(STABILITY_INDEX_MAX * 1.5, math.nan)
+    assert site_unstable(STABILITY_INDEX_MAX * 0.6, STABILITY_GROWTH_MAX * 1.1)
+    assert not site_unstable(STABILITY_INDEX_MAX * 0.6, 1.0)
+    assert not site_unstable(math.nan, math.nan)
+
+
+def test_the_channel_energy_counts_the_layers_dampers_as_part_of_the_network() -> None:
+    def site(work_j: float, controller: str | None, dissipated_j: float) -> dict[str, object]:
+        p: dict[str, object] = {"in_j": 1.0, "out_j": 1.0, "dissipated_j": dissipated_j}
+        if controller is not None:
+            p["controller"] = controller
+        stab = {"index": 0.01, "envelope_growth": 1.0}
+        return {"motion": {"coupling_work_j": work_j, "stability": stab}, "passivity": p}
+
+    # the coupling wrenches gave the arms 3 J, the dampers beside them took 4 J: passive
+    st = stability_object(site(2.0, "impedance", 3.0), site(1.0, "impedance", 1.0), "tdpa")
+    assert st["channel_generated_j"] == pytest.approx(-1.0)
+    assert not st["unstable"]
+    # a drift controller acts through the coupling wrench itself: its share is in the work
+    st = stability_object(
+        site(2.0, "impedance", 0.0), site(1.0, "admittance with drift compensation", 5.0), "tdpa"
+    )
+    assert st["channel_generated_j"] == pytest.approx(3.0)
+    assert st["unstable"]
+    st = stability_object(site(0.2, None, 0.0), site(0.2, None, 0.0), "none")
+    assert st["channel_generated_j"] == pytest.approx(0.4)
+    assert not st["unstable"]
+
+
+@pytest.mark.slow
+def test_at_200_ms_the_plain_coupling_oscillates_and_the_tdpa_layer_keeps_it_stable(
+    tmp_path: Path,
+) -> None:
+    plain, _ = run_demo(tmp_path, "plain", *ARGS, "--passivity", "none")
+    tdpa, _ = run_demo(tmp_path, "tdpa", *ARGS, "--passivity", "tdpa")
+    for s in (plain, tdpa):  # the hand did let go, so the coupling alone moved the arms
+        assert s["sites"]["local"]["operator"]["phase"] == "let-go"
+    st = plain["stability"]
+    assert st["unstable"]
+    for site in ("local", "remote"):
+        assert st["oscillation_index"][site] > STABILITY_INDEX_MAX
+        assert st["envelope_growth"][site] > STABILITY_GROWTH_MAX  # it grows
+    assert st["channel_generated_j"] > CHANNEL_ENERGY_MAX_J
+    st = tdpa["stability"]
+    assert not st["unstable"], st
+    for site in ("local", "remote"):
+        assert not site_unstable(st["oscillation_index"][site], st["envelope_growth"][site])
+        assert st["envelope_growth"][site] < STABILITY_DECAY_MAX  # it rings down
+    assert st["channel_generated_j"] < 0.0  # passive
+    assert st["energy"]["remote"]["dissipated_j"] > 0.0  # the remote's controller acted
+
+
+def test_the_free_space_operator_pulls_toward_the_goal_then_lets_go() -> None:
+    import numpy as np
+
+    from telemap.robot.operator_free import FreeSpaceOperator
+    from telemap.robot.scene import load_scenario
+    from telemap.robot.types import CartesianState
+
+    scenario = load_scenario("free-space")
+    op = FreeSpaceOperator(scenario, seed=0, start_s=0.0)
+    start = np.array([0.30, 0.0, 0.48])
+    ee = CartesianState.from_model(start, np.eye(3), np.zeros(6), 0.0)
+    op.step(0.0, ee)
+    pulls = [op.step(t, ee) for t in np.arange(0.0, 1.5, 0.01)]
+    toward = scenario.local.object(scenario.task.goal).position_m - start
+    assert max(float(np.dot(a.wrench[:3], toward)) for a in pulls) > 0.0  # toward the cup
+    assert all(a.phase == "reach" for a in pulls)
+    after = [op.step(t, ee) for t in np.arange(1.5, 5.0, 0.01)]
+    assert after[-1].phase == "let-go"
+    assert after[-1].done
+    assert op.release_s is not None
+    # from the moment it let go, the hand puts nothing on the handle
+    assert all(not a.wrench.any() for a in after if a.phase == "let-go")
+    assert not any(a.gripper_closed or a.clutch_request for a in pulls + after)
