@@ -75,7 +75,8 @@ class LocalSite(SiteCore):
         """Apply the operator's hand wrench and gripper; handle clutching.
 
         The virtual operator starts at the first engagement (a person would wait for the
-        coupling too); with the direct mapping it is told where the remote objects are.
+        coupling too); with the direct mapping it is told where the remote objects are and,
+        every tick, the remote end effector as received (the delayed view it settles on).
         """
         self.motion.add(
             ee.position_m, ee.linear_velocity, ee.angular_velocity, self.ctl.last_wrench,
@@ -88,9 +89,13 @@ class LocalSite(SiteCore):
             self.event("operator starts")
         m = self.holder.mapping
         remote = self.holder.remote_objects
-        if isinstance(m, DirectMapping) and remote is not None and remote is not self._remote_seen:
-            self._remote_seen = remote
-            self.operator.observe_remote(self.object_ids, remote, m.offset)
+        if isinstance(m, DirectMapping):
+            if remote is not None and remote is not self._remote_seen:
+                self._remote_seen = remote
+                self.operator.observe_remote(self.object_ids, remote, m.offset)
+            peer = self.peer_state
+            if peer is not None:  # the delayed view it settles on
+                self.operator.observe_remote_ee(peer.position_m, peer.linear_velocity_m_s)
         self.action = action = self.operator.step(self.time_s, ee)
         self.robot.apply_external_wrench(action.wrench)
         if action.gripper_closed != self.gripper_closed:

@@ -24,14 +24,27 @@ at the place point. Plans per task (``scenario.task.kind``), in the *local* work
   into the valve's stop) about the vertical (an operator torque), open, up while turning
   back.
 
-Where it aims (:class:`Aim`, chosen by the caller from the site's mapping): at the local
-objects (``Aim.LOCAL_OBJECTS``: an object-adaptive mapping brings the remote arm to the
-remote ones). Or through the remote view (``Aim.REMOTE_VIEW``, the direct mapping): where
-the remote object is, ``remote − offset``, from the remote object positions and the
-current direct offset it is given (:meth:`VirtualOperator.observe_remote`); when that point
-lies outside its comfortable reach it *clutches*: it asks for the coupling to be released
-(``clutch_request``), moves its arm so that the target becomes comfortable, and lets go of
-the clutch request to re-engage.
+Where it aims and how it settles (:class:`Aim`, chosen by the caller from the site's
+mapping):
+
+- ``Aim.LOCAL_OBJECTS`` (the object-adaptive mappings bring the remote arm to the remote
+  objects): it aims at the local objects and settles on its own arm — a move ends with its
+  plan, a grip waits until the local arm is within ``settle_tolerance_m`` and still.
+- ``Aim.REMOTE_VIEW`` (the direct mapping; a person watching the remote workspace through
+  a delayed view, like video): it aims where the remote object is, a = y_obj − offset,
+  from the remote object positions and the current direct offset it is given
+  (:meth:`VirtualOperator.observe_remote`), and settles on what it sees: the remote end
+  effector as the local site received it, delayed by the link
+  (:meth:`VirtualOperator.observe_remote_ee`), mapped back, v = y_recv − offset. A move is
+  done when |a − v| < ``view_tolerance_m`` (before a grip: ``settle_tolerance_m`` and the
+  seen speed below ``view_still_mps``). Otherwise it waits a reaction time, looks, and if
+  the view has stopped short, corrects: a new minimum-jerk move of its hand by a − v; then
+  waits, looks and corrects again (move → wait → look → correct, at most
+  ``max_corrections`` times, for at most ``settle_timeout_s``). Where a lies outside its
+  comfortable reach (the radius band around the base and the local objects' horizontal
+  extent grown by ``comfort_margin_m``) it *clutches*: it asks for the coupling to be
+  released (``clutch_request``), moves its arm so that the target becomes comfortable, and
+  lets go of the clutch request to re-engage.
 
 The plans and the timing of their movements are made in :mod:`telemap.robot.operator_plan`,
 the hand's parameters and wrench in :mod:`telemap.robot.operator_hand`; this module follows
@@ -44,7 +57,7 @@ import enum
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from telemap.robot.errors import RobotError
 from telemap.robot.min_jerk import min_jerk
@@ -131,6 +144,10 @@ class VirtualOperator:
         margin = np.array([0.03, 0.03, 0.02])
         self._box_lo = ws.workspace_min_m + margin
         self._box_hi = ws.workspace_max_m - margin
+        # comfortable reach (direct mapping): the local task's horizontal extent, grown
+        objects_xy = np.array([o.position_m[:2] for o in ws.objects])
+        self._task_lo = objects_xy.min(axis=0) - self.hand.comfort_margin_m
+        self._task_hi = objects_xy.max(axis=0) + self.hand.comfort_margin_m
         self._steps = plan_steps(scenario, self.hand, self._rng)
         self._i = 0
         self._start_s = float(start_s)
@@ -152,6 +169,14 @@ class VirtualOperator:
         self._clutch_from = np.zeros(3)
         self._partial = False
         self._initialised = False
+        # the delayed remote view (direct mapping): what it sees and how it corrects
+        self._view_y = np.zeros(3)
+        self._view_v = np.zeros(3)
+        self._view_seen = False
+        self._aim_p = np.zeros(3)  # the aim it judges the view against [m]
+        self._view_t0: float | None = None
+        self._look_s: float | None = None
+        self._corrections = 0
 
     # -- information from the remote side (direct mapping) -------------------------------
     def observe_remote(
@@ -180,6 +205,21 @@ class VirtualOperator:
                 raise RobotError(f"observe_remote: offset_m must be 3 finite numbers: {off}")
             self._offset = off.copy()
 
+    def observe_remote_ee(self, position_m: ArrayLike, linear_velocity_m_s: ArrayLike) -> None:
+        """Tell the operator the remote end effector as the local site received it.
+
+        Called every tick with the newest received state (delayed by the link): with
+        ``Aim.REMOTE_VIEW`` the operator settles and corrects on it (module docstring);
+        before the first call it settles on its own arm.
+
+        Args:
+            position_m: Remote end-effector position y [m] (3,) (remote workspace frame).
+            linear_velocity_m_s: Its velocity [m/s] (3,).
+        """
+        self._view_y[:] = position_m
+        self._view_v[:] = linear_velocity_m_s
+        self._view_seen = True
+
     @property
     def phase(self) -> str:
         """Current phase name."""
@@ -201,10 +241,12 @@ class VirtualOperator:
         return np.asarray(base + aim_offset)
 
     def _comfortable(self, p: FloatArray) -> bool:
+        """In the box, the radius band around the base and the grown task extent."""
         lo, hi = self.hand.comfort_radius_m
         r = float(np.linalg.norm(p[:2] - self._base[:2]))
         inside = bool(((p >= self._box_lo) & (p <= self._box_hi)).all())
-        return inside and lo <= r <= hi
+        task = bool(((p[:2] >= self._task_lo) & (p[:2] <= self._task_hi)).all())
+        return inside and task and lo <= r <= hi
 
     # -- the 1 kHz call ------------------------------------------------------------------
     def step(self, time_s: float, ee: CartesianState) -> OperatorAction:
@@ -234,6 +276,8 @@ class VirtualOperator:
         step = self._steps[self._i]
         if self._step_t0 is None:
             self._step_t0 = time_s
+            self._view_t0 = self._look_s = None
+            self._corrections = 0
             if step.kind == "move":
                 goal = self._target_of(step)
                 self._partial = False
@@ -274,10 +318,14 @@ class VirtualOperator:
                 self._partial = False
                 self._step_t0 = None  # redo this move with the new offset
                 return False
+            if self._sees_remote() and not self._view_arrived(time_s, step):
+                return False
             self._clutches = 0
             return self._finish()
         self._plan_v[:] = 0.0
         self._plan_yaw_rate = 0.0
+        if step.kind == "settle" and self._sees_remote():
+            return self._finish()  # the move before it settled on the view
         if step.kind == "settle":
             err = float(np.linalg.norm(ee.position_m - self._plan_p))
             slow = float(np.linalg.norm(ee.linear_velocity)) < 0.03
@@ -289,6 +337,51 @@ class VirtualOperator:
             return self._finish()
         if elapsed >= step.duration_s:  # dwell
             return self._finish()
+        return False
+
+    def _sees_remote(self) -> bool:
+        """True if it settles on the delayed remote view (direct mapping, view received)."""
+        return self.aim is Aim.REMOTE_VIEW and self._view_seen
+
+    def _view_arrived(self, time_s: float, step: Step) -> bool:
+        """Move → wait → look → correct, on the delayed view; True when the move is done.
+
+        The seen TCP v = y_recv − offset must be within ``view_tolerance_m`` of the aim
+        (before a grip: ``settle_tolerance_m``, and seen still). If not, a reaction time
+        after the plan ended (or after the last look) the hand looks; if the view has
+        stopped short it moves its plan by a − v (a new minimum-jerk move), else it waits
+        and looks again. It gives up after ``settle_timeout_s`` of looking. The aim is
+        where the object is seen now (a moving remote object is followed).
+        """
+        hand = self.hand
+        self._aim_p[:] = np.clip(self._target_of(step), self._box_lo, self._box_hi)
+        nxt = self._i + 1
+        tight = nxt < len(self._steps) and self._steps[nxt].kind == "settle"
+        err = self._aim_p - (self._view_y - self._offset)
+        dist = float(np.linalg.norm(err))
+        still = float(np.linalg.norm(self._view_v)) < hand.view_still_mps
+        if dist < (hand.settle_tolerance_m if tight else hand.view_tolerance_m) and (
+            still or not tight
+        ):
+            return True
+        if self._view_t0 is None:
+            self._view_t0 = time_s
+        if time_s - self._view_t0 > hand.settle_timeout_s:
+            return True
+        if self._look_s is None:
+            self._look_s = time_s + reaction_time(hand, self._rng)
+        if time_s < self._look_s:
+            return False
+        self._look_s = None  # looked; next look a reaction time later unless corrected
+        if still and self._corrections < hand.max_corrections:
+            self._corrections += 1
+            self._p0 = self._goal.copy()
+            self._goal = np.clip(self._goal + err, self._box_lo, self._box_hi)
+            self._yaw0 = self._yaw_goal
+            self._delay = 0.0  # it already waited, looking
+            moved = float(np.linalg.norm(self._goal - self._p0))
+            self._T = movement_duration(hand, self._rng, moved, 0.0)
+            self._step_t0 = time_s
         return False
 
     def _finish(self) -> bool:
@@ -307,9 +400,10 @@ class VirtualOperator:
         self._step_t0 = time_s
 
     def _nearest_comfortable(self, p: FloatArray) -> FloatArray:
-        """The comfortable point nearest to ``p`` (radius band around the base, box)."""
+        """The comfortable point nearest to ``p`` (task extent, radius band, box)."""
         lo, hi = self.hand.comfort_radius_m
         q = np.clip(p, self._box_lo, self._box_hi)
+        q[:2] = np.clip(q[:2], self._task_lo, self._task_hi)
         d = q[:2] - self._base[:2]
         r = float(np.linalg.norm(d))
         if r > 1e-9 and not lo <= r <= hi:

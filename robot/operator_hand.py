@@ -46,6 +46,14 @@ class HandParameters:
         settle_tolerance_m: The hand waits until the arm is this close to the point [m].
         settle_timeout_s: ... or this long [s].
         comfort_radius_m: (min, max) comfortable distance of the hand from the robot base [m].
+        comfort_margin_m: How far beyond the local objects' horizontal extent the hand still
+            works comfortably [m] (the local workspace is laid out for the person: its task
+            is within reach, a little more is, further needs a clutch; direct mapping).
+        view_tolerance_m: With the direct mapping, a move is done when the remote end
+            effector seen through the delayed view is this close to its aim [m] (before a
+            grip: ``settle_tolerance_m``, and still).
+        view_still_mps: ... and "still" is slower than this, as seen [m/s].
+        max_corrections: Corrections per move after which the hand accepts what it sees.
     """
 
     stiffness_npm: float = 400.0
@@ -61,6 +69,10 @@ class HandParameters:
     settle_tolerance_m: float = 0.006
     settle_timeout_s: float = 2.5
     comfort_radius_m: tuple[float, float] = (0.3, 0.78)
+    comfort_margin_m: float = 0.03
+    view_tolerance_m: float = 0.02
+    view_still_mps: float = 0.03
+    max_corrections: int = 4
 
     def __post_init__(self) -> None:
         for name in (
@@ -76,6 +88,10 @@ class HandParameters:
             "hover_m",
             "settle_tolerance_m",
             "settle_timeout_s",
+            "comfort_margin_m",
+            "view_tolerance_m",
+            "view_still_mps",
+            "max_corrections",
         ):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v >= 0):
