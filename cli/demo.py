@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import subprocess
 import sys
 import time
@@ -38,6 +39,7 @@ from telemap.cli.demo_secure import (
 from telemap.cli.demo_summary import direction_value, merge_summaries, print_summary
 from telemap.cli.processes import (
     HOST,
+    LOCKSTEP_GRACE_S,
     STARTUP_TIMEOUT_S,
     child_env,
     free_port,
@@ -294,10 +296,22 @@ def run(args: argparse.Namespace) -> int:
             for site in ("remote", "local"):
                 argv = site_argv(args, site, endpoint, run_dir, run_id, session, secure=secure)
                 procs[site] = subprocess.Popen(argv, env=env, stdout=out)
-            deadline = time.monotonic() + duration_s + STARTUP_TIMEOUT_S
-            while not stop.stop and any(procs[s].poll() is None for s in ("local", "remote")):
-                if time.monotonic() > deadline:
-                    print("telemap demo: a site overran its duration; stopping", file=sys.stderr)
+            lockstep = args.clock == "lockstep"
+            # real time: the duration plus start-up; lockstep: no wall-clock deadline (see
+            # LOCKSTEP_GRACE_S), only a grace once one site has exited
+            deadline = math.inf if lockstep else time.monotonic() + duration_s + STARTUP_TIMEOUT_S
+            sites = ("local", "remote")
+            while not stop.stop and any(procs[s].poll() is None for s in sites):
+                now = time.monotonic()
+                if (
+                    lockstep
+                    and deadline == math.inf
+                    and any(procs[s].poll() is not None for s in sites)
+                ):
+                    deadline = now + LOCKSTEP_GRACE_S
+                if now > deadline:
+                    why = "its peer exited" if lockstep else "it overran its duration"
+                    print(f"telemap demo: a site runs on although {why}; stopping", file=sys.stderr)
                     break
                 time.sleep(0.05)
         finally:

@@ -12,13 +12,19 @@ import time
 
 from telemap.errors import ConfigError
 
-__all__ = ["HOST", "STARTUP_TIMEOUT_S", "answers", "child_env", "free_port", "stop_process",
-           "wait_ready"]  # fmt: skip
+__all__ = ["HOST", "LOCKSTEP_GRACE_S", "STARTUP_TIMEOUT_S", "answers", "child_env",
+           "free_port", "stop_process", "wait_ready"]  # fmt: skip
 
 HOST = "127.0.0.1"
 """The loopback address of the demo's router (``telemap certs`` makes it valid for it)."""
 STARTUP_TIMEOUT_S = 60.0
 """How long the router may take to listen [s]."""
+LOCKSTEP_GRACE_S = 40.0
+"""In lockstep, how long [s] a site may run on after its peer exited before it is stopped
+as hung. A lockstep run has no wall-clock deadline (a loaded machine only makes it slower,
+and the result must not depend on that); what ends a hang is a site's own
+``--lockstep-timeout`` (10 s by default: a tick that waited that long for the peer), then
+this grace for the other site."""
 
 
 def child_env() -> dict[str, str]:

@@ -108,12 +108,14 @@ def test_ray_tasks_return_the_rows_the_local_pool_returns(tmp_path: Path) -> Non
     trials = build_sweep({"trials": 2, "time_limit": {"pick-and-place": "5s"}}).trials
     errors: list[str] = []
     pool_rows: list[dict[str, object]] = []
-    run_local(trials[:1], tmp_path / "pool", False, 1, pool_rows.append,
+    run_local(trials[:1], tmp_path / "pool", False, 1,
+              lambda row: pool_rows.append({**row, "executor_dir": "pool"}),
               lambda c, why: errors.append(why))  # fmt: skip
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
         ray_rows: list[dict[str, object]] = []
-        run_ray(trials, tmp_path / "ray", False, "local", ray_rows.append,
+        run_ray(trials, tmp_path / "ray", False, "local",
+                lambda row: ray_rows.append({**row, "executor_dir": "ray"}),
                 lambda c, why: errors.append(why))  # fmt: skip
     finally:
         ray.shutdown()
@@ -123,8 +125,11 @@ def test_ray_tasks_return_the_rows_the_local_pool_returns(tmp_path: Path) -> Non
     p = pool_rows[0]
     r = by_key[p["key"]]
     assert list(r) == list(p)  # the same columns in the same order
-    assert {k: r[k] for k in trials[0]} == {k: p[k] for k in trials[0]}
-    assert all(row["clean_exit"] for row in (*ray_rows, p))
+    wall = {"wall_time_s", "real_time_factor", "executor_dir"}  # the only wall-clock fields
+    same = [json.dumps({k: v for k, v in row.items() if k not in wall}) for row in (r, p)]
+    assert same[0] == same[1]  # lockstep: the same results (NaN included), not only config
+    unclean = [(row["key"], row["executor_dir"]) for row in (*ray_rows, p) if not row["clean_exit"]]
+    assert not unclean, f"trials that did not exit cleanly: {unclean}"
 
 
 def test_a_lockstep_trial_gives_the_same_row_with_a_cpu_hog_beside_it(tmp_path: Path) -> None:
@@ -157,3 +162,27 @@ def test_a_lockstep_trial_gives_the_same_row_with_a_cpu_hog_beside_it(tmp_path: 
     assert (tmp_path / "run0" / "summary.json").read_text() == (
         tmp_path / "run1" / "summary.json"
     ).read_text()
+
+
+def test_a_lockstep_trial_is_never_stopped_for_being_slow(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """With the wall clock read as 30 s later each time, a real-time trial's deadline
+    (SLOWDOWN_ALLOWED x its time limit) would pass at once; a lockstep one has none."""
+    from telemap.cli.experiment import trial as trial_mod
+
+    class FastClock:
+        t = 0.0
+
+        def monotonic(self) -> float:
+            self.t += 30.0
+            return self.t
+
+        sleep = staticmethod(time.sleep)
+
+    monkeypatch.setattr(trial_mod, "time", FastClock())
+    config = build_sweep({"trials": 1, "time_limit": {"pick-and-place": "3s"}}).trials[0]
+    assert config["clock"] == "lockstep"
+    row = trial_mod.run_trial(config, tmp_path)
+    assert row["clean_exit"], row
+    assert row["sim_time_s"] > 2.99  # ran to its time limit, not cut short

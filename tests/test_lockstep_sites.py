@@ -122,3 +122,44 @@ def test_lockstep_and_real_time_track_alike(tmp_path: Path) -> None:
     # is loose enough for a busy CI machine, tight enough to catch a clock that changes
     # the teleoperation (a tick of delay more or less each way moves it by a few %)
     assert abs(a - b) <= 0.4 * a
+
+
+class _FastWallClock:
+    """``time`` for ``telemap.cli.demo``: every reading of the clock is 30 s later."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def monotonic(self) -> float:
+        self.t += 30.0
+        return self.t
+
+    @staticmethod
+    def sleep(s: float) -> None:
+        import time
+
+        time.sleep(s)
+
+
+@pytest.mark.parametrize("clock", ["lockstep", "realtime"])
+def test_a_lockstep_demo_has_no_wall_clock_deadline_a_real_time_one_has(
+    clock: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A loaded machine only slows a lockstep run down: the demo must not stop it for that
+    (with the wall clock running 30 s per reading, a 2 s real-time demo overruns at once)."""
+    from telemap.cli import demo, main
+
+    monkeypatch.setattr(demo, "time", _FastWallClock())
+    rc = main([
+        "demo", "--clock", clock, "--duration", "2s", "--no-record", "--quiet",
+        "--runs-dir", str(tmp_path), "--name", clock,
+    ])  # fmt: skip
+    summary = json.loads((tmp_path / clock / "summary.json").read_text())
+    err = capsys.readouterr().err
+    if clock == "lockstep":
+        assert rc == 0, err
+        assert summary["exit_codes"] == {"local": 0, "remote": 0, "router": 0}
+        assert "runs on although" not in err
+    else:
+        assert "a site runs on although it overran its duration; stopping" in err
+        assert summary["exit_codes"]["local"] != 0 or summary["exit_codes"]["remote"] != 0

@@ -43,7 +43,8 @@ LOCAL_EXTRA_S = 30.0
 trial, and the local is stopped in its loop, never in its own teardown."""
 SLOWDOWN_ALLOWED = 4.0
 """On a loaded machine the sites' loops fall behind the wall clock (they re-anchor and
-never burst): a trial's time limit in sim time may take this many times as long."""
+never burst): a real-time trial's time limit in sim time may take this many times as long
+(a lockstep trial has no wall-clock deadline: :data:`telemap.cli.processes.LOCKSTEP_GRACE_S`)."""
 
 
 class TrialInterrupted(Exception):  # noqa: N818 (not an error: a stop)
@@ -117,6 +118,7 @@ def run_trial(config: dict[str, Any], out_dir: str | Path, record: bool = False)
     from telemap.cli.demo import site_argv
     from telemap.cli.demo_summary import merge_summaries
     from telemap.cli.processes import (
+        LOCKSTEP_GRACE_S,
         STARTUP_TIMEOUT_S,
         child_env,
         free_port,
@@ -157,12 +159,21 @@ def run_trial(config: dict[str, Any], out_dir: str | Path, record: bool = False)
             local_args = argparse.Namespace(**{**vars(args), "duration": longer})
             local = site_argv(local_args, "local", endpoint, run_dir, run_id, session)
             procs["local"] = subprocess.Popen(local, **popen)
-            deadline = t0 + SLOWDOWN_ALLOWED * config["time_limit_s"] + STARTUP_MARGIN_S
+            lockstep = config["clock"] == "lockstep"
+            # Real time: SLOWDOWN_ALLOWED times the time limit. Lockstep: no wall-clock
+            # deadline (a loaded machine only slows it down: the row must not depend on
+            # that); a dead peer ends a site through its own --lockstep-timeout.
+            deadline = (
+                math.inf
+                if lockstep
+                else t0 + SLOWDOWN_ALLOWED * config["time_limit_s"] + STARTUP_MARGIN_S
+            )
+            grace_s = LOCKSTEP_GRACE_S if lockstep else PEER_GRACE_S
             # The remote ends the trial (task done + settle, or its duration); a local that
             # ends first (its duration too, or a crash) leaves the remote a grace to finish.
             while procs["remote"].poll() is None and time.monotonic() < deadline:
                 if procs["local"].poll() is not None:
-                    deadline = min(deadline, time.monotonic() + PEER_GRACE_S)
+                    deadline = min(deadline, time.monotonic() + grace_s)
                 time.sleep(0.05)
             if config["clock"] == "lockstep":
                 # the local stops by itself at a tick decided by the remote's last frame:
