@@ -7,6 +7,7 @@ tests are slow; the sweeps are as small as the property allows.
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -167,22 +168,18 @@ def test_a_lockstep_trial_gives_the_same_row_with_a_cpu_hog_beside_it(tmp_path: 
 def test_a_lockstep_trial_is_never_stopped_for_being_slow(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """With the wall clock read as 30 s later each time, a real-time trial's deadline
-    (SLOWDOWN_ALLOWED x its time limit) would pass at once; a lockstep one has none."""
+    """With no slowdown allowed and no start-up margin, a real-time trial's deadline
+    (SLOWDOWN_ALLOWED x its time limit + STARTUP_MARGIN_S) passes at once; a lockstep trial
+    has none, whatever the machine's load makes of its wall time."""
     from telemap.cli.experiment import trial as trial_mod
 
-    class FastClock:
-        t = 0.0
-
-        def monotonic(self) -> float:
-            self.t += 30.0
-            return self.t
-
-        sleep = staticmethod(time.sleep)
-
-    monkeypatch.setattr(trial_mod, "time", FastClock())
+    monkeypatch.setattr(trial_mod, "SLOWDOWN_ALLOWED", 0.0)
+    monkeypatch.setattr(trial_mod, "STARTUP_MARGIN_S", 0.0)
     config = build_sweep({"trials": 1, "time_limit": {"pick-and-place": "3s"}}).trials[0]
     assert config["clock"] == "lockstep"
-    row = trial_mod.run_trial(config, tmp_path)
+    row = trial_mod.run_trial(config, tmp_path / "lockstep")
     assert row["clean_exit"], row
     assert row["sim_time_s"] > 2.99  # ran to its time limit, not cut short
+    realtime = trial_mod.run_trial({**config, "clock": "realtime"}, tmp_path / "realtime")
+    assert not realtime["success"]  # stopped at once: the deadline applies in real time
+    assert realtime["sim_time_s"] < 2.99 or math.isnan(realtime["sim_time_s"])
