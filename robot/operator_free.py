@@ -77,6 +77,9 @@ class FreeSpaceOperator:
     def observe_remote(self, *_: object, **__: object) -> None:
         """Not used: the reach aims at the local cup."""
 
+    def observe_remote_ee(self, *_: object, **__: object) -> None:
+        """Not used: the reach settles on its own arm, whatever the mapping."""
+
     def step(self, time_s: float, ee: CartesianState) -> OperatorAction:
         """The hand's action on the local TCP at ``time_s`` [s]."""
         if self._p0 is None:

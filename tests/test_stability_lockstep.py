@@ -108,3 +108,14 @@ def test_the_free_space_operator_pulls_toward_the_goal_then_lets_go() -> None:
     # from the moment it let go, the hand puts nothing on the handle
     assert all(not a.wrench.any() for a in after if a.phase == "let-go")
     assert not any(a.gripper_closed or a.clutch_request for a in pulls + after)
+
+
+def test_the_free_space_case_runs_with_every_mapping(tmp_path: Path) -> None:
+    """The local site feeds the delayed remote view to the operator with the direct
+    mapping: the free-space operator must take it too (it crashed the loop once)."""
+    for mapping in ("direct", "diffeomorphic"):
+        summary, out = run_demo(
+            tmp_path, mapping, "--scenario", "free-space", "--mapping", mapping,
+            "--clock", "lockstep", "--duration", "1.5s", "--no-record",
+        )  # fmt: skip
+        assert summary["exit_codes"] == {"local": 0, "remote": 0, "router": 0}, out
