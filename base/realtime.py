@@ -130,6 +130,26 @@ def enter_realtime(
     return RealtimeStatus(fifo, locked, tuple(problems))
 
 
+def thread_ids() -> list[int]:
+    """The native ids of this process's threads now (``[0]``, this thread, off Linux)."""
+    try:
+        return [int(entry) for entry in os.listdir("/proc/self/task")]
+    except OSError:
+        return [0]
+
+
+def enter_batch(nice: int) -> None:
+    """Put every thread of this process (and those it starts later) under ``SCHED_BATCH``
+    at ``nice``: a batch task never preempts a running one when it wakes up. Best effort:
+    what the OS refuses is left as it is (a background process, e.g. a recording writer).
+    """
+    for tid in thread_ids():
+        with contextlib.suppress(AttributeError, OSError):
+            os.sched_setscheduler(tid, os.SCHED_BATCH, os.sched_param(0))
+        with contextlib.suppress(OSError):
+            os.setpriority(os.PRIO_PROCESS, tid, nice)
+
+
 def allowed_cpus() -> set[int]:
     """The CPUs this process may run on (all of them where the OS cannot say)."""
     if hasattr(os, "sched_getaffinity"):
@@ -161,17 +181,16 @@ def pin_to_cpu(cpu: int) -> None:
         ConfigError: As :func:`check_cpu`.
     """
     check_cpu(cpu)
-    for entry in os.listdir("/proc/self/task"):
+    for tid in thread_ids():
         with contextlib.suppress(OSError):  # a thread that ended meanwhile
-            os.sched_setaffinity(int(entry), {cpu})
+            os.sched_setaffinity(tid, {cpu})
 
 
 def _other_threads_nice(nice: int, include_me: bool = False) -> list[str]:
     import threading
 
     me = threading.get_native_id()
-    for entry in os.listdir("/proc/self/task"):
-        tid = int(entry)
+    for tid in thread_ids():
         if tid != me or include_me:
             try:
                 os.setpriority(os.PRIO_PROCESS, tid, nice)

@@ -15,7 +15,6 @@ The entity layout is in :mod:`telemap.core.recording`.
 from __future__ import annotations
 
 import contextlib
-import os
 import sys
 from multiprocessing.connection import Connection
 from typing import TYPE_CHECKING, Any
@@ -25,6 +24,7 @@ import numpy as np
 from telemap.core.recording.config import RecordingConfig
 from telemap.core.recording.scene import SceneSpec
 from telemap.protocol import SITES
+from telemap.realtime import enter_batch
 
 if TYPE_CHECKING:
     from telemap.core.recording.draw import SceneDrawing
@@ -104,7 +104,7 @@ def _writer_main(
 
 
 def _lowest_priority() -> None:
-    """Put this thread (and the threads it starts later) under SCHED_BATCH at nice +10.
+    """Put the writer (its threads, and those it starts later) under SCHED_BATCH at nice +10.
 
     Measured with ``benchmarks.bench_sites`` (router and both sites on 2 cores at 1 kHz,
     back to back on one VM): p99 period jitter with recording 1.28–1.71 ms at nice +10
@@ -112,15 +112,7 @@ def _lowest_priority() -> None:
     task is not allowed to preempt a running one when it wakes up, which is what the
     writer did each time a column block arrived.
     """
-    try:
-        tids = [int(t) for t in os.listdir("/proc/self/task")]  # numpy's threads too
-    except OSError:  # not Linux: this thread, nice alone
-        tids = [0]
-    for tid in tids:
-        with contextlib.suppress(AttributeError, OSError):
-            os.sched_setscheduler(tid, os.SCHED_BATCH, os.sched_param(0))
-        with contextlib.suppress(OSError):
-            os.setpriority(os.PRIO_PROCESS, tid, WRITER_NICE)
+    enter_batch(WRITER_NICE)
 
 
 class _Writer:
