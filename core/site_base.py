@@ -163,7 +163,7 @@ class SiteBase:
             peer = self.peer_state
             now = self._last_tick_ns  # this tick's time (k × period in lockstep)
             s[2] = (self.peer_receive_ns - peer.stamp_ns) * 1e-6 if peer is not None else math.nan
-            rtt = self._incoming.rtt.last_ns
+            rtt = self._incoming.last_rtt_ns()
             s[3] = rtt * 1e-6 if rtt is not None else math.nan
             s[4] = (now - peer.stamp_ns) * 1e-6 if peer is not None else math.nan
             s[5] = sum(self._incoming.dropped.values())

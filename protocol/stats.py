@@ -1,11 +1,12 @@
 """Link statistics: counts, drops by reason, message age, round trip, rate, per direction.
 
-Recording is O(1) and allocation-free (fixed-resolution histograms allocated at
-construction, in ``array.array`` buffers; the running figures in slotted attributes),
-because it runs in Zenoh callbacks next to a
-1 kHz loop; percentiles are computed only by :meth:`LinkStats.snapshot`. A valid state is
-recorded in one call, :meth:`DirectionStats.record_state`. Percentiles cover the whole run
-(for the summary); ``last_*`` fields give the newest values (for live plots).
+Recording is O(1) (fixed-resolution histograms allocated at construction, in
+``array.array`` buffers), because it runs in Zenoh callbacks next to a 1 kHz loop;
+percentiles are computed only by :meth:`LinkStats.snapshot`. A valid state is recorded in
+one call, :meth:`DirectionStats.record_state`, which only appends its four numbers and
+folds them into the figures every :data:`STATE_BATCH` states or when a figure is read.
+Percentiles cover the whole run (for the summary); ``last_*`` fields give the newest
+values (for live plots).
 
 Definitions (receiver side of a direction):
     - age = receive time − sender ``stamp_ns``, both ``time.monotonic_ns()`` [ns]. Valid
@@ -17,9 +18,9 @@ Thread safety: each recorder method is called from one Zenoh callback thread at 
 for a given direction. Drops and the counters of objects and commands are recorded under
 :attr:`LinkStats.lock`, which :meth:`LinkStats.snapshot` takes too, so it sees them
 consistent; valid states are recorded without it by :meth:`DirectionStats.record_state`
-(one writer, the state callback; each store atomic under the GIL), so a snapshot taken
-during that call may count the newest state in some of the state figures but not yet in
-the others.
+(one writer, the state callback; the append atomic under the GIL) and folded under the
+direction's own fold lock, by the callback or by a reader, whichever comes first: a
+state recorded before a reader asks is in every figure it reads.
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ from typing import Any
 import numpy as np
 
 _INT64_MAX = 2**63 - 1
+STATE_BATCH = 32
+"""Valid states the state callback records before it folds them into the figures."""
 
 
 class Histogram:
@@ -163,11 +166,13 @@ class DirectionStats:
     """
 
     def __init__(self) -> None:
-        self.received: Counter[str] = Counter()
+        self._received: Counter[str] = Counter()
         self.dropped: Counter[str] = Counter()
         self.sent: Counter[str] = Counter()
-        self.age = Histogram()
-        self.rtt = Histogram()
+        self._age = Histogram()
+        self._rtt = Histogram()
+        self._states: list[tuple[int, int, int, int]] = []  # recorded, not yet folded
+        self._fold_lock = threading.Lock()
         self.lateness = Histogram(resolution_ns=1_000, max_ns=1_000_000_000)
         self.first_arrival_ns: int | None = None
         """Arrival time of the first valid state message (monotonic [ns]), or None."""
@@ -189,31 +194,89 @@ class DirectionStats:
     def record_state(
         self, now_ns: int, stamp_ns: int, echo_stamp_ns: int, echo_age_ns: int
     ) -> None:
-        """Record a valid state message received at ``now_ns``, in one call (1 kHz path).
+        """Record a valid state message received at ``now_ns`` (the 1 kHz path).
 
         Counts it, adds its age (``now_ns - stamp_ns``) and, when it carries an echo, the
         round trip ``now_ns - echo_stamp_ns - echo_age_ns`` (negative ones are skipped),
         and records the arrival for the rate. All times monotonic [ns], each in
-        [0, 2**63 - 1]. One writer only (the state callback), no lock (see the module
-        docstring).
+        [0, 2**63 - 1]. One writer only (the state callback), no lock.
+
+        The callback only appends the four numbers; every :data:`STATE_BATCH` states it
+        folds them into the figures (:meth:`fold`), and so does every reader first
+        (``received``, ``age``, ``rtt``, ``rate_hz``, :meth:`snapshot`), so no reader
+        sees a figure without the states recorded before it asked. This keeps the
+        statistics off the path from the socket to the mailbox (benchmarks/bench_protocol).
         """
-        self.received["state"] += 1
-        self.age.add(now_ns - stamp_ns)
-        if echo_stamp_ns:
-            rtt = now_ns - echo_stamp_ns - echo_age_ns
-            if rtt >= 0:
-                self.rtt.add(rtt)
-        self.arrival(now_ns)
+        states = self._states
+        states.append((now_ns, stamp_ns, echo_stamp_ns, echo_age_ns))
+        if len(states) >= STATE_BATCH:
+            self.fold()
+
+    def fold(self) -> None:
+        """Fold the states recorded since the last fold into the figures (any thread)."""
+        with self._fold_lock:
+            states = self._states
+            n = len(states)
+            if n == 0:
+                return
+            batch = states[:n]
+            del states[:n]  # an append from the callback meanwhile lands after these n
+            age_add = self._age.add
+            rtt_add = self._rtt.add
+            arrival = self.arrival
+            for now, stamp, echo_stamp, echo_age in batch:
+                age_add(now - stamp)
+                if echo_stamp:
+                    rtt = now - echo_stamp - echo_age
+                    if rtt >= 0:
+                        rtt_add(rtt)
+                arrival(now)
+            self._received["state"] += n
+
+    @property
+    def received(self) -> Counter[str]:
+        """Valid messages accepted, by stream (the recorded states folded in first)."""
+        if self._states:
+            self.fold()
+        return self._received
+
+    @property
+    def age(self) -> Histogram:
+        """Histogram of state message age [ns] (the recorded states folded in first)."""
+        if self._states:
+            self.fold()
+        return self._age
+
+    @property
+    def rtt(self) -> Histogram:
+        """Histogram of measured round trip [ns] (the recorded states folded in first)."""
+        if self._states:
+            self.fold()
+        return self._rtt
+
+    def last_rtt_ns(self) -> int | None:
+        """The newest measured round trip [ns], None before one, without folding.
+
+        For a loop that plots it every few ticks: it reads the newest few recorded states
+        and falls back on the histogram's newest value.
+        """
+        for now, _, echo_stamp, echo_age in reversed(self._states[-4:]):
+            if echo_stamp and now - echo_stamp - echo_age >= 0:
+                return now - echo_stamp - echo_age
+        return self._rtt.last_ns
 
     @property
     def rate_hz(self) -> float:
         """Recent state message rate [Hz] (EWMA over ~50 messages), 0 before two arrivals."""
+        if self._states:
+            self.fold()
         m = self._mean_dt
         return 1e9 / m if m == m and m else 0.0  # m == m: not NaN
 
     def snapshot(self) -> dict[str, Any]:
         """Plain-data view (JSON-ready)."""
-        n = self.received.get("state", 0)
+        self.fold()
+        n = self._received.get("state", 0)
         span = (
             (self.last_arrival_ns - self.first_arrival_ns) * 1e-9
             if self.first_arrival_ns is not None and self.last_arrival_ns is not None

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import json
 import random
+import threading
 
 import numpy as np
 import pytest
 
 from telemap.protocol import LinkStats
-from telemap.protocol.stats import DirectionStats, Histogram
+from telemap.protocol.stats import STATE_BATCH, DirectionStats, Histogram
 
 
 def test_histogram_percentiles_match_numpy_within_one_bin() -> None:
@@ -104,3 +105,43 @@ def test_record_state_matches_the_per_value_recorders(n: int) -> None:
     assert got["mean_rate_hz"] == pytest.approx(want["mean_rate_hz"], rel=1e-9)
     assert d.age.count == ref.age.count
     assert d.rtt.count == ref.rtt.count
+
+
+def test_a_reader_sees_every_state_recorded_before_it_asks() -> None:
+    """The callback folds every STATE_BATCH states; a reader in between folds the rest."""
+    d = DirectionStats()
+    n = STATE_BATCH + 5  # one fold by the recorder, five states left for the reader
+    for k in range(n):
+        d.record_state(10**9 + k * 1_000_000, 10**9 + k * 1_000_000 - 200_000, 0, 0)
+    assert d.received["state"] == n
+    assert d.age.count == n
+    assert d.snapshot()["age_ms"]["count"] == n
+    assert d.last_rtt_ns() is None  # no state carried an echo
+    d.record_state(2 * 10**9, 2 * 10**9 - 1, 2 * 10**9 - 3_000_000, 1_000_000)
+    assert d.last_rtt_ns() == 2_000_000  # read from the unfolded record
+    assert d.rtt.count == 1
+    assert d.rtt.last_ns == 2_000_000
+
+
+def test_states_recorded_while_another_thread_reads_are_all_counted() -> None:
+    """One callback thread recording, one reader folding all the while: none lost."""
+    d = DirectionStats()
+    n = 20_000
+    done = threading.Event()
+
+    def callback() -> None:
+        for k in range(n):
+            d.record_state(10**9 + k * 1000, 10**9 + k * 1000 - 500, 0, 0)
+        done.set()
+
+    reads = 0
+    t = threading.Thread(target=callback)
+    t.start()
+    while not done.is_set():
+        d.snapshot()
+        reads += 1
+    t.join()
+    assert reads > 0
+    assert d.received["state"] == n
+    assert d.age.count == n
+    assert d.snapshot()["age_ms"]["count"] == n
