@@ -15,6 +15,7 @@ from telemap.cli.experiment.store import TrialStore
 from telemap.cli.experiment.sweep import QUICK, build_sweep, load_sweep
 from telemap.core.summary import oscillation_index
 from telemap.errors import ConfigError
+from telemap.robot.scene import SCENARIOS
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -150,3 +151,11 @@ def test_the_oscillation_index_is_small_for_slow_motion_and_large_for_a_growing_
     assert o["share_above_2hz"] > 0.9
     assert o["envelope_growth"] > 2.0
     assert math.isnan(oscillation_index(slow[:10], rate)["share_above_2hz"])
+
+
+@pytest.mark.parametrize("scenario", sorted(SCENARIOS))
+def test_every_shipped_scenario_has_a_time_limit_without_a_sweep_file(scenario: str) -> None:
+    """``telemap experiment --scenario free-space`` crashed with a KeyError (no limit)."""
+    sweep = build_sweep({"grid": [{"scenarios": [scenario]}]}, "flags")
+    assert [t["scenario"] for t in sweep.trials] == [scenario]
+    assert all(t["time_limit_s"] > 0 for t in sweep.trials)

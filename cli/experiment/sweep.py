@@ -61,9 +61,11 @@ DEFAULT_TIME_LIMIT_S = {
     "valves-c1": 90.0,
     "valves-c2": 90.0,
     "valves-c3": 90.0,
+    "free-space": 10.0,
 }
 """A task not done after this much simulated time [s] is a failure (about twice the
-locally linear mapping's time at 20 ms)."""
+locally linear mapping's time at 20 ms). The free-space case is never "done" (one reach,
+then the hand lets go): its trials run for this long, for the stability columns."""
 
 AXES = (
     "scenarios",
