@@ -1,13 +1,20 @@
 """Speed of the lockstep clock: simulated seconds per wall second, recording off.
 
-Runs ``telemap demo --clock lockstep`` (a router and both sites as processes on loopback,
-pick-and-place with the locally linear mapping and the virtual operator) for ``--duration``
-of simulated time at 0 ms and at 20 ms one-way delay, ``--repeat`` times each, and reports
-the loop's speed (``timing.lockstep.speed_x_real_time``: simulated time over the loop's
-wall time, the slower site's) and the whole run's (process start-up included), as the
-range over the repetitions. Targets (issue 12): >= 5x real time at 20 ms, >= 3x at 0 ms.
+Pick-and-place with the locally linear mapping and the virtual operator, at 0 ms and at
+20 ms one-way delay, in the two topologies telemap runs lockstep in:
 
-python -m benchmarks.bench_lockstep [--repeat 3] [--duration 20]
+- ``trial``: an experiment trial (:func:`telemap.cli.experiment.trial.run_trial`), the two
+  sites as Zenoh peers on loopback, no router; it ends ``settle`` after the task is done.
+- ``demo``: ``telemap demo --clock lockstep`` (a router and both sites, the sites its
+  clients) for ``--duration`` of simulated time.
+
+The two alternate run by run (the VM's speed drifts by tens of percent within minutes:
+back-to-back blocks would compare the drift). Reported, as the range over ``--repeat``
+runs: the loop's speed (``timing.lockstep.speed_x_real_time``: simulated time over the
+loop's wall time, the slower site's) and the whole run's (process start-up included).
+Targets (issue 12): a pick-and-place trial >= 5x real time at 20 ms, >= 3x at 0 ms.
+
+python -m benchmarks.bench_lockstep [--repeat 3] [--duration 10]
 """
 
 from __future__ import annotations
@@ -25,9 +32,20 @@ from typing import Any
 from benchmarks._common import print_table, write_results
 
 TARGETS = {"0ms": 3.0, "20ms": 5.0}
+TOPOLOGIES = ("trial", "demo")
 
 
-def _run(latency: str, duration_s: float, out: Path, name: str) -> dict[str, float]:
+def _figures(summary: dict[str, Any], sim_s: float, wall: float) -> dict[str, float]:
+    sites = [summary["sites"][s] for s in ("local", "remote")]
+    return {
+        "loop_speed_x": min(s["timing"]["lockstep"]["speed_x_real_time"] for s in sites),
+        "run_speed_x": sim_s / wall,
+        "work_p50_ms": max(s["timing"]["work_ms"]["p50"] for s in sites),
+        "tick_wait_p50_ms": max(s["timing"]["lockstep"]["wait_ms"]["p50"] for s in sites),
+    }
+
+
+def _demo(latency: str, duration_s: float, out: Path, name: str) -> dict[str, float]:
     cmd = [
         sys.executable, "-m", "telemap", "demo", "--clock", "lockstep", "--no-record",
         "--duration", f"{duration_s:g}s", "--latency", latency, "--runs-dir", str(out),
@@ -36,24 +54,28 @@ def _run(latency: str, duration_s: float, out: Path, name: str) -> dict[str, flo
     t0 = time.monotonic()
     subprocess.run(cmd, check=True, capture_output=True, env=dict(os.environ))
     wall = time.monotonic() - t0
-    summary = json.loads((out / name / "summary.json").read_text())
-    speeds = [summary["sites"][s]["timing"]["lockstep"]["speed_x_real_time"]
-              for s in ("local", "remote")]  # fmt: skip
-    waits = [summary["sites"][s]["timing"]["lockstep"]["wait_ms"]["p50"]
-             for s in ("local", "remote")]  # fmt: skip
-    work = [summary["sites"][s]["timing"]["work_ms"]["p50"] for s in ("local", "remote")]
-    return {
-        "loop_speed_x": min(speeds),
-        "run_speed_x": duration_s / wall,
-        "work_p50_ms": max(work),
-        "tick_wait_p50_ms": max(waits),
-    }
+    return _figures(json.loads((out / name / "summary.json").read_text()), duration_s, wall)
+
+
+def _trial(latency: str, duration_s: float, out: Path, name: str) -> dict[str, float]:
+    from telemap.cli.experiment.sweep import build_sweep
+    from telemap.cli.experiment.trial import run_trial, trial_dir
+
+    sweep = build_sweep(
+        {"name": name, "latency": [latency], "time_limit": {"pick-and-place": f"{duration_s:g}s"}}
+    )
+    config = sweep.trials[0]
+    t0 = time.monotonic()
+    row = run_trial(config, out / name)
+    wall = time.monotonic() - t0
+    summary = json.loads((trial_dir(out / name, config, False) / "summary.json").read_text())
+    return _figures(summary, float(row["sim_time_s"]), wall)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--repeat", type=int, default=3)
-    parser.add_argument("--duration", type=float, default=20.0)
+    parser.add_argument("--duration", type=float, default=10.0)
     ns = parser.parse_args()
     results: dict[str, Any] = {
         "duration_s": ns.duration,
@@ -62,27 +84,38 @@ def main() -> None:
         "targets_x": TARGETS,
     }
     rows = []
+    runs: dict[tuple[str, str], list[dict[str, float]]] = {}
     with tempfile.TemporaryDirectory() as tmp:
+        for i in range(ns.repeat):
+            for latency in TARGETS:
+                for topo in TOPOLOGIES:
+                    run = _trial if topo == "trial" else _demo
+                    name = f"{topo}-{latency}-{i}"
+                    runs.setdefault((topo, latency), []).append(
+                        run(latency, ns.duration, Path(tmp), name)
+                    )
+    for topo in TOPOLOGIES:
         for latency in TARGETS:
-            runs = [
-                _run(latency, ns.duration, Path(tmp), f"{latency}-{i}") for i in range(ns.repeat)
-            ]
-            entry = {k: [min(r[k] for r in runs), max(r[k] for r in runs)] for k in runs[0]}
+            got = runs[(topo, latency)]
+            entry: dict[str, Any] = {
+                k: [min(r[k] for r in got), max(r[k] for r in got)] for k in got[0]
+            }
             entry["meets_target"] = entry["loop_speed_x"][0] >= TARGETS[latency]
-            results[latency] = entry
+            results.setdefault(topo, {})[latency] = entry
+            verdict = "met" if entry["meets_target"] else "NOT met"
             rows.append([
-                latency,
+                topo, latency,
                 "{:.2f}-{:.2f}".format(*entry["loop_speed_x"]),
                 "{:.2f}-{:.2f}".format(*entry["run_speed_x"]),
                 "{:.3f}-{:.3f}".format(*entry["work_p50_ms"]),
                 "{:.3f}-{:.3f}".format(*entry["tick_wait_p50_ms"]),
-                f">= {TARGETS[latency]:g}x: {'met' if entry['meets_target'] else 'NOT met'}",
+                f">= {TARGETS[latency]:g}x: {verdict}" if topo == "trial" else "",
             ])  # fmt: skip
     results["load_average_1min_after"] = os.getloadavg()[0]
     print_table(
         f"lockstep speed, pick-and-place, {ns.duration:g} s simulated, {ns.repeat} runs "
         "(min-max)",
-        ["one-way", "loop x real time", "run x (start-up incl.)", "tick work p50 [ms]",
+        ["topology", "one-way", "loop x real time", "run x (start-up incl.)", "tick work p50 [ms]",
          "tick wait p50 [ms]", "target"],
         rows,
     )  # fmt: skip

@@ -163,6 +163,23 @@ def test_a_lockstep_trial_gives_the_same_row_with_a_cpu_hog_beside_it(tmp_path: 
     assert (tmp_path / "run0" / "summary.json").read_text() == (
         tmp_path / "run1" / "summary.json"
     ).read_text()
+    (trial,) = (tmp_path / "run0" / "trials").iterdir()
+    exits = json.loads((trial / "summary.json").read_text())["exit_codes"]
+    assert exits == {"local": 0, "remote": 0}  # two peers, no router process
+
+
+def test_a_site_command_line_becomes_a_peer_pair_on_the_same_endpoint() -> None:
+    from telemap.cli.experiment.trial import peer_to_peer
+
+    ep = "tcp/127.0.0.1:7999"
+    argv = ["python", "-m", "telemap", "remote", "--seed", "1", "--connect", ep, "--no-record"]
+    assert peer_to_peer(argv, ep, listen=True) == [
+        "python", "-m", "telemap", "remote", "--seed", "1",
+        "--mode", "peer", "--listen", ep, "--no-record",
+    ]  # fmt: skip
+    assert peer_to_peer(argv, ep, listen=False)[6:10] == ["--mode", "peer", "--connect", ep]
+    with pytest.raises(ValueError, match="expected --connect"):
+        peer_to_peer(argv, "tcp/127.0.0.1:1", listen=True)
 
 
 def test_a_lockstep_trial_is_never_stopped_for_being_slow(
@@ -182,4 +199,7 @@ def test_a_lockstep_trial_is_never_stopped_for_being_slow(
     assert row["sim_time_s"] > 2.99  # ran to its time limit, not cut short
     realtime = trial_mod.run_trial({**config, "clock": "realtime"}, tmp_path / "realtime")
     assert not realtime["success"]  # stopped at once: the deadline applies in real time
+    rt_dir = trial_mod.trial_dir(tmp_path / "realtime", config, False)
+    exits = json.loads((rt_dir / "summary.json").read_text())["exit_codes"]
+    assert set(exits) == {"local", "remote", "router"}  # real time: through the router
     assert realtime["sim_time_s"] < 2.99 or math.isnan(realtime["sim_time_s"])

@@ -1,4 +1,4 @@
-"""One trial of a sweep: a router and both sites as processes on loopback, and its row.
+"""One trial of a sweep: both sites as processes on loopback (and a router), and its row.
 
 The processes are started with ``telemap demo``'s machinery (:mod:`telemap.cli.demo`):
 the same command lines, environment and summary merge. The remote site runs with
@@ -14,6 +14,14 @@ each trial that way; a Ray task calls :func:`run_trial` directly).
 With ``clock = "lockstep"`` (the default) the sites count control ticks in step
 (:mod:`telemap.protocol.lockstep`): the row is the same in every run of the same
 configuration, whatever the machine's load; ``"realtime"`` runs at wall-clock pace.
+
+Topology: a real-time trial runs as the demo does, both sites Zenoh clients of a router
+(the deployment's data path: its hop is part of the latency a user measures). A lockstep
+trial, whose results do not depend on network timing, runs the two sites as Zenoh peers
+on loopback, the remote listening on ``127.0.0.1`` and the local connecting to it, no
+router (:func:`peer_to_peer`): at 0 ms the sites wait for each other's frame every tick,
+and a router's hop and its process on the same cores made that trial about 30 % slower
+(``benchmarks/bench_lockstep.py``).
 """
 
 from __future__ import annotations
@@ -45,6 +53,20 @@ SLOWDOWN_ALLOWED = 4.0
 """On a loaded machine the sites' loops fall behind the wall clock (they re-anchor and
 never burst): a real-time trial's time limit in sim time may take this many times as long
 (a lockstep trial has no wall-clock deadline: :data:`telemap.cli.processes.LOCKSTEP_GRACE_S`)."""
+
+
+def peer_to_peer(argv: list[str], endpoint: str, *, listen: bool) -> list[str]:
+    """A site's client command line (``--connect ENDPOINT``) as a peer's on loopback.
+
+    The listening peer binds ``endpoint`` (``tcp/127.0.0.1:PORT``) and nothing else; the
+    other connects to it (Zenoh retries until it listens). Scouting stays off, as in
+    every telemap session, so neither looks for anybody else.
+    """
+    i = argv.index("--connect")
+    if argv[i + 1] != endpoint:
+        raise ValueError(f"peer_to_peer: expected --connect {endpoint}, got {argv[i + 1]!r}")
+    role = ["--listen", endpoint] if listen else ["--connect", endpoint]
+    return [*argv[:i], "--mode", "peer", *role, *argv[i + 2 :]]
 
 
 class TrialInterrupted(Exception):  # noqa: N818 (not an error: a stop)
@@ -146,20 +168,24 @@ def run_trial(config: dict[str, Any], out_dir: str | Path, record: bool = False)
             "start_new_session": True,
             "preexec_fn": _default_signals,
         }
+        lockstep = config["clock"] == "lockstep"
         try:
-            procs["router"] = subprocess.Popen(
-                [sys.executable, "-m", "telemap", "router", "--listen", endpoint], **popen
-            )
-            wait_ready(procs["router"], port, STARTUP_TIMEOUT_S)
+            if not lockstep:  # lockstep: two peers, no router (see the module docstring)
+                procs["router"] = subprocess.Popen(
+                    [sys.executable, "-m", "telemap", "router", "--listen", endpoint], **popen
+                )
+                wait_ready(procs["router"], port, STARTUP_TIMEOUT_S)
             run_id = f"{config['cell']}-{config['key']}"
             remote = site_argv(args, "remote", endpoint, run_dir, run_id, session)
             remote += ["--stop-after-task", f"{config['settle_s']:g}s"]
-            procs["remote"] = subprocess.Popen(remote, **popen)
             longer = f"{config['time_limit_s'] + LOCAL_EXTRA_S:g}s"
             local_args = argparse.Namespace(**{**vars(args), "duration": longer})
             local = site_argv(local_args, "local", endpoint, run_dir, run_id, session)
+            if lockstep:
+                remote = peer_to_peer(remote, endpoint, listen=True)
+                local = peer_to_peer(local, endpoint, listen=False)
+            procs["remote"] = subprocess.Popen(remote, **popen)
             procs["local"] = subprocess.Popen(local, **popen)
-            lockstep = config["clock"] == "lockstep"
             # Real time: SLOWDOWN_ALLOWED times the time limit. Lockstep: no wall-clock
             # deadline (a loaded machine only slows it down: the row must not depend on
             # that); a dead peer ends a site through its own --lockstep-timeout.
