@@ -159,3 +159,44 @@ def test_every_shipped_scenario_has_a_time_limit_without_a_sweep_file(scenario: 
     sweep = build_sweep({"grid": [{"scenarios": [scenario]}]}, "flags")
     assert [t["scenario"] for t in sweep.trials] == [scenario]
     assert all(t["time_limit_s"] > 0 for t in sweep.trials)
+
+
+def test_every_row_column_is_configuration_identity_wall_clock_or_a_summarised_metric() -> None:
+    """The stability columns of the rows were left out of the cell statistics once."""
+    from telemap.cli.experiment.stats import CELL_FIELDS, METRICS, ROW_IDENTITY
+    from telemap.cli.experiment.trial import row_of
+
+    config = build_sweep({}).trials[0]
+    row = row_of(config, {"sites": {}}, 1.0)
+    known = set(CELL_FIELDS) | set(ROW_IDENTITY) | set(WALL_CLOCK) | set(METRICS) | {"success"}
+    assert set(row) - known == set()
+    assert set(METRICS) <= set(row)
+
+
+def _stats_row(latency_ms: float, unstable: bool, success: bool) -> dict[str, object]:
+    config = build_sweep({"latency": [f"{latency_ms:g}ms"]}).trials[0]
+    from telemap.cli.experiment.trial import row_of
+
+    row = row_of(config, {"sites": {}}, 1.0)
+    row.update(unstable=unstable, success=success)
+    return row
+
+
+def test_the_instability_boundary_is_where_half_the_trials_are_unstable_not_where_they_fail() -> (
+    None
+):
+    from telemap.cli.experiment.report import instability_boundary
+
+    rows = [
+        _stats_row(0, unstable=False, success=False),  # fails (free space: never done)
+        _stats_row(100, unstable=False, success=True),
+        _stats_row(200, unstable=True, success=True),  # unstable although it completes
+        _stats_row(400, unstable=True, success=False),
+    ]
+    cells = cell_stats(rows)
+    pts = sorted(
+        (float(st["config"]["latency_l2r_ms"]), st) for st in cells.values()
+    )  # one line: same scenario, mapping, layer
+    assert [st["metrics"]["unstable"]["mean"] for _, st in pts] == [0.0, 0.0, 1.0, 1.0]
+    assert instability_boundary(pts) == 200.0
+    assert instability_boundary(pts[:2]) is None

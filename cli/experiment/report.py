@@ -3,11 +3,14 @@
 - The paper's Fig. 7: task duration by mapping per scenario (at the sweep's lowest
   latency of each), bars = mean over the successful trials, error bars = one standard
   deviation (as the paper's), with the paper's reading next to ours.
-- Latency curves: success rate, task duration, RMS tracking error, peak coupling force and
-  oscillation index against the one-way latency (mean of the two directions), a line per
-  scenario, mapping and layer; the instability boundary of a line (a dotted vertical line)
-  is the lowest latency whose success rate is below 50 % or whose mean oscillation index
-  is above :data:`OSCILLATION_UNSTABLE`.
+- Latency curves: success rate, task duration, RMS tracking error, peak coupling force,
+  stability index (the larger of the two sites') and the energy the channel generated
+  against the one-way latency (mean of the two directions), a line per scenario, mapping
+  and layer; the instability boundary of a line (a dotted vertical line) is the lowest
+  latency at which at least half of its trials are ``unstable`` by the documented rule of
+  :func:`telemap.core.summary.stability_of` (oscillation index with its envelope's growth,
+  or the channel's energy). A task that fails is not by itself unstable (the free-space
+  case is never "done"): the success curve shows that apart.
 - The paper's Table 1 measured now (the paper's five objects), and its Figure 3 as a
   planar slice at the objects' mean height beside the 3-D view.
 
@@ -26,8 +29,6 @@ import numpy as np
 
 from telemap.cli.experiment.stats import cell_stats
 
-OSCILLATION_UNSTABLE = 0.3
-"""Mean oscillation index above which a cell counts as unstable."""
 SCENARIO_LABELS = {
     "pick-and-place": "A",
     "moving-balls": "B",
@@ -144,8 +145,22 @@ CURVES = (
     ("task_duration_s", "task duration [s]", 1.0),
     ("tracking_error_rms_m", "RMS tracking error [mm]", 1e3),
     ("coupling_force_peak_n", "peak coupling force [N]", 1.0),
-    ("oscillation_index", "oscillation index", 1.0),
+    ("stability_index", "stability index (larger site)", 1.0),
+    ("channel_generated_j", "channel generated [J]", 1.0),
 )
+UNSTABLE_SHARE = 0.5
+"""A latency is past a line's instability boundary when this share of its trials is unstable."""
+
+
+def _metric(st: dict[str, Any], metric: str, what: str = "mean") -> float:
+    if metric == "stability_index":  # the larger of the two sites' (their means)
+        return max(_m(st, f"stability_index_{s}", what) for s in ("local", "remote"))
+    return _m(st, metric, what)
+
+
+def instability_boundary(pts: list[tuple[float, dict[str, Any]]]) -> float | None:
+    """The lowest latency of a line whose unstable share is at least :data:`UNSTABLE_SHARE`."""
+    return next((lat for lat, st in pts if _m(st, "unstable") >= UNSTABLE_SHARE), None)
 
 
 def latency_curves(cells: dict[str, Any], fig_dir: Path) -> list[Block]:
@@ -164,11 +179,7 @@ def latency_curves(cells: dict[str, Any], fig_dir: Path) -> list[Block]:
     for c, (key, pts) in enumerate(sorted(lines.items())):
         color = f"C{c % 10}"
         lats = [p[0] for p in pts]
-        boundary = next(
-            (lat for lat, st in pts
-             if st["success_rate"] < 0.5 or _m(st, "oscillation_index") > OSCILLATION_UNSTABLE),
-            None,
-        )  # fmt: skip
+        boundary = instability_boundary(pts)
         label = f"{SCENARIO_LABELS.get(key[0], key[0])} {key[1]}" + (
             f" ({key[2]})" if key[2] != "none" else ""
         )
@@ -180,8 +191,8 @@ def latency_curves(cells: dict[str, Any], fig_dir: Path) -> list[Block]:
                 ys = [st["success_rate"] for _, st in pts]
                 es = [0.0] * len(pts)
             else:
-                ys = [_m(st, metric) * scale for _, st in pts]
-                es = [(_m(st, metric, "ci95") * scale) for _, st in pts]
+                ys = [_metric(st, metric) * scale for _, st in pts]
+                es = [(_metric(st, metric, "ci95") * scale) for _, st in pts]
                 es = [0.0 if math.isnan(e) else e for e in es]
             ax.errorbar(lats, ys, yerr=es, color=color, marker="o", capsize=3, label=label)
             if boundary is not None:
@@ -193,7 +204,8 @@ def latency_curves(cells: dict[str, Any], fig_dir: Path) -> list[Block]:
                 label, f"{lat:g}", str(st["trials"]), f"{st['success_rate'] * 100:.0f} %",
                 _fmt(_m(st, "task_duration_s")), _fmt(_m(st, "tracking_error_rms_m"), 1e3, 1),
                 _fmt(_m(st, "coupling_force_peak_n"), digits=1),
-                _fmt(_m(st, "oscillation_index"), digits=3), _fmt(_m(st, "channel_energy_j")),
+                _fmt(_metric(st, "stability_index"), digits=3),
+                f"{_m(st, 'unstable') * 100:.0f} %", _fmt(_m(st, "channel_generated_j")),
                 _fmt(_m(st, "latency_l2r_p50_ms")), _fmt(_m(st, "holds"), digits=1),
             ])  # fmt: skip
     axes[0].set_ylim(-0.05, 1.05)
@@ -205,11 +217,13 @@ def latency_curves(cells: dict[str, Any], fig_dir: Path) -> list[Block]:
     return [
         ("h", 2, "Latency curves"),
         ("img", "figures/latency.png", "latency curves"),
-        ("p", f"Instability boundary (lowest latency with success < 50 % or oscillation "
-              f"index > {OSCILLATION_UNSTABLE}): " + "; ".join(bounds) + "."),
+        ("p", "Instability boundary (lowest latency at which at least "
+              f"{UNSTABLE_SHARE * 100:.0f} % of the trials are unstable by the stability "
+              "rule: oscillation index and envelope growth, or energy generated by the "
+              "channel): " + "; ".join(bounds) + "."),
         ("table", ["line", "one-way [ms]", "trials", "success", "duration [s]",
-                   "RMS error [mm]", "peak force [N]", "oscillation", "channel energy [J]",
-                   "measured l2r p50 [ms]", "holds"], rows),
+                   "RMS error [mm]", "peak force [N]", "stability index", "unstable",
+                   "channel generated [J]", "measured l2r p50 [ms]", "holds"], rows),
     ]  # fmt: skip
 
 

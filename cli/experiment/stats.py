@@ -34,9 +34,25 @@ METRICS = (
     "holds",
     "safety_limit_ticks",
     "sim_time_s",
+    "unstable",
+    "stability_index_local",
+    "stability_index_remote",
+    "channel_generated_j",
+    "energy_in_j_local",
+    "energy_out_j_local",
+    "energy_dissipated_j_local",
+    "energy_in_j_remote",
+    "energy_out_j_remote",
+    "energy_dissipated_j_remote",
 )
-"""The metrics summarised per cell (every row column that is not configuration or wall)."""
+"""The metrics summarised per cell: every row column that is not configuration
+(:data:`CELL_FIELDS`, :data:`ROW_IDENTITY`), ``success`` (the cell's ``success_rate``) or
+:data:`WALL_CLOCK`. A bool is summarised as 0/1: the mean of ``unstable`` is the share of
+the cell's trials the stability rule (:mod:`telemap.core.summary`) calls unstable."""
 WALL_CLOCK = ("wall_time_s", "real_time_factor")
+ROW_IDENTITY = ("trial", "seed", "cell", "key", "passivity", "clean_exit")
+"""Row columns that name a trial rather than measure it (``passivity`` repeats the cell's
+layer, as the sites reported it; ``clean_exit`` is a property of the run's processes)."""
 CELL_FIELDS = (
     "scenario", "mapping", "latency_l2r_ms", "latency_r2l_ms", "jitter_ms", "jitter_dist",
     "loss", "layer", "clock", "time_limit_s", "settle_s", "watchdog_ms",
