@@ -5,8 +5,15 @@ first time both object sets are known, and updated from every newer valid set: a
 set is refused with its reason (counted, and returned to the caller for the log) and the
 previous mapping is kept. The locally linear and direct mappings update in microseconds,
 inside the loop. The diffeomorphic one must be learnt (tens of ms), so it is always learnt
-on a worker thread and swapped in when ready: the loop keeps the previous one meanwhile,
-and before the first one is ready the site waits (holds) as it does for a missing peer.
+on a worker thread: the loop keeps the previous one meanwhile, and before the first one is
+ready the site waits (holds) as it does for a missing peer.
+
+When it is swapped in depends on the clock. In real time, at the first tick after the
+worker is done. On the lockstep clock (``tick`` given), at a tick decided in ticks: a
+learning started at tick *k* is swapped in at tick *k* + :data:`LOCKSTEP_LEARN_S` × rate,
+the loop waiting for the worker there if it is not done yet, and a newer set offered before
+that tick waits for the next learning, as in real time. Swapping when the thread happened
+to finish made a lockstep trial with the diffeomorphic mapping differ between two runs.
 """
 
 from __future__ import annotations
@@ -27,6 +34,9 @@ from telemap.mapping import (
 )
 
 MAPPINGS = ("locally-linear", "diffeomorphic", "direct")
+LOCKSTEP_LEARN_S = 0.1
+"""On the lockstep clock, the time [s of ticks] a diffeomorphic learning takes: about what
+it takes on this project's 2-core VM (80 ms for five objects, benchmarks/bench_mapping.py)."""
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -61,6 +71,8 @@ class MappingHolder:
         kind: One of :data:`MAPPINGS`.
         threshold_m: Centre-switch threshold of the locally linear mapping [m].
         on_event: Called with a text line for every refusal or rebuild (for the log).
+        tick: The lockstep clock's tick count (None in real time), and ``learn_ticks``
+            the ticks a learning takes on it (see the module docstring).
     """
 
     def __init__(
@@ -70,6 +82,8 @@ class MappingHolder:
         threshold_m: float = 0.05,
         neighbors: int | None = None,
         on_event: Callable[[str], None] | None = None,
+        tick: Callable[[], int] | None = None,
+        learn_ticks: int = 100,
     ) -> None:
         if kind not in MAPPINGS:
             raise ConfigError(f"unknown mapping {kind!r}; choose one of {', '.join(MAPPINGS)}")
@@ -87,6 +101,10 @@ class MappingHolder:
         self._pending: Mapping | None = None
         self._lock = threading.Lock()
         self._pending_sets: tuple[FloatArray, FloatArray] | None = None
+        self._refusal: str | None = None  # a learning's MappingError, lockstep: told at _due
+        self._tick = tick
+        self._learn_ticks = max(1, int(learn_ticks))
+        self._due: int | None = None  # lockstep: the tick the running learning swaps in
         if kind == "direct":  # needs no objects: it copies the relative motion
             self.mapping = DirectMapping()
 
@@ -150,23 +168,40 @@ class MappingHolder:
         self.last_refusal = reason
 
     def _learn_in_background(self, X: FloatArray, Y: FloatArray) -> None:
-        if self._worker is not None and self._worker.is_alive():
+        lockstep = self._tick is not None
+        if self._due is not None or (
+            not lockstep and self._worker is not None and self._worker.is_alive()
+        ):
             return  # one learning at a time; the next newer set will start the next one
 
         def learn() -> None:
             try:
                 m = build_mapping(self.kind, X, Y)
             except MappingError as exc:
-                self.refuse(str(exc))
+                if lockstep:
+                    self._refusal = str(exc)  # told at the tick it is due, by the loop
+                else:
+                    self.refuse(str(exc))
                 return
             with self._lock:
                 self._pending = m
                 self._pending_sets = (X, Y)
 
+        if self._tick is not None:
+            self._due = self._tick() + self._learn_ticks
         self._worker = threading.Thread(target=learn, name="mapping-learn", daemon=True)
         self._worker.start()
 
     def _swap_pending(self) -> None:
+        if self._tick is not None:
+            if self._due is None or self._tick() < self._due:
+                return
+            self._due = None
+            if self._worker is not None:
+                self._worker.join()  # lockstep: the learning is due now, however long it takes
+            if self._refusal is not None:
+                reason, self._refusal = self._refusal, None
+                self.refuse(reason)
         if self._pending is None:
             return
         with self._lock:

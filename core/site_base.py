@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from telemap.core.grid_job import GridDrawing
-from telemap.core.mappings import MappingHolder
+from telemap.core.mappings import LOCKSTEP_LEARN_S, MappingHolder
 from telemap.core.options import SiteOptions, log
 from telemap.core.recording import Recorder
 from telemap.core.reengagement import ReengagementPeaks
@@ -93,6 +93,8 @@ class SiteBase:
             threshold_m=opts.threshold_m,
             neighbors=opts.neighbors,
             on_event=self.event,
+            tick=(lambda: self.ticks) if opts.clock == "lockstep" else None,
+            learn_ticks=round(LOCKSTEP_LEARN_S * opts.rate_hz),
         )
         self.seq = 0
         self.objects_seq = 0

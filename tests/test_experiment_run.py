@@ -133,12 +133,23 @@ def test_ray_tasks_return_the_rows_the_local_pool_returns(tmp_path: Path) -> Non
     assert not unclean, f"trials that did not exit cleanly: {unclean}"
 
 
-def test_a_lockstep_trial_gives_the_same_row_with_a_cpu_hog_beside_it(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    "grid",
+    [
+        'latency = ["20ms"]\njitter = ["5ms"]\nloss = [0.05]\n',
+        # learnt on a worker thread: it came in at whichever tick the thread finished
+        'mappings = ["diffeomorphic"]\nlatency = ["0ms"]\nloss = [0.05]\n',
+    ],
+    ids=["locally-linear-20ms", "diffeomorphic-0ms"],
+)
+def test_a_lockstep_trial_gives_the_same_row_with_a_cpu_hog_beside_it(
+    tmp_path: Path, grid: str
+) -> None:
     """Issue 12: same configuration and seed, same row, whatever the machine is doing."""
     sweep = tmp_path / "one.toml"
     sweep.write_text(
         'clock = "lockstep"\ntrials = 1\nseed = 5\n[time_limit]\npick-and-place = "6s"\n'
-        '[[grid]]\nlatency = ["20ms"]\njitter = ["5ms"]\nloss = [0.05]\n'
+        f"[[grid]]\n{grid}"
     )
     rows = []
     for i, hogs in enumerate((0, os.cpu_count() or 2)):

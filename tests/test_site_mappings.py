@@ -85,3 +85,56 @@ def test_the_diffeomorphic_mapping_is_learnt_off_the_loop_and_swapped_in() -> No
 def test_direct_mapping_needs_no_objects() -> None:
     h = MappingHolder("direct")
     assert h.ready
+
+
+@pytest.mark.parametrize("learning_s", [0.0, 0.3])
+def test_on_the_lockstep_clock_a_learning_swaps_in_at_its_tick_however_long_it_takes(
+    learning_s: float, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A lockstep trial with the diffeomorphic mapping gave different rows in two runs:
+    the learnt mapping came in at whichever tick the worker thread finished."""
+    from telemap.core import mappings
+
+    build = mappings.build_mapping
+
+    def slow_build(*args: object, **kwargs: object) -> object:
+        time.sleep(learning_s)
+        return build(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(mappings, "build_mapping", slow_build)
+    now = [10]
+    events: list[str] = []
+    h = MappingHolder("diffeomorphic", on_event=events.append, tick=lambda: now[0], learn_ticks=5)
+    assert not h.set_objects(local=X, remote=Y)  # learning due at tick 15
+    seen = []
+    for k in range(10, 20):
+        now[0] = k
+        time.sleep(0.02 if learning_s == 0 else 0.0)  # the fast worker is done long before
+        moved = Y + np.array([0.0, 0.001 * k, 0.0])
+        h.set_objects(remote=moved)  # offered every tick: ignored while a learning runs
+        seen.append(h.ready)
+    assert seen == [False] * 5 + [True] * 5  # ready from tick 15 exactly
+    # the newer set offered at tick 15 (after the swap) started the next learning:
+    np.testing.assert_array_equal(h.remote_objects, Y)
+    assert h.rebuilds == 1
+    now[0] = 20
+    assert h.ready
+    assert h.rebuilds == 2
+    np.testing.assert_allclose(h.remote_objects, Y + np.array([0.0, 0.015, 0.0]))
+
+
+def test_on_the_lockstep_clock_a_refused_learning_is_told_at_its_tick() -> None:
+    now = [0]
+    events: list[str] = []
+    h = MappingHolder("diffeomorphic", on_event=events.append, tick=lambda: now[0], learn_ticks=3)
+    bad = Y.copy()
+    bad[1] = bad[0]
+    h.set_objects(local=X, remote=bad)
+    time.sleep(0.2)  # the worker has refused it by now
+    now[0] = 2
+    assert not h.ready
+    assert h.refused == 0  # not before its tick
+    now[0] = 3
+    assert not h.ready
+    assert h.refused == 1
+    assert "refused" in events[-1]
