@@ -210,7 +210,9 @@ class MappingHolder:
             if self._pending_sets is not None:
                 self.local_objects, self.remote_objects = self._pending_sets
         self.rebuilds += 1
-        if first:
+        if first and self._tick is not None:  # no wall-clock figure in a lockstep result
+            self._on_event(f"mapping {self.kind} learnt (in the background, due at this tick)")
+        elif first:
             m = self.mapping
             learnt = getattr(m, "learning_time_s", float("nan")) * 1e3
             self._on_event(f"mapping {self.kind} learnt in {learnt:.0f} ms (in the background)")

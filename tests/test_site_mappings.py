@@ -114,6 +114,7 @@ def test_on_the_lockstep_clock_a_learning_swaps_in_at_its_tick_however_long_it_t
         h.set_objects(remote=moved)  # offered every tick: ignored while a learning runs
         seen.append(h.ready)
     assert seen == [False] * 5 + [True] * 5  # ready from tick 15 exactly
+    assert events == ["mapping diffeomorphic learnt (in the background, due at this tick)"]
     # the newer set offered at tick 15 (after the swap) started the next learning:
     np.testing.assert_array_equal(h.remote_objects, Y)
     assert h.rebuilds == 1
