@@ -64,3 +64,25 @@ def test_bad_input_is_a_one_line_error(
     code = main(["plot-mapping", "--out", str(tmp_path / "x.png"), "--no-rrd", *extra])
     assert code == 2
     assert message in capsys.readouterr().err
+
+
+def test_an_output_that_cannot_be_written_is_refused_before_anything_is_drawn(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """/proc takes no new file, even from root (who passes every permission check)."""
+    assert main(["plot-mapping", "--out", "/proc/telemap-x.png", "--no-rrd"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [
+        "telemap plot-mapping: error: --out '/proc/telemap-x.png': cannot write it "
+        "(No such file or directory)"
+    ]
+
+
+def test_a_writable_output_is_not_left_behind_by_the_check(tmp_path: Path) -> None:
+    from telemap.cli.plot_mapping import _check_writable
+
+    _check_writable(tmp_path / "new.png", "--out")
+    assert not (tmp_path / "new.png").exists()
+    (tmp_path / "old.png").write_bytes(b"kept")
+    _check_writable(tmp_path / "old.png", "--out")
+    assert (tmp_path / "old.png").read_bytes() == b"kept"
