@@ -97,7 +97,7 @@ def _objects(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
 
 def _check(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
     """Validate every option before anything is drawn or written; the objects X, Y [m]."""
-    from telemap.core.options import make_dir
+    from telemap.core.options import check_writable, make_dir
     from telemap.mapping import LocallyLinearMapping, MappingError
 
     if not (np.isfinite(args.grid) and 1e-3 <= args.grid <= 1.0):
@@ -117,21 +117,9 @@ def _check(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
             if path.is_dir():
                 raise ConfigError(f"{option} {str(path)!r}: is a directory, expected a file")
             make_dir(path.parent, option, path)
-            _check_writable(path, option)
+            check_writable(path, option)
     return X, Y
 
-
-def _check_writable(path: Path, option: str) -> None:
-    """Refuse a file that cannot be written, before anything is computed (root passes every
-    permission check, so try it: open for appending, and remove it again if it was new)."""
-    existed = path.exists()
-    try:
-        with open(path, "ab"):
-            pass
-    except OSError as exc:
-        raise ConfigError(f"{option} {str(path)!r}: cannot write it ({exc.strerror})") from None
-    if not existed:
-        path.unlink()
 
 
 def run(args: argparse.Namespace) -> int:

@@ -299,17 +299,21 @@ def command(site: str) -> Any:
         add_site_arguments(parser, site)
 
     def run(args: argparse.Namespace) -> int:
-        from telemap.core.options import make_dir
+        from telemap.core.options import check_writable, make_dir
 
         opts, session_cfg, injection = prepare_site(args, site)
         if opts.robot == "franka":  # an unreachable robot is refused before any directory
             from telemap.robot.franka_connect import probe_fci
 
             probe_fci(opts.robot_host or "")
-        if opts.run_dir is not None:
-            make_dir(Path(opts.run_dir), "--run-dir")
-        if opts.record_path is not None:
+        run_dir = None if opts.run_dir is None else Path(opts.run_dir)
+        if run_dir is not None and run_dir.exists() and not run_dir.is_dir():
+            make_dir(run_dir, "--run-dir")  # refused: a file, not a directory
+        if opts.record_path is not None:  # before the run dir: a refused file leaves none
             make_dir(Path(opts.record_path).parent, "--record", Path(opts.record_path))
+            check_writable(Path(opts.record_path), "--record")
+        if run_dir is not None:
+            make_dir(run_dir, "--run-dir")
         return run_site(opts, session_cfg, injection)
 
     return SimpleNamespace(add_arguments=add_arguments, run=run)

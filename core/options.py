@@ -253,6 +253,25 @@ def make_dir(path: Path, option: str, value: Path | None = None) -> None:
         raise ConfigError(f"{shown}cannot create the directory ({exc.strerror})") from None
 
 
+def check_writable(path: Path, option: str) -> None:
+    """Refuse a file ``path`` (of ``option``) that cannot be written, before anything starts.
+
+    Root passes every permission check, so this tries it: the file is opened for appending
+    and removed again if it was new (nothing is left behind).
+
+    Raises:
+        ConfigError: One line with the reason from the OS.
+    """
+    existed = path.exists()
+    try:
+        with open(path, "ab"):
+            pass
+    except OSError as exc:
+        raise ConfigError(f"{option} {str(path)!r}: cannot write it ({exc.strerror})") from None
+    if not existed:
+        path.unlink()
+
+
 def log(site: str, text: str) -> None:
     """One clear line on stderr, prefixed with the site."""
     print(f"telemap {site}: {text}", file=sys.stderr, flush=True)

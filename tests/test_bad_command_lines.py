@@ -297,6 +297,15 @@ def test_experiment_good_values_get_as_far_as_the_trials(extra: list[str], traps
         (["certs", "{file}"], "DIR '{file}': exists and is not a directory"),
         (["certs", "{file}/sub"], "DIR '{file}/sub': cannot create the directory"),
         (["experiment", "--out", "{file}"], "--out '{file}': exists and is not a directory"),
+        # a file nobody can create, even root: the writer process's traceback, then exit 2
+        (
+            ["local", "--record", "/proc/telemap-x.rrd", "--run-dir", "rd"],
+            "--record '/proc/telemap-x.rrd': cannot write it",
+        ),
+        (
+            ["plot-mapping", "--out", "/proc/telemap-x.png", "--no-rrd"],
+            "--out '/proc/telemap-x.png': cannot write it",
+        ),
     ],
 )
 def test_once_tracebacks_and_silent_acceptances_are_one_line_as_real_processes(

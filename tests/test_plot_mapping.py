@@ -79,10 +79,10 @@ def test_an_output_that_cannot_be_written_is_refused_before_anything_is_drawn(
 
 
 def test_a_writable_output_is_not_left_behind_by_the_check(tmp_path: Path) -> None:
-    from telemap.cli.plot_mapping import _check_writable
+    from telemap.core.options import check_writable
 
-    _check_writable(tmp_path / "new.png", "--out")
+    check_writable(tmp_path / "new.png", "--out")
     assert not (tmp_path / "new.png").exists()
     (tmp_path / "old.png").write_bytes(b"kept")
-    _check_writable(tmp_path / "old.png", "--out")
+    check_writable(tmp_path / "old.png", "--out")
     assert (tmp_path / "old.png").read_bytes() == b"kept"

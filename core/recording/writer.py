@@ -67,7 +67,11 @@ def _writer_main(
     if config.connect_url is not None or config.spawn_viewer:
         sinks.append(rr.GrpcSink(config.connect_url or "rerun+http://127.0.0.1:9876/proxy"))
     if sinks:
-        stream.set_sinks(*sinks, default_blueprint=blueprint())
+        try:
+            stream.set_sinks(*sinks, default_blueprint=blueprint())
+        except Exception as exc:  # e.g. a file Rerun cannot create: one line, no traceback
+            conn.send(("error", f"cannot open the recording's sinks: {exc}"))
+            return
     writer = _Writer(rr, stream, site, scalar_names, vector_names, wall_anchor_ns)
     if config.connect_url is None and not config.spawn_viewer:
         writer.block_s = FILE_BLOCK_S  # nobody watches live: fewer, larger chunks
