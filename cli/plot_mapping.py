@@ -121,7 +121,6 @@ def _check(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
     return X, Y
 
 
-
 def run(args: argparse.Namespace) -> int:
     """Build both mappings, draw the PNG, write the recording."""
     import matplotlib
