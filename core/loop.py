@@ -13,6 +13,7 @@ controller restarts from g + c (no torque step).
 
 from __future__ import annotations
 
+import gc
 from collections.abc import Callable
 from typing import Any
 
@@ -27,6 +28,24 @@ from telemap.signals import StopFlag
 
 WARMUP_S = 3.0
 """Start of the steady-state timing figures [s of loop time]."""
+
+
+def freeze_startup_objects() -> int:
+    """Collect once, then move every object alive now out of the collector's reach.
+
+    A site's start-up leaves about 55 000 tracked objects (modules, models, scenes) that
+    live as long as the process. A full collection walks them all: 27–50 ms on this
+    project's VM, long enough for the peer's watchdog (50 ms) to see a silence, whenever
+    Python decides to run one. Frozen (``gc.freeze``), they are never walked again: a full
+    collection then costs about 10 µs (``gc.collect()`` timed before and after). The loop
+    itself makes few cycles, so the collector stays on for them.
+
+    Returns:
+        The number of frozen objects (in the summary's ``timing.gc_frozen_objects``).
+    """
+    gc.collect()
+    gc.freeze()
+    return gc.get_freeze_count()
 
 
 def run_loop(
@@ -60,6 +79,7 @@ def run_loop(
     warmup = round(WARMUP_S * opts.rate_hz)
     streak = longest = 0
     stopped_by = None
+    frozen = freeze_startup_objects()
     if lockstep is not None and not lockstep.start(opts.lockstep_timeout_s):
         stopped_by = "signal" if stop.stop else "lockstep_timeout"
         core.event(f"lockstep: the peer did not subscribe within {opts.lockstep_timeout_s:g} s")
@@ -100,6 +120,7 @@ def run_loop(
         "rate_hz": opts.rate_hz,
         "realtime": None if realtime is None else realtime.as_dict(),
         "cpu": opts.cpu,
+        "gc_frozen_objects": frozen,
         "period_ms": periods.summary(),
         "work_ms": work.summary(),
         "jitter_ms": jitter.summary(),

@@ -73,3 +73,18 @@ def test_a_realtime_demo_runs_each_site_under_fifo_on_a_cpu_of_its_own(tmp_path:
         # root (as on the CI machine) gets SCHED_FIFO 80; elsewhere the refusal is named
         assert rt["fifo_priority"] == 80 or any("SCHED_FIFO" in p for p in rt["problems"]), rt
     assert summary["exit_codes"] == {"local": 0, "remote": 0, "router": 0}, out
+
+
+def test_freezing_the_start_up_objects_takes_them_out_of_a_full_collection() -> None:
+    """What the loop does before its first tick (telemap.core.loop.freeze_startup_objects)."""
+    import gc
+
+    from telemap.core.loop import freeze_startup_objects
+
+    try:
+        frozen = freeze_startup_objects()
+        assert frozen == gc.get_freeze_count() > 1_000  # this process's modules, at least
+        tracked = len(gc.get_objects())
+        assert tracked < frozen  # what a full collection still walks
+    finally:
+        gc.unfreeze()  # the rest of the test session collects as before

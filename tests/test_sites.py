@@ -179,6 +179,8 @@ def test_the_summary_holds_every_field(pick_and_place: tuple[Path, Any]) -> None
         assert 0 < s["max_ee_speed_m_per_s"] <= 1.5
         assert s["timing"]["period_ms"]["n"] == 16000
         assert s["law_backend"] == "c"  # the sites ran the compiled law
+        # start-up's objects frozen: a full collection no longer walks them (core.loop)
+        assert s["timing"]["gc_frozen_objects"] > 10_000
 
 
 def test_the_recording_holds_both_trajectories_the_objects_and_latency(
