@@ -100,6 +100,39 @@ def test_ctrl_c_keeps_the_finished_trials_and_a_rerun_runs_only_the_others(
     assert sorted(r["trial"] for r in rows) == [0, 1, 2]
 
 
+def _processes_naming(text: str) -> list[str]:
+    """Command lines of the live processes that contain ``text``."""
+    found = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit() and int(d.name) != os.getpid():
+            try:
+                cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            except OSError:
+                continue
+            if text in cmd:
+                found.append(cmd)
+    return found
+
+
+def test_sigterm_stops_the_sweep_and_its_running_trial_like_ctrl_c(tmp_path: Path) -> None:
+    """kill (or a batch scheduler's time limit) killed the sweep alone: the running
+    trial's three processes, in sessions of their own, ran on as orphans."""
+    out = tmp_path / "out"
+    argv = [sys.executable, "-m", "telemap", "experiment", "--quick", "--out", str(out),
+            "--workers", "1", "--no-report"]  # fmt: skip
+    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True, env=ENV)
+    deadline = time.monotonic() + 120
+    while len(_processes_naming(f"--run-dir {out}")) < 2:  # both sites of the first trial
+        assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+        assert time.monotonic() < deadline
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-2000:]
+    assert "interrupted" in err
+    assert _processes_naming(str(out)) == []  # the trial and its sites were stopped first
+
+
 def test_ray_tasks_return_the_rows_the_local_pool_returns(tmp_path: Path) -> None:
     ray = pytest.importorskip(
         "ray", reason="Ray is not installed (pip install 'telemap[cluster]'; ~250 MB)"

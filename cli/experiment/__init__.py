@@ -13,6 +13,7 @@ Modules: :mod:`.sweep` (the grid, validated), :mod:`.trial` (one trial → one r
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from pathlib import Path
@@ -60,6 +61,10 @@ _AXIS_FLAGS = {
     "latency_l2r": "latency_l2r", "latency_r2l": "latency_r2l", "jitter": "jitter",
     "loss": "loss", "layer": "layers",
 }  # fmt: skip
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
 
 
 def sweep_of(args: argparse.Namespace) -> Any:
@@ -161,6 +166,10 @@ def run(args: argparse.Namespace) -> int:
         bar.write(f"telemap experiment: trial {config['cell']} #{config['trial']} failed: {why}")
 
     t0 = time.monotonic()
+    # SIGTERM (kill, a batch scheduler's time limit) stops the sweep as Ctrl-C does: the
+    # running trials are stopped, the finished ones kept. Its default killed this process
+    # alone, and each running trial's processes, in sessions of their own, ran on.
+    previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         if args.ray:
             run_ray(todo, args.out, args.record, args.ray, on_row, on_error)
@@ -174,6 +183,8 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     bar.close()
     keys = {t["key"] for t in sweep.trials}
     rows = [r for r in store.rows if r["key"] in keys]
