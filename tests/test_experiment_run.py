@@ -76,7 +76,9 @@ def test_ctrl_c_keeps_the_finished_trials_and_a_rerun_runs_only_the_others(
     out = tmp_path / "out"
     argv = [sys.executable, "-m", "telemap", "experiment", str(sweep), "--out", str(out),
             "--workers", "1", "--no-report"]  # fmt: skip
-    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True, env=ENV)
+    proc = subprocess.Popen(
+        argv, stderr=subprocess.PIPE, text=True, env=ENV, preexec_fn=_sigint_as_in_a_terminal
+    )
     deadline = time.monotonic() + 300
     while not (out / "trials.parquet").exists():
         assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
@@ -98,6 +100,12 @@ def test_ctrl_c_keeps_the_finished_trials_and_a_rerun_runs_only_the_others(
     assert len(rows) == 3
     assert len({r["key"] for r in rows}) == 3
     assert sorted(r["trial"] for r in rows) == [0, 1, 2]
+
+
+def _sigint_as_in_a_terminal() -> None:
+    """A suite started in the background (``cmd &``) inherits SIGINT ignored, and Python then
+    never raises KeyboardInterrupt: the sweep under test gets SIGINT as a terminal's."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _processes_naming(text: str) -> list[str]:
