@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import signal
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from types import FrameType
 
 
@@ -26,12 +26,33 @@ class StopFlag:
 
 
 @contextlib.contextmanager
+def _routed(handler: Callable[[int, FrameType | None], None]) -> Iterator[None]:
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, before in previous.items():
+            signal.signal(s, before)
+
+
+@contextlib.contextmanager
 def stop_on_signals() -> Iterator[StopFlag]:
     """Route SIGINT and SIGTERM to a :class:`StopFlag` for the duration of the block."""
     flag = StopFlag()
-    previous = {s: signal.signal(s, flag) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    with _routed(flag):
         yield flag
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+
+
+def _raise_interrupt(signum: int, _frame: FrameType | None) -> None:
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def interrupt_on_signals() -> Iterator[None]:
+    """SIGINT and SIGTERM raise KeyboardInterrupt in the main thread during the block.
+
+    For code that waits in blocking calls rather than polling a flag (the sweep's pool of
+    trials): a ``kill`` or a batch scheduler's time limit stops it as Ctrl-C does.
+    """
+    with _routed(_raise_interrupt):
+        yield

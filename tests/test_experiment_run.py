@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pyarrow.parquet as pq
@@ -76,18 +77,7 @@ def test_ctrl_c_keeps_the_finished_trials_and_a_rerun_runs_only_the_others(
     out = tmp_path / "out"
     argv = [sys.executable, "-m", "telemap", "experiment", str(sweep), "--out", str(out),
             "--workers", "1", "--no-report"]  # fmt: skip
-    proc = subprocess.Popen(
-        argv, stderr=subprocess.PIPE, text=True, env=ENV, preexec_fn=_sigint_as_in_a_terminal
-    )
-    deadline = time.monotonic() + 300
-    while not (out / "trials.parquet").exists():
-        assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
-        assert time.monotonic() < deadline
-        time.sleep(0.2)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err[-2000:]
-    assert "interrupted" in err
+    _interrupted_when(argv, lambda: (out / "trials.parquet").exists(), signal.SIGINT)
     kept = _rows(out)
     assert 1 <= len(kept) < 3
     assert all(r["sim_time_s"] > 0 for r in kept)
@@ -102,10 +92,20 @@ def test_ctrl_c_keeps_the_finished_trials_and_a_rerun_runs_only_the_others(
     assert sorted(r["trial"] for r in rows) == [0, 1, 2]
 
 
-def _sigint_as_in_a_terminal() -> None:
-    """A suite started in the background (``cmd &``) inherits SIGINT ignored, and Python then
-    never raises KeyboardInterrupt: the sweep under test gets SIGINT as a terminal's."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
+def _interrupted_when(argv: list[str], ready: Callable[[], bool], sig: int) -> None:
+    """Start the sweep ``argv``, send it ``sig`` once ``ready()``, check it stopped as
+    interrupted (exit 130). A suite started in the background
+    inherits SIGINT ignored: the sweep must stop on it all the same (telemap.signals)."""
+    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True, env=ENV)
+    deadline = time.monotonic() + 300
+    while not ready():
+        assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
+        assert time.monotonic() < deadline
+        time.sleep(0.2)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-2000:]
+    assert "interrupted" in err
 
 
 def _processes_naming(text: str) -> list[str]:
@@ -128,16 +128,8 @@ def test_sigterm_stops_the_sweep_and_its_running_trial_like_ctrl_c(tmp_path: Pat
     out = tmp_path / "out"
     argv = [sys.executable, "-m", "telemap", "experiment", "--quick", "--out", str(out),
             "--workers", "1", "--no-report"]  # fmt: skip
-    proc = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True, env=ENV)
-    deadline = time.monotonic() + 120
-    while len(_processes_naming(f"--run-dir {out}")) < 2:  # both sites of the first trial
-        assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
-        assert time.monotonic() < deadline
-        time.sleep(0.2)
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err[-2000:]
-    assert "interrupted" in err
+    both_sites = lambda: len(_processes_naming(f"--run-dir {out}")) >= 2  # noqa: E731
+    _interrupted_when(argv, both_sites, signal.SIGTERM)  # during the first trial
     assert _processes_naming(str(out)) == []  # the trial and its sites were stopped first
 
 

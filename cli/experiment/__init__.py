@@ -13,13 +13,13 @@ Modules: :mod:`.sweep` (the grid, validated), :mod:`.trial` (one trial → one r
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 from telemap.errors import ConfigError
+from telemap.signals import interrupt_on_signals
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -61,10 +61,6 @@ _AXIS_FLAGS = {
     "latency_l2r": "latency_l2r", "latency_r2l": "latency_r2l", "jitter": "jitter",
     "loss": "loss", "layer": "layers",
 }  # fmt: skip
-
-
-def _interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
 
 
 def sweep_of(args: argparse.Namespace) -> Any:
@@ -166,25 +162,24 @@ def run(args: argparse.Namespace) -> int:
         bar.write(f"telemap experiment: trial {config['cell']} #{config['trial']} failed: {why}")
 
     t0 = time.monotonic()
-    # SIGTERM (kill, a batch scheduler's time limit) stops the sweep as Ctrl-C does: the
-    # running trials are stopped, the finished ones kept. Its default killed this process
-    # alone, and each running trial's processes, in sessions of their own, ran on.
-    previous = signal.signal(signal.SIGTERM, _interrupt)
-    try:
-        if args.ray:
-            run_ray(todo, args.out, args.record, args.ray, on_row, on_error)
-        else:
-            run_local(todo, args.out, args.record, workers, on_row, on_error)
-    except KeyboardInterrupt:
-        bar.close()
-        print(
-            f"telemap experiment: interrupted; {len(store.rows)} finished trials kept in "
-            f"{store.parquet} (run the same command again to resume)",
-            file=sys.stderr,
-        )
-        return 130
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    # SIGINT and SIGTERM (kill, a batch scheduler's time limit) stop the sweep alike, also
+    # where SIGINT was inherited ignored (telemap.signals): the running trials are stopped,
+    # the finished ones kept. SIGTERM's default killed this process alone, and each running
+    # trial's processes, in sessions of their own, ran on.
+    with interrupt_on_signals():
+        try:
+            if args.ray:
+                run_ray(todo, args.out, args.record, args.ray, on_row, on_error)
+            else:
+                run_local(todo, args.out, args.record, workers, on_row, on_error)
+        except KeyboardInterrupt:
+            bar.close()
+            print(
+                f"telemap experiment: interrupted; {len(store.rows)} finished trials kept in "
+                f"{store.parquet} (run the same command again to resume)",
+                file=sys.stderr,
+            )
+            return 130
     bar.close()
     keys = {t["key"] for t in sweep.trials}
     rows = [r for r in store.rows if r["key"] in keys]
