@@ -5,7 +5,7 @@ MuJoCo arms, real Zenoh sessions on loopback, recording off), runs them until co
 then measures ``tick()`` of each for ``--ticks`` ticks and prints the per-site median and
 p90 tick time, and (``--profile``) the functions that cost the most under cProfile.
 
-    python tools/profile_tick.py --ticks 3000 [--profile] [--scenario pick-and-place]
+    python tools/profile_tick.py --ticks 3000 [--profile] [--scenario pick-and-place] [--record DIR]
 
 Not a benchmark of the loop (no pacing, no second process); a tool to see where a tick's
 time goes.
@@ -19,6 +19,7 @@ import gc
 import pstats
 import sys
 import time
+from pathlib import Path
 
 from telemap.cli.processes import free_port
 from telemap.cli.runner import site_in_process
@@ -30,13 +31,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--profile", action="store_true")
     p.add_argument("--scenario", default="pick-and-place")
     p.add_argument("--top", type=int, default=35)
+    p.add_argument("--record", metavar="DIR", help="record both sites into DIR (default: off)")
     args = p.parse_args(argv)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     extra = ["--scenario", args.scenario]
-    common = ["--mode", "peer", "--session", "profile", "--no-record", *extra]
+    if args.record:
+        Path(args.record).mkdir(parents=True, exist_ok=True)
+    common = ["--mode", "peer", "--session", "profile", *extra]
+
+    def recording(site: str) -> list[str]:
+        return (
+            ["--record", str(Path(args.record) / f"{site}.rrd")] if args.record else ["--no-record"]
+        )
+
     with (
-        site_in_process(["remote", "--listen", endpoint, *common]) as remote,
-        site_in_process(["local", "--connect", endpoint, *common]) as local,
+        site_in_process(["remote", "--listen", endpoint, *common, *recording("remote")]) as remote,
+        site_in_process(["local", "--connect", endpoint, *common, *recording("local")]) as local,
     ):
         sites = (local, remote)
         for _ in range(20000):  # until both are coupled (about 1 s of ticks)
