@@ -85,15 +85,30 @@ def _label(pid: int, labels: dict[int, str]) -> str | None:
     return None
 
 
-def run(duration_s: float, realtime: bool) -> dict[str, Any]:
-    """One soak; returns the timing figures of both sites and the RSS of every process."""
-    with tempfile.TemporaryDirectory() as tmp:
+def _steal_s() -> float:
+    """The machine's steal time so far [s], all CPUs (``/proc/stat``, in USER_HZ ticks)."""
+    fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+    return int(fields[8]) / os.sysconf("SC_CLK_TCK") if len(fields) > 8 else 0.0
+
+
+def run(duration_s: float, realtime: bool, keep: Path | None = None) -> dict[str, Any]:
+    """One soak; returns the timing figures of both sites and the RSS of every process.
+
+    ``keep``: run the demo under this directory and leave its run there (summary, events,
+    recordings) to see what happened; by default a temporary directory, removed after.
+    """
+    if keep is not None:
+        keep.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=keep) as scratch:
+        tmp = str(keep) if keep is not None else scratch
         cmd = [
             sys.executable, "-m", "telemap", "demo", "--duration", f"{duration_s}s",
-            "--latency", "20ms", "--runs-dir", tmp, "--name", "soak", "--quiet",
+            "--latency", "20ms", "--runs-dir", tmp, "--name", "soak" + ("-rt" if realtime else ""),
+            "--quiet",
         ]  # fmt: skip
         if realtime:
             cmd.append("--realtime")
+        steal0 = _steal_s()
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         t0 = time.monotonic()
         labels: dict[int, str] = {}
@@ -109,13 +124,16 @@ def run(duration_s: float, realtime: bool) -> dict[str, Any]:
                 if rss is not None:
                     series.setdefault(labels[pid], []).append((time.monotonic() - t0, rss))
             time.sleep(SAMPLE_EVERY_S)
+        steal_s = _steal_s() - steal0
         err = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
-        path = Path(tmp) / "soak" / "summary.json"
+        path = Path(tmp) / ("soak" + ("-rt" if realtime else "")) / "summary.json"
         if not path.exists():
             raise SystemExit(f"the demo exited with {proc.returncode}:\n{err}")
         summary = json.loads(path.read_text())
     out: dict[str, Any] = {"realtime": realtime, "holds": summary["holds"], "rss_mb": {}}
     out["demo_exit_code"] = proc.returncode  # 1 when a site overran its duration
+    # CPU time the hypervisor gave to others while the VM wanted it, both CPUs [s]
+    out["host_steal_s"] = steal_s
     out["realtime_warnings"] = [line for line in err.splitlines() if "realtime" in line]
     for site in ("local", "remote"):
         t = summary["sites"][site]["timing"]
@@ -128,6 +146,7 @@ def run(duration_s: float, realtime: bool) -> dict[str, Any]:
             "overruns_after_warmup": t["overruns_after_warmup"],
             "overrun_fraction_after_warmup": t["overruns_after_warmup"] / max(ticks, 1),
             "longest_overrun_streak": t["longest_overrun_streak"],
+            "overrun_causes_after_warmup": t.get("overrun_causes_after_warmup"),
             "realtime": t.get("realtime"),
         }
     for name, samples in sorted(series.items()):
@@ -147,13 +166,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--duration", type=float, default=600.0, help="seconds per soak")
     parser.add_argument("--mode", choices=("both", "realtime", "plain"), default="both")
+    parser.add_argument("--keep", type=Path, help="leave the demo runs (summaries, events) here")
     args = parser.parse_args()
     modes = {"both": (True, False), "realtime": (True,), "plain": (False,)}[args.mode]
     results: dict[str, Any] = {"duration_s": args.duration}
     timing_rows, rss_rows = [], []
     for realtime in modes:
         key = "realtime" if realtime else "plain"
-        r = run(args.duration, realtime)
+        r = run(args.duration, realtime, args.keep)
         results[key] = r
         for site in ("local", "remote"):
             s = r[site]
@@ -162,10 +182,13 @@ def main() -> None:
                 f"{s['overruns_after_warmup']}/{s['ticks']}",
                 f"{100 * s['overrun_fraction_after_warmup']:.3f} %",
                 s["longest_overrun_streak"], r["holds"][site],
+                " ".join(f"{k} {v}" for k, v in (s["overrun_causes_after_warmup"] or {}).items()
+                         if v),
             ])  # fmt: skip
         for name, m in r["rss_mb"].items():
             rss_rows.append([key, name, m["first"], m["settled"], m["last"],
                              m["growth_after_settle"]])  # fmt: skip
+        print(f"[{key}] host steal during the run: {r['host_steal_s']:.2f} s of CPU")
         for line in r["realtime_warnings"]:
             print(f"[{key}] {line}")
     print_table(
@@ -173,7 +196,7 @@ def main() -> None:
         f"<= {JITTER_P99_TARGET_MS} ms, overruns <= {100 * OVERRUN_FRACTION_TARGET} %, "
         f"streak <= {STREAK_TARGET}, no hold)",
         ["mode", "site", "jitter p99 ms", "p99 after 3 s", "overruns after 3 s", "fraction",
-         "longest streak", "holds"],
+         "longest streak", "holds", "late ticks by cause (core.late_ticks)"],
         timing_rows,
     )  # fmt: skip
     print_table(

@@ -19,6 +19,7 @@ from typing import Any
 
 from telemap.core.clock import LockstepClock, tick_source
 from telemap.core.histogram import LogHistogram
+from telemap.core.late_ticks import LateTickCauses
 from telemap.core.options import log, monotonic_ns
 from telemap.core.tick import SiteCore
 from telemap.errors import TelemapError
@@ -76,15 +77,18 @@ def run_loop(
     work, jitter, periods, jitter_after_warmup = (LogHistogram() for _ in range(4))
     late_after_warmup = longest_after_warmup = 0
     nominal_ms = 1e3 / opts.rate_hz
+    period_ns = round(1e9 / opts.rate_hz)
     warmup = round(WARMUP_S * opts.rate_hz)
     streak = longest = 0
     stopped_by = None
+    causes = LateTickCauses()
     frozen = freeze_startup_objects()
     if lockstep is not None and not lockstep.start(opts.lockstep_timeout_s):
         stopped_by = "signal" if stop.stop else "lockstep_timeout"
         core.event(f"lockstep: the peer did not subscribe within {opts.lockstep_timeout_s:g} s")
     while stopped_by is None and not stop.stop and (max_ticks is None or core.ticks < max_ticks):
         t0 = monotonic_ns()
+        causes.tick_started(t0)
         core.tick(now_ns())
         work.add((monotonic_ns() - t0) * 1e-6)
         if on_tick is not None and not on_tick(core.ticks):
@@ -113,6 +117,7 @@ def run_loop(
             jitter_after_warmup.add(abs(period_ms - nominal_ms))
             if timing.slack_ns < 0:
                 late_after_warmup += 1
+                causes.late(monotonic_ns(), period_ns)
                 longest_after_warmup = max(longest_after_warmup, streak)
     if realtime is not None:
         leave_realtime()  # teardown (flushing, closing) need not preempt anybody
@@ -129,6 +134,8 @@ def run_loop(
         "warmup_s": WARMUP_S,
         "jitter_ms_after_warmup": jitter_after_warmup.summary(),
         "overruns_after_warmup": late_after_warmup,
+        # why (telemap.core.late_ticks): the work, a wait, another task, or the machine
+        "overrun_causes_after_warmup": dict(causes.counts),
         "longest_overrun_streak": longest,
         "longest_overrun_streak_after_warmup": longest_after_warmup,
         "overruns": clock.overruns,

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from telemap.core.late_ticks import CAUSES
 from telemap.core.recording import read_entities, read_series
 from telemap.mapping import LocallyLinearMapping
 from telemap.robot.scene import load_scenario
@@ -181,6 +182,10 @@ def test_the_summary_holds_every_field(pick_and_place: tuple[Path, Any]) -> None
         assert s["law_backend"] == "c"  # the sites ran the compiled law
         # start-up's objects frozen: a full collection no longer walks them (core.loop)
         assert s["timing"]["gc_frozen_objects"] > 10_000
+        # every late tick after the warm-up has one cause (core.late_ticks)
+        causes = s["timing"]["overrun_causes_after_warmup"]
+        assert set(causes) == set(CAUSES)
+        assert sum(causes.values()) == s["timing"]["overruns_after_warmup"]
 
 
 def test_the_recording_holds_both_trajectories_the_objects_and_latency(

@@ -1,0 +1,95 @@
+"""Why a tick was late: a late wake-up, its own work on the CPU, a wait, another task, or
+the machine.
+
+A late tick (its work ended past the next deadline) has one of five causes, told apart by
+its work's duration and the loop thread's own resource usage over the work
+(``getrusage(RUSAGE_THREAD)``: CPU time, voluntary and involuntary context switches):
+
+- ``woke_late``: the work alone fits in a period; the tick started late (the loop's sleep
+  before it ended late).
+- ``waited``: the work took longer than a period and the thread blocked during it (a
+  voluntary switch): a lock, the GIL held by another thread of the site, I/O.
+- ``preempted``: the scheduler ran another task on its CPU (an involuntary switch).
+- ``on_cpu``: no switch, and the thread was on the CPU for most of the work
+  (≥ :data:`ON_CPU_SHARE`): the work itself took that long — the code, or a CPU made
+  slower from outside (on a VM, the host's other guests).
+- ``off_cpu_unseen``: no switch, yet the thread was off the CPU for most of the work: the
+  guest's scheduler never took the CPU away, so the virtual CPU itself was not running
+  (the hypervisor descheduled it).
+
+On this project's 2-core VM, in ``--realtime`` runs, the long ticks were ``on_cpu`` or
+``off_cpu_unseen`` and came in bursts of 0.1–0.3 s that hit both sites' processes at the
+same moment, with ``mj_step`` alone taking 1–3 ms instead of 60 µs: the machine, not the
+site (``benchmarks/bench_soak.py`` prints the split).
+
+Cost: one ``getrusage`` a tick (about 1.4 µs here), and one more for a late tick.
+"""
+
+from __future__ import annotations
+
+import resource
+from collections.abc import Callable
+from typing import Any
+
+__all__ = ["CAUSES", "ON_CPU_SHARE", "LateTickCauses"]
+
+CAUSES = ("woke_late", "on_cpu", "waited", "preempted", "off_cpu_unseen")
+"""The causes a late tick is counted under (see the module docstring)."""
+ON_CPU_SHARE = 0.75
+"""A switch-free late tick is ``on_cpu`` when the thread ran for at least this share of it."""
+
+
+def _thread_usage() -> resource.struct_rusage:
+    return resource.getrusage(resource.RUSAGE_THREAD)
+
+
+class LateTickCauses:
+    """Counts of the late ticks by cause (see the module docstring).
+
+    From the loop thread: :meth:`tick_started` at the start of every tick's work, and
+    :meth:`late` right after a late tick (a late tick does not sleep, so that is its end).
+
+    Args:
+        usage: This thread's resource usage (``getrusage(RUSAGE_THREAD)`` by default; a
+            test gives its own).
+    """
+
+    __slots__ = ("_start", "_usage", "counts")
+
+    def __init__(self, usage: Callable[[], Any] = _thread_usage) -> None:
+        self._usage = usage
+        self._start: tuple[int, float, int, int] | None = None
+        self.counts = dict.fromkeys(CAUSES, 0)
+
+    def tick_started(self, now_ns: int) -> None:
+        """A tick's work starts at ``now_ns`` (monotonic)."""
+        r = self._usage()
+        self._start = (now_ns, r.ru_utime + r.ru_stime, r.ru_nvcsw, r.ru_nivcsw)
+
+    def late(self, now_ns: int, period_ns: int) -> str:
+        """The tick started at the last :meth:`tick_started` was late; count it and return
+        its cause (``period_ns``: the loop's nominal period)."""
+        start = self._start
+        if start is None:
+            return "woke_late"
+        r = self._usage()
+        cause = self.classify(
+            (now_ns - start[0]) * 1e-9, period_ns * 1e-9, r.ru_utime + r.ru_stime - start[1],
+            r.ru_nvcsw - start[2], r.ru_nivcsw - start[3],
+        )  # fmt: skip
+        self.counts[cause] += 1
+        return cause
+
+    @staticmethod
+    def classify(
+        work_s: float, period_s: float, cpu_s: float, voluntary: int, involuntary: int
+    ) -> str:
+        """The cause of one late tick from its work's wall and CPU time [s], the period [s]
+        and the context switches during the work."""
+        if work_s <= period_s:
+            return "woke_late"
+        if voluntary > 0:
+            return "waited"
+        if involuntary > 0:
+            return "preempted"
+        return "on_cpu" if cpu_s >= ON_CPU_SHARE * work_s else "off_cpu_unseen"

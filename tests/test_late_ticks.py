@@ -1,0 +1,63 @@
+"""Why a tick was late (telemap.core.late_ticks): the classification, and this thread's
+real resource usage for a tick that blocks and one that computes."""
+
+from __future__ import annotations
+
+import time
+from types import SimpleNamespace
+
+import pytest
+
+from telemap.core.late_ticks import CAUSES, LateTickCauses
+
+PERIOD_NS = 1_000_000
+
+
+@pytest.mark.parametrize(
+    ("work_s", "cpu_s", "voluntary", "involuntary", "cause"),
+    [
+        (0.0008, 0.0008, 0, 0, "woke_late"),  # the work fits: the tick started late
+        (0.0030, 0.0005, 2, 0, "waited"),  # blocked during the work
+        (0.0030, 0.0010, 0, 1, "preempted"),  # another task took the CPU
+        (0.0030, 0.0029, 0, 0, "on_cpu"),  # the work itself was long
+        (0.0030, 0.0005, 0, 0, "off_cpu_unseen"),  # off the CPU, and no switch: the host
+        (0.0030, 0.0030, 1, 1, "waited"),  # a block is named before a preemption
+    ],
+)
+def test_each_cause(
+    work_s: float, cpu_s: float, voluntary: int, involuntary: int, cause: str
+) -> None:
+    assert LateTickCauses.classify(work_s, 1e-3, cpu_s, voluntary, involuntary) == cause
+
+
+def test_counts_come_from_the_usage_between_the_start_and_the_end_of_the_tick() -> None:
+    usage = [SimpleNamespace(ru_utime=1.0, ru_stime=0.5, ru_nvcsw=10, ru_nivcsw=3)]
+    causes = LateTickCauses(lambda: usage[0])
+    causes.tick_started(0)
+    # 4 ms of work, 3.9 ms of it on the CPU, no switch
+    usage[0] = SimpleNamespace(ru_utime=1.0039, ru_stime=0.5, ru_nvcsw=10, ru_nivcsw=3)
+    assert causes.late(4_000_000, PERIOD_NS) == "on_cpu"
+    causes.tick_started(10_000_000)
+    usage[0] = SimpleNamespace(ru_utime=1.0040, ru_stime=0.5, ru_nvcsw=11, ru_nivcsw=3)
+    assert causes.late(14_000_000, PERIOD_NS) == "waited"
+    assert causes.counts == {**dict.fromkeys(CAUSES, 0), "on_cpu": 1, "waited": 1}
+
+
+def test_a_late_tick_before_any_start_is_a_late_wake_up() -> None:
+    causes = LateTickCauses()
+    assert causes.late(5_000_000, PERIOD_NS) == "woke_late"
+
+
+def test_a_tick_that_sleeps_is_told_apart_from_one_that_computes() -> None:
+    """Real getrusage of this thread: a sleep is a voluntary switch; a busy loop is not."""
+    causes = LateTickCauses()
+    causes.tick_started(time.monotonic_ns())
+    time.sleep(0.005)
+    assert causes.late(time.monotonic_ns(), PERIOD_NS) == "waited"
+    causes.tick_started(time.monotonic_ns())
+    end = time.perf_counter() + 0.005
+    while time.perf_counter() < end:
+        pass
+    # on a busy machine the scheduler may take the CPU away meanwhile: never "waited"
+    assert causes.late(time.monotonic_ns(), PERIOD_NS) in ("on_cpu", "preempted", "off_cpu_unseen")
+    assert sum(causes.counts.values()) == 2
