@@ -67,3 +67,15 @@ def write_results(name: str, results: dict[str, Any]) -> Path:
     path.write_text(json.dumps(payload, indent=2, sort_keys=True) + "\n")
     print(f"\nwrote {path}")
     return path
+
+
+def host_steal_s() -> float:
+    """The machine's steal time so far [s], all CPUs: CPU time the hypervisor gave to other
+    guests while this one wanted it (``/proc/stat``, in USER_HZ ticks; 0 where absent)."""
+    import os
+
+    try:
+        fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+    except OSError:
+        return 0.0
+    return int(fields[8]) / os.sysconf("SC_CLK_TCK") if len(fields) > 8 else 0.0

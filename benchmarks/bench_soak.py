@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from benchmarks._common import print_table, write_results
+from benchmarks._common import host_steal_s, print_table, write_results
 
 JITTER_P99_TARGET_MS = 0.5
 OVERRUN_FRACTION_TARGET = 0.001
@@ -85,12 +85,6 @@ def _label(pid: int, labels: dict[int, str]) -> str | None:
     return None
 
 
-def _steal_s() -> float:
-    """The machine's steal time so far [s], all CPUs (``/proc/stat``, in USER_HZ ticks)."""
-    fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
-    return int(fields[8]) / os.sysconf("SC_CLK_TCK") if len(fields) > 8 else 0.0
-
-
 def run(duration_s: float, realtime: bool, keep: Path | None = None) -> dict[str, Any]:
     """One soak; returns the timing figures of both sites and the RSS of every process.
 
@@ -108,7 +102,7 @@ def run(duration_s: float, realtime: bool, keep: Path | None = None) -> dict[str
         ]  # fmt: skip
         if realtime:
             cmd.append("--realtime")
-        steal0 = _steal_s()
+        steal0 = host_steal_s()
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         t0 = time.monotonic()
         labels: dict[int, str] = {}
@@ -124,7 +118,7 @@ def run(duration_s: float, realtime: bool, keep: Path | None = None) -> dict[str
                 if rss is not None:
                     series.setdefault(labels[pid], []).append((time.monotonic() - t0, rss))
             time.sleep(SAMPLE_EVERY_S)
-        steal_s = _steal_s() - steal0
+        steal_s = host_steal_s() - steal0
         err = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
         path = Path(tmp) / ("soak" + ("-rt" if realtime else "")) / "summary.json"
         if not path.exists():
