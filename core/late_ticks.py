@@ -70,13 +70,15 @@ class LateTickCauses:
         """The tick started at the last :meth:`tick_started` was late; count it and return
         its cause (``period_ns``: the loop's nominal period)."""
         start = self._start
-        if start is None:
-            return "woke_late"
-        r = self._usage()
-        cause = self.classify(
-            (now_ns - start[0]) * 1e-9, period_ns * 1e-9, r.ru_utime + r.ru_stime - start[1],
-            r.ru_nvcsw - start[2], r.ru_nivcsw - start[3],
-        )  # fmt: skip
+        if start is None:  # no tick started: nothing measured its work
+            cause = "woke_late"
+        else:
+            r = self._usage()
+            cause = self.classify(
+                (now_ns - start[0]) * 1e-9, period_ns * 1e-9,
+                r.ru_utime + r.ru_stime - start[1], r.ru_nvcsw - start[2],
+                r.ru_nivcsw - start[3],
+            )  # fmt: skip
         self.counts[cause] += 1
         return cause
 

@@ -46,6 +46,7 @@ def test_counts_come_from_the_usage_between_the_start_and_the_end_of_the_tick() 
 def test_a_late_tick_before_any_start_is_a_late_wake_up() -> None:
     causes = LateTickCauses()
     assert causes.late(5_000_000, PERIOD_NS) == "woke_late"
+    assert causes.counts["woke_late"] == 1  # counted all the same: one cause per late tick
 
 
 def test_a_tick_that_sleeps_is_told_apart_from_one_that_computes() -> None:
