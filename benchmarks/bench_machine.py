@@ -59,6 +59,7 @@ def _worker(cpu: int, duration_s: float, work_ms: float) -> dict[str, Any]:
         for _ in range(steps):
             mujoco.mj_step(model, data)
         work_max_ms = max(work_max_ms, (time.monotonic_ns() - start) * 1e-6)
+        causes.tick_ended()
         timing = rate.sleep()
         if timing.slack_ns < 0:
             streak += 1

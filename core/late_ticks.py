@@ -1,12 +1,16 @@
 """Why a tick was late: a late wake-up, its own work on the CPU, a wait, another task, or
 the machine.
 
-A late tick (its work ended past the next deadline) has one of five causes, told apart by
-its work's duration and the loop thread's own resource usage over the work
-(``getrusage(RUSAGE_THREAD)``: CPU time, voluntary and involuntary context switches):
+A late tick (its work ended past the next deadline) has one of six causes, told apart by
+its work's duration and the loop thread's own resource usage over the work and over the
+wait before it (``getrusage(RUSAGE_THREAD)``: CPU time, voluntary and involuntary context
+switches):
 
-- ``woke_late``: the work alone fits in a period; the tick started late (the loop's sleep
-  before it ended late).
+- ``woke_late``: the work alone fits in a period; the tick started late because the
+  loop's sleep before it ended late (the timer, the scheduler, or the host).
+- ``woke_blocked``: the same, but waking from that sleep the thread blocked again (more
+  than the sleep's own voluntary switch): it waited for the GIL, held by another thread of
+  the site, or for a lock.
 - ``waited``: the work took longer than a period and the thread blocked during it (a
   voluntary switch): a lock, the GIL held by another thread of the site, I/O.
 - ``preempted``: the scheduler ran another task on its CPU (an involuntary switch).
@@ -22,7 +26,7 @@ On this project's 2-core VM, in ``--realtime`` runs, the long ticks were ``on_cp
 same moment, with ``mj_step`` alone taking 1–3 ms instead of 60 µs: the machine, not the
 site (``benchmarks/bench_soak.py`` prints the split).
 
-Cost: one ``getrusage`` a tick (about 1.4 µs here), and one more for a late tick.
+Cost: two ``getrusage`` a tick (about 1.4 µs each here), and one more for a late tick.
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ from typing import Any
 
 __all__ = ["CAUSES", "ON_CPU_SHARE", "LateTickCauses"]
 
-CAUSES = ("woke_late", "on_cpu", "waited", "preempted", "off_cpu_unseen")
+CAUSES = ("woke_late", "woke_blocked", "on_cpu", "waited", "preempted", "off_cpu_unseen")
 """The causes a late tick is counted under (see the module docstring)."""
 ON_CPU_SHARE = 0.75
 """A switch-free late tick is ``on_cpu`` when the thread ran for at least this share of it."""
@@ -46,25 +50,34 @@ def _thread_usage() -> resource.struct_rusage:
 class LateTickCauses:
     """Counts of the late ticks by cause (see the module docstring).
 
-    From the loop thread: :meth:`tick_started` at the start of every tick's work, and
-    :meth:`late` right after a late tick (a late tick does not sleep, so that is its end).
+    From the loop thread: :meth:`tick_started` at the start of every tick's work,
+    :meth:`tick_ended` at its end (before the wait for the next tick), and :meth:`late`
+    right after a late tick's wait (a late tick does not sleep, so that is its end).
 
     Args:
         usage: This thread's resource usage (``getrusage(RUSAGE_THREAD)`` by default; a
             test gives its own).
     """
 
-    __slots__ = ("_start", "_usage", "counts")
+    __slots__ = ("_end_nvcsw", "_start", "_usage", "_wake_nvcsw", "counts")
 
     def __init__(self, usage: Callable[[], Any] = _thread_usage) -> None:
         self._usage = usage
         self._start: tuple[int, float, int, int] | None = None
+        self._end_nvcsw: int | None = None
+        self._wake_nvcsw = 0
         self.counts = dict.fromkeys(CAUSES, 0)
 
     def tick_started(self, now_ns: int) -> None:
         """A tick's work starts at ``now_ns`` (monotonic)."""
         r = self._usage()
         self._start = (now_ns, r.ru_utime + r.ru_stime, r.ru_nvcsw, r.ru_nivcsw)
+        end = self._end_nvcsw
+        self._wake_nvcsw = 0 if end is None else r.ru_nvcsw - end
+
+    def tick_ended(self) -> None:
+        """A tick's work ends; the wait for the next tick follows."""
+        self._end_nvcsw = self._usage().ru_nvcsw
 
     def late(self, now_ns: int, period_ns: int) -> str:
         """The tick started at the last :meth:`tick_started` was late; count it and return
@@ -77,19 +90,25 @@ class LateTickCauses:
             cause = self.classify(
                 (now_ns - start[0]) * 1e-9, period_ns * 1e-9,
                 r.ru_utime + r.ru_stime - start[1], r.ru_nvcsw - start[2],
-                r.ru_nivcsw - start[3],
+                r.ru_nivcsw - start[3], self._wake_nvcsw,
             )  # fmt: skip
         self.counts[cause] += 1
         return cause
 
     @staticmethod
     def classify(
-        work_s: float, period_s: float, cpu_s: float, voluntary: int, involuntary: int
+        work_s: float,
+        period_s: float,
+        cpu_s: float,
+        voluntary: int,
+        involuntary: int,
+        wake_voluntary: int = 1,
     ) -> str:
-        """The cause of one late tick from its work's wall and CPU time [s], the period [s]
-        and the context switches during the work."""
+        """The cause of one late tick from its work's wall and CPU time [s], the period [s],
+        the context switches during the work, and the voluntary switches during the wait
+        before it (the sleep's own is one)."""
         if work_s <= period_s:
-            return "woke_late"
+            return "woke_blocked" if wake_voluntary > 1 else "woke_late"
         if voluntary > 0:
             return "waited"
         if involuntary > 0:

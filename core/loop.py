@@ -93,6 +93,7 @@ def run_loop(
         work.add((monotonic_ns() - t0) * 1e-6)
         if on_tick is not None and not on_tick(core.ticks):
             break
+        causes.tick_ended()
         try:
             timing = clock.wait()
         except TelemapError as exc:

@@ -30,6 +30,33 @@ def test_each_cause(
     assert LateTickCauses.classify(work_s, 1e-3, cpu_s, voluntary, involuntary) == cause
 
 
+def test_a_late_start_is_the_wake_up_s_own_or_a_block_on_waking() -> None:
+    # the sleep alone is one voluntary switch; more: waking, it waited (the GIL, a lock)
+    assert LateTickCauses.classify(0.0005, 1e-3, 0.0005, 0, 0, wake_voluntary=1) == "woke_late"
+    assert LateTickCauses.classify(0.0005, 1e-3, 0.0005, 0, 0, wake_voluntary=0) == "woke_late"
+    assert LateTickCauses.classify(0.0005, 1e-3, 0.0005, 0, 0, wake_voluntary=3) == "woke_blocked"
+    # a long work is classified by the work, whatever the wake-up did
+    assert LateTickCauses.classify(0.003, 1e-3, 0.0029, 0, 0, wake_voluntary=3) == "on_cpu"
+
+
+def test_the_wake_up_s_switches_are_those_between_the_end_of_a_tick_and_the_next_start() -> None:
+    u = {"nvcsw": 5}
+
+    def usage() -> SimpleNamespace:
+        return SimpleNamespace(ru_utime=0.0, ru_stime=0.0, ru_nvcsw=u["nvcsw"], ru_nivcsw=0)
+
+    causes = LateTickCauses(usage)
+    causes.tick_started(0)
+    causes.tick_ended()
+    u["nvcsw"] = 8  # the sleep, then two blocks on waking
+    causes.tick_started(1_500_000)
+    assert causes.late(2_100_000, PERIOD_NS) == "woke_blocked"
+    causes.tick_ended()
+    u["nvcsw"] = 9  # the sleep alone
+    causes.tick_started(3_500_000)
+    assert causes.late(4_100_000, PERIOD_NS) == "woke_late"
+
+
 def test_counts_come_from_the_usage_between_the_start_and_the_end_of_the_tick() -> None:
     usage = [SimpleNamespace(ru_utime=1.0, ru_stime=0.5, ru_nvcsw=10, ru_nivcsw=3)]
     causes = LateTickCauses(lambda: usage[0])
