@@ -332,8 +332,12 @@ def test_two_processes_at_1khz_measure_the_injected_delay_and_loss() -> None:
     missing = 1.0 - l2r_in["received"]["state"] / 2000
     assert abs(missing - 0.1) < 0.03
     assert l2r_in["dropped"] == {}
-    # nothing lost the other way, at about 1 kHz
-    assert r2l_in["received"]["state"] >= 0.98 * at_remote["remote_to_local"]["sent"]["state"]
+    # no loss injected the other way: the sender dropped nothing, and the receiver got
+    # clearly more than the lossy direction's 90 % (best effort at 1 kHz: beside a busy
+    # process per core Zenoh's own queue once dropped 2.5 %, so not "all of them")
+    r2l_out = at_remote["remote_to_local"]
+    assert r2l_out["dropped"] == {}
+    assert r2l_in["received"]["state"] >= 0.95 * r2l_out["sent"]["state"]
     assert r2l_in["mean_rate_hz"] > 500.0
 
 
