@@ -179,7 +179,12 @@ def test_a_stalled_remote_records_its_stall_and_both_reengage(tmp_path: Path) ->
     stall = next(e for e in r["events"] if "own stall" in e and float(
         re.search(r"did not run for ([0-9.]+) ms", e).group(1)) >= 550.0)  # type: ignore[union-attr]  # fmt: skip
     # The remote's hold after its stall is the local's (peer not ready), not peer silence.
-    later = [e for e in r["events"] if _sim_time(e) >= _sim_time(stall) and "-> holding" in e]
+    # A SIGSTOP that lands inside a tick, before its engagement update, lets that tick
+    # finish after the resume and hold one tick before the next tick logs the stall.
+    later = [
+        e for e in r["events"]
+        if _sim_time(e) >= _sim_time(stall) - 0.0015 and "-> holding" in e
+    ]  # fmt: skip
     assert later, r["events"]
     assert "peer not ready" in later[0], later[0]
     assert loc["holds_by_reason"]["peer_stale"] >= 1, loc["events"]
