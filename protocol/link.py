@@ -85,6 +85,9 @@ from telemap.protocol.outbox import Outbox
 from telemap.protocol.scheduler import DelayedSender
 from telemap.protocol.stats import LinkStats
 
+LINGER_S = 2.0
+"""Lockstep: how long a closing link waits for the peer's last frame [s]."""
+
 if TYPE_CHECKING:
     import zenoh
 
@@ -310,6 +313,10 @@ class Link(Inbox, Outbox, CommandOutbox):
         if self.lockstep is not None and hasattr(self, "_frame_pub"):
             with contextlib.suppress(Exception):  # the session may be gone already
                 self.end_tick(last=True)  # releases the peer; carries a farewell
+                # keep the session open until the peer shows it has everything (its last
+                # frame): closing at once lost the queued last frames, and the peer then
+                # waited for them until its lockstep timeout
+                self.lockstep.linger(LINGER_S)
         self._closed = True
         self._direct = False  # publish_* now goes through _send, which refuses
         if self._sender is not None:

@@ -282,6 +282,17 @@ class Lockstep:
             self._cond.notify_all()
         return None
 
+    def linger(self, timeout_s: float) -> bool:
+        """Wait (at most ``timeout_s``) until the peer's last frame came; True if it did."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while not self._peer_last:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._cond.wait(min(left, 0.05))
+        return True
+
     @property
     def peer_tick(self) -> int:
         """The peer's newest completed tick (-1 before its first frame)."""
