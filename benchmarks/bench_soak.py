@@ -15,6 +15,7 @@ first minute.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import subprocess
@@ -93,8 +94,8 @@ def run(duration_s: float, realtime: bool, keep: Path | None = None) -> dict[str
     """
     if keep is not None:
         keep.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=keep) as scratch:
-        tmp = str(keep) if keep is not None else scratch
+    where = contextlib.nullcontext(str(keep)) if keep is not None else tempfile.TemporaryDirectory()
+    with where as tmp:
         cmd = [
             sys.executable, "-m", "telemap", "demo", "--duration", f"{duration_s}s",
             "--latency", "20ms", "--runs-dir", tmp, "--name", "soak" + ("-rt" if realtime else ""),
