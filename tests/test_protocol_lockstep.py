@@ -254,3 +254,12 @@ def test_the_lookahead_is_the_smallest_delay_the_injector_can_draw() -> None:
     cfg = InjectionConfig(delay_s=0.02, jitter_s=0.005, seed=4)
     inj = Injector(cfg, unit_ns=PERIOD_NS)
     assert min(d - s for s in range(5000) if (d := inj.schedule(s)) is not None) >= 15
+
+
+def test_a_closing_link_lingers_only_until_the_peer_s_last_frame() -> None:
+    """Lockstep.linger: True as soon as the peer's last frame is in; False after the timeout."""
+    ls = Lockstep(InjectionConfig(), PERIOD_NS)
+    assert ls.linger(0.05) is False  # no last frame: waits out the timeout
+    last = Frame(site="remote", incarnation=7, first=0, tick=0, lookahead=1, items=(), last=True)
+    threading.Timer(0.05, ls.on_frame, (last,)).start()
+    assert ls.linger(5.0) is True  # the timeout would have given False
