@@ -276,7 +276,11 @@ class Link(Inbox, Outbox, CommandOutbox):
         ls = self.lockstep
         if ls is None:
             raise ProtocolError("value", "await_tick: this link is not in lockstep")
-        return ls.await_tick(tick, self._deliver, stopped, self._flush_frame)
+        return ls.await_tick(tick, self._deliver, stopped, self._flush_frame, self._resend_frames)
+
+    def _resend_frames(self, frames: list[bytes]) -> None:
+        for data in frames:
+            self._frame_pub.put(data)
 
     # ---------------------------------------------------------------- lifecycle
 
@@ -316,7 +320,7 @@ class Link(Inbox, Outbox, CommandOutbox):
                 # keep the session open until the peer shows it has everything (its last
                 # frame): closing at once lost the queued last frames, and the peer then
                 # waited for them until its lockstep timeout
-                self.lockstep.linger(LINGER_S)
+                self.lockstep.linger(LINGER_S, self._resend_frames)
         self._closed = True
         self._direct = False  # publish_* now goes through _send, which refuses
         if self._sender is not None:

@@ -16,8 +16,16 @@ real Zenoh; what changes is who decides when a message arrives:
   to ``min(L // 2, MAX_BATCH)`` ticks (fewer puts; the peer is that far behind anyway),
   and a site about to wait for its peer first sends what it has, so two sites never wait
   on each other's unsent frames. Frames go on one key per site (:func:`lockstep_key`),
-  reliable and blocking (:data:`LOCKSTEP_QOS`): in order, never lost while the session
-  lives.
+  reliable and blocking (:data:`LOCKSTEP_QOS`), in order.
+- **A lost frame is sent again (go-back-N).** Reliable Zenoh does not resend what a link
+  reset or a router lost, and the peer cannot compute without it. Every frame carries
+  ``ack``, the newest of the peer's ticks the sender has (its peer tick); each site keeps
+  its frames the peer has not acknowledged (at most about both lookaheads' worth), and a
+  site that has waited :data:`RESEND_S` for the peer, or lingers at its end, sends them
+  all again, in order. The receiver takes the frame that continues its peer's ticks,
+  ignores one it already has (a resend: counted in the wall-clock figures, not as a
+  drop) and refuses one that skips ticks (``lockstep_order``: its turn comes in the
+  resend). What is resent are the same bytes, so the ticks and results do not change.
 - **The receiver waits only as long as it must.** Every frame carries the sender's
   *lookahead* ``L`` (:func:`min_delay_ticks`: the smallest delay its injector can draw, at
   least one tick). Anything delivered at or before tick ``k`` was sent at or before
@@ -52,6 +60,7 @@ import heapq
 import math
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import Any, Literal
 
@@ -82,6 +91,10 @@ MAX_ITEMS = 4 * MAX_BATCH
 MAX_FRAME_BYTES = 256 * 1024
 """Largest accepted frame [bytes] (a few messages of at most 64 KiB each)."""
 MAX_LOOKAHEAD = 1_000_000
+RESEND_S = 0.25
+"""Wall-clock time [s] a site waits for its peer before it resends its unacknowledged
+frames (and again each time as long as it waits or lingers): far above a frame's trip
+(0.1 ms here), far below the lockstep timeout (10 s)."""
 
 LOCKSTEP_QOS = QoS(
     express=False, priority="REAL_TIME", reliability="RELIABLE", congestion_control="BLOCK"
@@ -121,6 +134,8 @@ class Frame(msgspec.Struct, tag="tick_frame", frozen=True, kw_only=True,
         items: ``(delivery tick, stream, payload)`` in the order sent; each delivery tick
             >= ``first + lookahead``.
         last: The sender stops after this tick (its link closed).
+        ack: The receiver's newest tick the sender had when it sent this frame (-1: none);
+            the receiver no longer keeps its frames up to that tick for a resend.
         v: Schema version.
     """
 
@@ -131,6 +146,7 @@ class Frame(msgspec.Struct, tag="tick_frame", frozen=True, kw_only=True,
     lookahead: int
     items: tuple[tuple[int, Stream, bytes], ...] = ()
     last: bool = False
+    ack: int = -1
     v: int = SCHEMA_VERSION
 
     def __post_init__(self) -> None:
@@ -148,6 +164,8 @@ class Frame(msgspec.Struct, tag="tick_frame", frozen=True, kw_only=True,
         la = self.lookahead
         if type(la) is not int or not 1 <= la <= MAX_LOOKAHEAD:
             raise fail("range", f"{o}.lookahead must be in [1, {MAX_LOOKAHEAD}], got {la!r}")
+        if type(self.ack) is not int or not -1 <= self.ack <= MAX_INT:
+            raise fail("range", f"{o}.ack must be an integer in [-1, 2**63), got {self.ack!r}")
         if type(self.last) is not bool:
             raise fail("type", f"{o}.last must be a bool, got {self.last!r}")
         if len(self.items) > MAX_ITEMS:
@@ -194,6 +212,8 @@ def decode_frame(data: bytes | bytearray | memoryview) -> Frame:
 
 Deliver = Callable[[Stream, bytes, int], None]
 """``deliver(stream, payload, receive_ns)``: the link's ordinary receive path."""
+Resend = Callable[[list[bytes]], None]
+"""``resend(frames)``: the link puts these encoded frames again, in order."""
 
 
 class Lockstep:
@@ -229,8 +249,12 @@ class Lockstep:
         self._peer_lookahead = 1  # until the peer's first frame: the smallest possible
         self._peer_last = False
         self._peer_incarnation: int | None = None
+        self._peer_ack = -1  # the newest of this site's ticks the peer has
+        self._unacked: deque[tuple[int, bytes]] = deque()  # (last tick, encoded frame)
         self.waits = 0  # wall-clock figures (not results): read by the loop's clock
         self.wait_ns = 0
+        self.resent = 0  # frames sent again (see RESEND_S)
+        self.duplicates = 0  # the peer's frames received again (its resends), ignored
 
     # -- sending (the loop's thread) ------------------------------------------------------
     def offer(self, stream: Stream, payload: bytes, *, reliable: bool) -> int | None:
@@ -258,11 +282,22 @@ class Lockstep:
             raise ProtocolError("value", "take_frame: no closed tick to send")
         frame = Frame(
             site=site, incarnation=incarnation, first=self._first, tick=self.tick - 1,
-            lookahead=self.lookahead, items=tuple(self._items), last=last,
+            lookahead=self.lookahead, items=tuple(self._items), last=last, ack=self._peer_tick,
         )  # fmt: skip
         self._items.clear()
         self._first = self.tick
-        return encode_frame(frame)
+        data = encode_frame(frame)
+        unacked = self._unacked
+        while unacked and unacked[0][0] <= self._peer_ack:
+            unacked.popleft()
+        unacked.append((frame.tick, data))
+        return data
+
+    def unacknowledged(self) -> list[bytes]:
+        """This site's sent frames the peer has not acknowledged, oldest first."""
+        with self._cond:
+            ack = self._peer_ack
+        return [data for tick, data in self._unacked if tick > ack]
 
     # -- receiving (Zenoh's thread) -------------------------------------------------------
     def on_frame(self, frame: Frame) -> str | None:
@@ -272,8 +307,12 @@ class Lockstep:
                 self._peer_incarnation = frame.incarnation
             elif frame.incarnation != self._peer_incarnation:
                 return "lockstep_incarnation"
+            if frame.tick <= self._peer_tick:
+                self.duplicates += 1  # a resend of a frame already taken
+                return None
             if frame.first != self._peer_tick + 1 or self._peer_last:
                 return "lockstep_order"
+            self._peer_ack = max(self._peer_ack, frame.ack)
             for i, (due, stream, payload) in enumerate(frame.items):
                 heapq.heappush(self._pending, (due, frame.tick, i, stream, payload))
             self._peer_tick = frame.tick
@@ -282,16 +321,36 @@ class Lockstep:
             self._cond.notify_all()
         return None
 
-    def linger(self, timeout_s: float) -> bool:
-        """Wait (at most ``timeout_s``) until the peer's last frame came; True if it did."""
-        deadline = time.monotonic() + timeout_s
+    def linger(self, timeout_s: float, resend: Resend | None = None) -> bool:
+        """Wait (at most ``timeout_s``) until the peer's last frame came; True if it did.
+
+        Meanwhile, every :data:`RESEND_S`, ``resend`` gets the frames the peer has not
+        acknowledged (the peer may be waiting for one that was lost).
+        """
+        start = time.monotonic()
+        deadline = start + timeout_s
         with self._cond:
             while not self._peer_last:
-                left = deadline - time.monotonic()
-                if left <= 0:
+                now = time.monotonic()
+                if now >= deadline:
                     return False
-                self._cond.wait(min(left, 0.05))
+                if resend is not None and now - start >= RESEND_S:
+                    start = now
+                    self._resend(resend)
+                self._cond.wait(min(deadline - now, 0.05))
         return True
+
+    def _resend(self, resend: Resend) -> None:
+        """Hand the unacknowledged frames to ``resend``, outside the lock (held on entry)."""
+        frames = [data for tick, data in self._unacked if tick > self._peer_ack]
+        if not frames:
+            return
+        self.resent += len(frames)
+        self._cond.release()
+        try:
+            resend(frames)
+        finally:
+            self._cond.acquire()
 
     @property
     def peer_tick(self) -> int:
@@ -319,12 +378,14 @@ class Lockstep:
         deliver: Deliver,
         stopped: Callable[[], bool] | None = None,
         flush: Callable[[], None] | None = None,
+        resend: Resend | None = None,
     ) -> bool:
         """Block until every peer message due at or before ``tick`` is known; deliver them.
 
         ``flush()`` is called before blocking (the caller sends its unsent ticks, which the
-        peer may be waiting for). Returns False if ``stopped()`` became true while waiting
-        (nothing delivered).
+        peer may be waiting for); after each :data:`RESEND_S` of waiting, ``resend`` gets
+        the frames the peer has not acknowledged. Returns False if ``stopped()`` became
+        true while waiting (nothing delivered).
 
         Raises:
             ProtocolError: ``reason="lockstep_timeout"`` when the peer's frame did not come
@@ -336,11 +397,17 @@ class Lockstep:
             if not self._known(tick):
                 t0 = time.monotonic_ns()
                 deadline = t0 + round(self.timeout_s * 1e9)
+                resend_at = t0 + round(RESEND_S * 1e9)
                 self.waits += 1
                 while not self._known(tick):
                     if stopped is not None and stopped():
                         return False
-                    left = deadline - time.monotonic_ns()
+                    now_ns = time.monotonic_ns()
+                    if resend is not None and now_ns >= resend_at:
+                        resend_at = now_ns + round(RESEND_S * 1e9)
+                        self._resend(resend)
+                        continue
+                    left = deadline - now_ns
                     if left <= 0:
                         raise ProtocolError(
                             "lockstep_timeout",
@@ -374,4 +441,7 @@ class Lockstep:
                 "peer_lookahead_ticks": self._peer_lookahead,
                 "peer_done": self._peer_last,
                 "pending": len(self._pending),
+                "unacknowledged": len(self._unacked),
+                "resent_frames": self.resent,
+                "duplicate_frames": self.duplicates,
             }

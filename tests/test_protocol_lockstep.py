@@ -234,6 +234,8 @@ def test_frames_are_validated_like_every_message() -> None:
         ({"tick": -1}, "tick"),
         ({"tick": 4}, "ticks 5..4"),
         ({"tick": 5 + 32}, "at most 32"),
+        ({"ack": -2}, "ack"),
+        ({"ack": 1.5}, "ack"),
     ]
     base = msgspec.structs.asdict(ok)
     for change, needle in bad:
@@ -263,3 +265,120 @@ def test_a_closing_link_lingers_only_until_the_peer_s_last_frame() -> None:
     last = Frame(site="remote", incarnation=7, first=0, tick=0, lookahead=1, items=(), last=True)
     threading.Timer(0.05, ls.on_frame, (last,)).start()
     assert ls.linger(5.0) is True  # the timeout would have given False
+
+
+class _LosingPublisher:
+    """A link's frame publisher that loses, once each, the frames closing a tick in
+    ``lose`` (-1: the last frame).
+
+    What a link reset or a router restart does to frames in flight: reliable Zenoh does not
+    send them again.
+    """
+
+    def __init__(self, pub: zenoh.Publisher, lose: set[int]) -> None:
+        self._pub = pub
+        self._lose = set(lose)
+        self.lost: list[Frame] = []
+
+    @property
+    def matching_status(self) -> zenoh.MatchingStatus:
+        return self._pub.matching_status
+
+    def put(self, data: bytes) -> None:
+        frame = decode_frame(data)
+        hit = {t for t in self._lose if frame.first <= t <= frame.tick or (t < 0 and frame.last)}
+        if hit:
+            self._lose -= hit
+            self.lost.append(frame)
+            return
+        self._pub.put(data)
+
+
+def _lose_frames(link: Link, lose: set[int]) -> _LosingPublisher:
+    pub = _LosingPublisher(link._frame_pub, lose)
+    link._frame_pub = pub  # type: ignore[assignment]
+    return pub
+
+
+def test_lost_frames_are_sent_again_and_the_ticks_do_not_change(
+    sessions: tuple[zenoh.Session, zenoh.Session],
+) -> None:
+    """Both sites lose frames at the same time (each then waits for the other), and the
+    local, which stops first, loses its last frame too: the resends (go-back-N) carry the
+    run to its end with the ticks of a run that lost nothing."""
+    a, b = sessions
+    l2r = InjectionConfig(delay_s=0.004, loss=0.1, seed=5)  # lookahead 4: frames of 2 ticks
+    r2l = InjectionConfig()  # 0 ms: a frame per tick
+    ticks = 200
+    local = Link(a, "resend", "local", "remote", l2r, Lockstep(l2r, PERIOD_NS))
+    remote = Link(b, "resend", "remote", "local", r2l, Lockstep(r2l, PERIOD_NS, timeout_s=8.0))
+    lost_l = _lose_frames(local, {60, 62, -1})  # two frames in a row, and the last
+    lost_r = _lose_frames(remote, {60})
+    seen_l: list[int] = []
+    seen_r: list[int] = []
+
+    def local_then_close() -> None:
+        _ticker(local, ticks, seen_l)
+        local.close()  # its last frame is lost: sent again while it lingers
+
+    threads = [
+        threading.Thread(target=local_then_close),
+        # the remote goes on past the local's end only once it has the local's last frame
+        threading.Thread(target=_ticker, args=(remote, ticks + 50, seen_r)),
+    ]
+    try:
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(30.0)
+        assert not any(t.is_alive() for t in threads)
+        # frame boundaries depend on when a site flushed before waiting: look at the ticks
+        assert lost_l.lost[-1].last
+        assert lost_l.lost[-1].tick == ticks
+        for t in (60, 62):
+            assert any(f.first <= t <= f.tick for f in lost_l.lost[:-1])
+        assert [f.first for f in lost_r.lost] == [60]
+        assert seen_r[:ticks] == _expected_seen(l2r, ticks)  # as if nothing had been lost
+        assert seen_l == [k - 1 for k in range(ticks)]
+        assert local.lockstep is not None
+        assert remote.lockstep is not None
+        assert local.lockstep.resent >= 3
+        assert remote.lockstep.resent >= 1
+        assert remote.lockstep.peer_done
+        # the lost frames' successors came first: refused as out of order, taken when resent
+        assert remote.snapshot()["local_to_remote"]["dropped"].get("lockstep_order", 0) >= 1
+        # a resent frame already taken is ignored (counted by the lockstep), not a drop
+        assert set(local.snapshot()["remote_to_local"]["dropped"]) <= {"lockstep_order"}
+    finally:
+        local.close()
+        remote.close()
+
+
+def test_acknowledged_frames_are_not_kept_and_a_resend_is_ignored() -> None:
+    ls = Lockstep(InjectionConfig(), PERIOD_NS)
+    sent = []
+    for _ in range(5):
+        ls.close_tick()
+        sent.append(ls.take_frame("local", 1))
+    assert ls.unacknowledged() == sent  # the peer acknowledged nothing yet
+    peer = Frame(site="remote", incarnation=9, first=0, tick=0, lookahead=1, ack=2)
+    assert ls.on_frame(peer) is None
+    assert ls.unacknowledged() == sent[3:]  # ticks 0..2 are the peer's
+    ls.close_tick()
+    sent.append(ls.take_frame("local", 1))
+    assert ls.progress()["unacknowledged"] == 3  # the acknowledged were let go on sending
+    assert decode_frame(sent[-1]).ack == 0  # this site's newest tick of the peer
+    assert ls.on_frame(peer) is None  # the same frame again: ignored...
+    assert ls.duplicates == 1  # ...and counted as a resend, not refused
+    assert ls.peer_tick == 0
+    resent: list[list[bytes]] = []
+    assert ls.await_tick(1, lambda *_: None, resend=resent.append)  # known: no wait
+    assert resent == []
+    t0 = time.monotonic()
+    nxt = Frame(site="remote", incarnation=9, first=1, tick=1, lookahead=1, ack=5)
+    threading.Timer(0.6, ls.on_frame, (nxt,)).start()
+    assert ls.await_tick(2, lambda *_: None, resend=resent.append)  # waits 0.6 s
+    assert time.monotonic() - t0 >= 0.5
+    assert len(resent) >= 2  # every RESEND_S of waiting (0.25 s)...
+    assert all(r == sent[3:] for r in resent)  # ...all the unacknowledged, in order
+    assert ls.unacknowledged() == []  # the peer now has them all
