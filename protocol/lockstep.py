@@ -24,8 +24,10 @@ real Zenoh; what changes is who decides when a message arrives:
   site that has waited :data:`RESEND_S` for the peer, or lingers at its end, sends them
   all again, in order. The receiver takes the frame that continues its peer's ticks,
   ignores one it already has (a resend: counted in the wall-clock figures, not as a
-  drop) and refuses one that skips ticks (``lockstep_order``: its turn comes in the
-  resend). What is resent are the same bytes, so the ticks and results do not change.
+  drop), and keeps one that skips ticks until the missing ones come, if the peer could
+  have sent it (no further than this site's tick plus its lookahead: the peer needs this
+  site's frames to go on); one further ahead is refused (``lockstep_order``). What is
+  resent are the same bytes, so the ticks and the results do not change.
 - **The receiver waits only as long as it must.** Every frame carries the sender's
   *lookahead* ``L`` (:func:`min_delay_ticks`: the smallest delay its injector can draw, at
   least one tick). Anything delivered at or before tick ``k`` was sent at or before
@@ -91,6 +93,8 @@ MAX_ITEMS = 4 * MAX_BATCH
 MAX_FRAME_BYTES = 256 * 1024
 """Largest accepted frame [bytes] (a few messages of at most 64 KiB each)."""
 MAX_LOOKAHEAD = 1_000_000
+MAX_AHEAD = 4096
+"""Most of the peer's frames kept while the frames before them are missing."""
 RESEND_S = 0.25
 """Wall-clock time [s] a site waits for its peer before it resends its unacknowledged
 frames (and again each time as long as it waits or lingers): far above a frame's trip
@@ -251,6 +255,7 @@ class Lockstep:
         self._peer_incarnation: int | None = None
         self._peer_ack = -1  # the newest of this site's ticks the peer has
         self._unacked: deque[tuple[int, bytes]] = deque()  # (last tick, encoded frame)
+        self._ahead: dict[int, Frame] = {}  # the peer's frames after a gap, by first tick
         self.waits = 0  # wall-clock figures (not results): read by the loop's clock
         self.wait_ns = 0
         self.resent = 0  # frames sent again (see RESEND_S)
@@ -310,16 +315,41 @@ class Lockstep:
             if frame.tick <= self._peer_tick:
                 self.duplicates += 1  # a resend of a frame already taken
                 return None
-            if frame.first != self._peer_tick + 1 or self._peer_last:
+            if self._peer_last:
                 return "lockstep_order"
-            self._peer_ack = max(self._peer_ack, frame.ack)
-            for i, (due, stream, payload) in enumerate(frame.items):
-                heapq.heappush(self._pending, (due, frame.tick, i, stream, payload))
-            self._peer_tick = frame.tick
-            self._peer_lookahead = frame.lookahead
-            self._peer_last = frame.last
+            if frame.first != self._peer_tick + 1:
+                # it skips ticks: the frames between were lost (they will be sent again),
+                # or it is forged. Keep it for its turn if the peer could have sent it: the
+                # peer computes tick t only once it has this site's frame of t - lookahead
+                if (
+                    frame.first <= self._peer_tick
+                    or frame.tick > self.tick + self.lookahead + 2 * MAX_BATCH
+                    or len(self._ahead) >= MAX_AHEAD
+                ):
+                    return "lockstep_order"
+                self._ahead.setdefault(frame.first, frame)
+                return None
+            self._take(frame)
+            ahead = self._ahead
+            while ahead and not self._peer_last:
+                nxt = ahead.pop(self._peer_tick + 1, None)
+                if nxt is None:
+                    break
+                self._take(nxt)
+            for first in [f for f, held in ahead.items() if held.tick <= self._peer_tick]:
+                del ahead[first]  # overtaken by what was taken (a frame with other bounds)
+                self.duplicates += 1
             self._cond.notify_all()
         return None
+
+    def _take(self, frame: Frame) -> None:
+        """The frame that continues the peer's ticks (the lock held)."""
+        self._peer_ack = max(self._peer_ack, frame.ack)
+        for i, (due, stream, payload) in enumerate(frame.items):
+            heapq.heappush(self._pending, (due, frame.tick, i, stream, payload))
+        self._peer_tick = frame.tick
+        self._peer_lookahead = frame.lookahead
+        self._peer_last = frame.last
 
     def linger(self, timeout_s: float, resend: Resend | None = None) -> bool:
         """Wait (at most ``timeout_s``) until the peer's last frame came; True if it did.
@@ -441,6 +471,7 @@ class Lockstep:
                 "peer_lookahead_ticks": self._peer_lookahead,
                 "peer_done": self._peer_last,
                 "pending": len(self._pending),
+                "held_ahead": len(self._ahead),
                 "unacknowledged": len(self._unacked),
                 "resent_frames": self.resent,
                 "duplicate_frames": self.duplicates,

@@ -13,6 +13,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -163,3 +164,47 @@ def test_a_lockstep_demo_has_no_wall_clock_deadline_a_real_time_one_has(
     else:
         assert "a site runs on although it overran its duration; stopping" in err
         assert summary["exit_codes"]["local"] != 0 or summary["exit_codes"]["remote"] != 0
+
+
+def _lockstep_through_router(run: Path, session: str, restart: bool) -> dict[str, Any]:
+    """Both lockstep sites as clients of a router; with ``restart`` the router is killed
+    mid-run and started again on its port a second later."""
+    args = (
+        "--clock", "lockstep", "--duration", "6s", "--latency", "20ms", "--no-record",
+        "--seed", "3",
+    )  # fmt: skip
+    router = Router()
+    sites = {s: start_site(s, router, run, session, *args) for s in ("remote", "local")}
+    try:
+        if restart:
+            for site in sites:
+                wait_for_line(run / f"{site}.log", "operator starts" if site == "local"
+                              else "engaging -> engaged", timeout_s=60)  # fmt: skip
+            router.proc.kill()  # no goodbye: the frames in flight are lost
+            router.proc.wait()
+            time.sleep(1.0)
+            router = Router(port=router.port)
+        codes = {s: p.wait(timeout=120) for s, p in sites.items()}
+    finally:
+        for p in sites.values():
+            stop(p)
+        router.stop()
+    logs = {s: (run / f"{s}.log").read_text() for s in sites}
+    assert codes == {"local": 0, "remote": 0}, logs
+    return {s: json.loads((run / f"{s}.json").read_text()) for s in sites}
+
+
+@pytest.mark.slow
+def test_a_lockstep_run_through_a_restarted_router_gives_the_same_results(tmp_path: Path) -> None:
+    """The frames lost while the router was down are sent again (go-back-N): the run goes
+    on where it stopped, tick for tick the run without the restart."""
+    plain = _lockstep_through_router(tmp_path / "plain", "lsplain", restart=False)
+    restarted = _lockstep_through_router(tmp_path / "restarted", "lsrestart", restart=True)
+    for site in ("local", "remote"):
+        lockstep = restarted[site]["timing"]["lockstep"]
+        print(site, {k: lockstep[k] for k in ("resent_frames", "duplicate_frames", "waits")})
+        assert lockstep["resent_frames"] >= 1  # frames were lost, and sent again
+        assert restarted[site]["timing"]["stopped_by"] == "duration"
+        a = json.dumps(results_of(plain[site]), sort_keys=True)
+        b = json.dumps(results_of(restarted[site]), sort_keys=True)
+        assert a == b

@@ -345,10 +345,11 @@ def test_lost_frames_are_sent_again_and_the_ticks_do_not_change(
         assert local.lockstep.resent >= 3
         assert remote.lockstep.resent >= 1
         assert remote.lockstep.peer_done
-        # the lost frames' successors came first: refused as out of order, taken when resent
-        assert remote.snapshot()["local_to_remote"]["dropped"].get("lockstep_order", 0) >= 1
-        # a resent frame already taken is ignored (counted by the lockstep), not a drop
-        assert set(local.snapshot()["remote_to_local"]["dropped"]) <= {"lockstep_order"}
+        # the lost frames' successors, which came first, were kept for their turn, and a
+        # resent frame already taken was ignored: nothing refused, nothing counted as a drop
+        assert remote.snapshot()["local_to_remote"]["dropped"] == {}
+        assert local.snapshot()["remote_to_local"]["dropped"] == {}
+        assert remote.lockstep.duplicates >= 1
     finally:
         local.close()
         remote.close()
@@ -382,3 +383,27 @@ def test_acknowledged_frames_are_not_kept_and_a_resend_is_ignored() -> None:
     assert len(resent) >= 2  # every RESEND_S of waiting (0.25 s)...
     assert all(r == sent[3:] for r in resent)  # ...all the unacknowledged, in order
     assert ls.unacknowledged() == []  # the peer now has them all
+
+
+def test_a_frame_after_a_gap_waits_for_its_turn_and_one_too_far_ahead_is_refused() -> None:
+    ls = Lockstep(InjectionConfig(delay_s=0.004), PERIOD_NS)  # lookahead 4
+
+    def frame(first: int, tick: int, **kw: object) -> Frame:
+        return Frame(site="remote", incarnation=3, first=first, tick=tick, lookahead=1, **kw)  # type: ignore[arg-type]
+
+    assert ls.on_frame(frame(0, 0)) is None
+    assert ls.on_frame(frame(3, 4, items=((5, "state", b"s"),))) is None  # ticks 1, 2 lost
+    assert ls.peer_tick == 0  # kept, not taken
+    assert ls.progress()["held_ahead"] == 1
+    # the peer cannot be further ahead than this site's tick + its lookahead (+ a batch)
+    assert ls.on_frame(frame(200, 200)) == "lockstep_order"
+    assert ls.on_frame(frame(1, 2)) is None  # the missing ticks, resent
+    assert ls.peer_tick == 4  # and the kept frame after them
+    assert ls.progress()["held_ahead"] == 0
+    got: list[tuple[str, bytes, int]] = []
+    for k in range(6):  # tick 5 needs the peer's tick 4
+        ls.tick = k
+        assert ls.await_tick(k, lambda *a: got.append(a))
+    assert got == [("state", b"s", 5 * PERIOD_NS)]
+    assert ls.on_frame(frame(3, 4)) is None  # its resend: ignored
+    assert ls.duplicates == 1
