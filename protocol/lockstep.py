@@ -95,6 +95,11 @@ MAX_FRAME_BYTES = 256 * 1024
 MAX_LOOKAHEAD = 1_000_000
 MAX_AHEAD = 4096
 """Most of the peer's frames kept while the frames before them are missing."""
+MAX_UNACKED = 8192
+"""Most of this site's frames kept for a resend. The peer's acknowledgements keep far
+fewer (both lookaheads' worth: 3 frames at 0 ms, about 65 at 1 s one way); the bound is
+for a peer that never acknowledges (the oldest frame is let go: losing it would then stop
+the run on the lockstep timeout, as without a resend)."""
 RESEND_S = 0.25
 """Wall-clock time [s] a site waits for its peer before it resends its unacknowledged
 frames (and again each time as long as it waits or lingers): far above a frame's trip
@@ -293,7 +298,7 @@ class Lockstep:
         self._first = self.tick
         data = encode_frame(frame)
         unacked = self._unacked
-        while unacked and unacked[0][0] <= self._peer_ack:
+        while unacked and (unacked[0][0] <= self._peer_ack or len(unacked) >= MAX_UNACKED):
             unacked.popleft()
         unacked.append((frame.tick, data))
         return data

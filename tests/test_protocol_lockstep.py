@@ -21,6 +21,7 @@ from telemap.protocol import (
     Injector,
     Link,
     ProtocolError,
+    lockstep,
 )
 from telemap.protocol.lockstep import (
     Frame,
@@ -383,6 +384,19 @@ def test_acknowledged_frames_are_not_kept_and_a_resend_is_ignored() -> None:
     assert len(resent) >= 2  # every RESEND_S of waiting (0.25 s)...
     assert all(r == sent[3:] for r in resent)  # ...all the unacknowledged, in order
     assert ls.unacknowledged() == []  # the peer now has them all
+
+
+def test_a_peer_that_never_acknowledges_does_not_grow_the_resend_buffer(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setattr(lockstep, "MAX_UNACKED", 50)
+    ls = Lockstep(InjectionConfig(), PERIOD_NS)
+    for _ in range(500):
+        ls.close_tick()
+        ls.take_frame("local", 1)
+    kept = ls.unacknowledged()
+    assert len(kept) == 50
+    assert decode_frame(kept[0]).first == 450  # the newest are kept, in order
 
 
 def test_a_frame_after_a_gap_waits_for_its_turn_and_one_too_far_ahead_is_refused() -> None:
