@@ -22,7 +22,8 @@ real Zenoh; what changes is who decides when a message arrives:
   ``ack``, the newest of the peer's ticks the sender has (its peer tick); each site keeps
   its frames the peer has not acknowledged (at most about both lookaheads' worth), and a
   site that has waited :data:`RESEND_S` for the peer, or lingers at its end, sends them
-  all again, in order. The receiver takes the frame that continues its peer's ticks,
+  all again, in order (and again after twice as long, up to :data:`RESEND_MAX_S`). The
+  receiver takes the frame that continues its peer's ticks,
   ignores one it already has (a resend: counted in the wall-clock figures, not as a
   drop), and keeps one that skips ticks until the missing ones come, if the peer could
   have sent it (no further than this site's tick plus its lookahead: the peer needs this
@@ -102,8 +103,10 @@ for a peer that never acknowledges (the oldest frame is let go: losing it would 
 the run on the lockstep timeout, as without a resend)."""
 RESEND_S = 0.25
 """Wall-clock time [s] a site waits for its peer before it resends its unacknowledged
-frames (and again each time as long as it waits or lingers): far above a frame's trip
-(0.1 ms here), far below the lockstep timeout (10 s)."""
+frames: far above a frame's trip (0.1 ms here), far below the lockstep timeout (10 s).
+While the wait goes on the interval doubles, up to :data:`RESEND_MAX_S` (a stopped peer
+is not flooded: five resends in a 10 s timeout)."""
+RESEND_MAX_S = 2.0
 
 LOCKSTEP_QOS = QoS(
     express=False, priority="REAL_TIME", reliability="RELIABLE", congestion_control="BLOCK"
@@ -359,18 +362,21 @@ class Lockstep:
     def linger(self, timeout_s: float, resend: Resend | None = None) -> bool:
         """Wait (at most ``timeout_s``) until the peer's last frame came; True if it did.
 
-        Meanwhile, every :data:`RESEND_S`, ``resend`` gets the frames the peer has not
-        acknowledged (the peer may be waiting for one that was lost).
+        Meanwhile, after :data:`RESEND_S` and then twice as long each time, ``resend`` gets
+        the frames the peer has not acknowledged (it may be waiting for one that was lost).
         """
         start = time.monotonic()
         deadline = start + timeout_s
+        interval = RESEND_S
+        resend_at = start + interval
         with self._cond:
             while not self._peer_last:
                 now = time.monotonic()
                 if now >= deadline:
                     return False
-                if resend is not None and now - start >= RESEND_S:
-                    start = now
+                if resend is not None and now >= resend_at:
+                    interval = min(2 * interval, RESEND_MAX_S)
+                    resend_at = now + interval
                     self._resend(resend)
                 self._cond.wait(min(deadline - now, 0.05))
         return True
@@ -418,9 +424,9 @@ class Lockstep:
         """Block until every peer message due at or before ``tick`` is known; deliver them.
 
         ``flush()`` is called before blocking (the caller sends its unsent ticks, which the
-        peer may be waiting for); after each :data:`RESEND_S` of waiting, ``resend`` gets
-        the frames the peer has not acknowledged. Returns False if ``stopped()`` became
-        true while waiting (nothing delivered).
+        peer may be waiting for); after :data:`RESEND_S` of waiting (then twice as long
+        each time), ``resend`` gets the frames the peer has not acknowledged. Returns False
+        if ``stopped()`` became true while waiting (nothing delivered).
 
         Raises:
             ProtocolError: ``reason="lockstep_timeout"`` when the peer's frame did not come
@@ -432,14 +438,16 @@ class Lockstep:
             if not self._known(tick):
                 t0 = time.monotonic_ns()
                 deadline = t0 + round(self.timeout_s * 1e9)
-                resend_at = t0 + round(RESEND_S * 1e9)
+                interval = RESEND_S
+                resend_at = t0 + round(interval * 1e9)
                 self.waits += 1
                 while not self._known(tick):
                     if stopped is not None and stopped():
                         return False
                     now_ns = time.monotonic_ns()
                     if resend is not None and now_ns >= resend_at:
-                        resend_at = now_ns + round(RESEND_S * 1e9)
+                        interval = min(2 * interval, RESEND_MAX_S)
+                        resend_at = now_ns + round(interval * 1e9)
                         self._resend(resend)
                         continue
                     left = deadline - now_ns

@@ -378,10 +378,10 @@ def test_acknowledged_frames_are_not_kept_and_a_resend_is_ignored() -> None:
     assert resent == []
     t0 = time.monotonic()
     nxt = Frame(site="remote", incarnation=9, first=1, tick=1, lookahead=1, ack=5)
-    threading.Timer(0.6, ls.on_frame, (nxt,)).start()
-    assert ls.await_tick(2, lambda *_: None, resend=resent.append)  # waits 0.6 s
-    assert time.monotonic() - t0 >= 0.5
-    assert len(resent) >= 2  # every RESEND_S of waiting (0.25 s)...
+    threading.Timer(0.9, ls.on_frame, (nxt,)).start()
+    assert ls.await_tick(2, lambda *_: None, resend=resent.append)  # waits 0.9 s
+    assert time.monotonic() - t0 >= 0.8
+    assert len(resent) >= 2  # after 0.25 s of waiting, then after 0.5 s more...
     assert all(r == sent[3:] for r in resent)  # ...all the unacknowledged, in order
     assert ls.unacknowledged() == []  # the peer now has them all
 
