@@ -166,9 +166,10 @@ def test_a_lockstep_demo_has_no_wall_clock_deadline_a_real_time_one_has(
         assert summary["exit_codes"]["local"] != 0 or summary["exit_codes"]["remote"] != 0
 
 
-def _lockstep_through_router(run: Path, session: str, restart: bool) -> dict[str, Any]:
-    """Both lockstep sites as clients of a router; with ``restart`` the router is killed
-    mid-run and started again on its port a second later."""
+def _lockstep_through_router(run: Path, session: str, fault: str | None) -> dict[str, Any]:
+    """Both lockstep sites as clients of a router; mid-run, ``fault`` ``"router"`` kills the
+    router and starts it again on its port a second later, ``"sigstop"`` stops the remote
+    for 3 s."""
     args = (
         "--clock", "lockstep", "--duration", "6s", "--latency", "20ms", "--no-record",
         "--seed", "3",
@@ -176,14 +177,19 @@ def _lockstep_through_router(run: Path, session: str, restart: bool) -> dict[str
     router = Router()
     sites = {s: start_site(s, router, run, session, *args) for s in ("remote", "local")}
     try:
-        if restart:
+        if fault is not None:
             for site in sites:
                 wait_for_line(run / f"{site}.log", "operator starts" if site == "local"
                               else "engaging -> engaged", timeout_s=60)  # fmt: skip
+        if fault == "router":
             router.proc.kill()  # no goodbye: the frames in flight are lost
             router.proc.wait()
             time.sleep(1.0)
             router = Router(port=router.port)
+        elif fault == "sigstop":
+            sites["remote"].send_signal(signal.SIGSTOP)
+            time.sleep(3.0)
+            sites["remote"].send_signal(signal.SIGCONT)
         codes = {s: p.wait(timeout=120) for s, p in sites.items()}
     finally:
         for p in sites.values():
@@ -195,16 +201,24 @@ def _lockstep_through_router(run: Path, session: str, restart: bool) -> dict[str
 
 
 @pytest.mark.slow
-def test_a_lockstep_run_through_a_restarted_router_gives_the_same_results(tmp_path: Path) -> None:
+def test_a_restarted_router_or_a_stopped_site_leaves_a_lockstep_run_s_results_unchanged(
+    tmp_path: Path,
+) -> None:
     """The frames lost while the router was down are sent again (go-back-N): the run goes
-    on where it stopped, tick for tick the run without the restart."""
-    plain = _lockstep_through_router(tmp_path / "plain", "lsplain", restart=False)
-    restarted = _lockstep_through_router(tmp_path / "restarted", "lsrestart", restart=True)
+    on where it stopped, tick for tick the run without the restart; a site stopped for 3 s
+    (SIGSTOP) only pauses both."""
+    plain = _lockstep_through_router(tmp_path / "plain", "lsplain", None)
+    restarted = _lockstep_through_router(tmp_path / "restarted", "lsrestart", "router")
+    stopped = _lockstep_through_router(tmp_path / "stopped", "lsstop", "sigstop")
     for site in ("local", "remote"):
-        lockstep = restarted[site]["timing"]["lockstep"]
-        print(site, {k: lockstep[k] for k in ("resent_frames", "duplicate_frames", "waits")})
-        assert lockstep["resent_frames"] >= 1  # frames were lost, and sent again
-        assert restarted[site]["timing"]["stopped_by"] == "duration"
-        a = json.dumps(results_of(plain[site]), sort_keys=True)
-        b = json.dumps(results_of(restarted[site]), sort_keys=True)
-        assert a == b
+        for name, run in (("router restart", restarted), ("SIGSTOP", stopped)):
+            lockstep = run[site]["timing"]["lockstep"]
+            print(name, site, {k: lockstep[k] for k in ("resent_frames", "duplicate_frames")})
+            assert run[site]["timing"]["stopped_by"] == "duration"
+            a = json.dumps(results_of(plain[site]), sort_keys=True)
+            assert json.dumps(results_of(run[site]), sort_keys=True) == a, name
+        # frames were lost while the router was down, and sent again
+        assert restarted[site]["timing"]["lockstep"]["resent_frames"] >= 1
+    # the local waited 3 s for the stopped remote: it resent (nothing was lost, the remote
+    # took each frame once and ignored the copies)
+    assert stopped["local"]["timing"]["lockstep"]["resent_frames"] >= 1
