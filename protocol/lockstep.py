@@ -108,6 +108,23 @@ While the wait goes on the interval doubles, up to :data:`RESEND_MAX_S` (a stopp
 is not flooded: five resends in a 10 s timeout)."""
 RESEND_MAX_S = 2.0
 
+
+class _ResendClock:
+    """When to resend while one wait goes on: after RESEND_S, then twice as long each time
+    (up to RESEND_MAX_S). Wall-clock seconds (``time.monotonic``)."""
+
+    def __init__(self, start: float) -> None:
+        self._interval = RESEND_S
+        self._at = start + RESEND_S
+
+    def due(self, now: float) -> bool:
+        if now < self._at:
+            return False
+        self._interval = min(2 * self._interval, RESEND_MAX_S)
+        self._at = now + self._interval
+        return True
+
+
 LOCKSTEP_QOS = QoS(
     express=False, priority="REAL_TIME", reliability="RELIABLE", congestion_control="BLOCK"
 )
@@ -309,8 +326,10 @@ class Lockstep:
     def unacknowledged(self) -> list[bytes]:
         """This site's sent frames the peer has not acknowledged, oldest first."""
         with self._cond:
-            ack = self._peer_ack
-        return [data for tick, data in self._unacked if tick > ack]
+            return self._unacknowledged()
+
+    def _unacknowledged(self) -> list[bytes]:
+        return [data for tick, data in self._unacked if tick > self._peer_ack]
 
     # -- receiving (Zenoh's thread) -------------------------------------------------------
     def on_frame(self, frame: Frame) -> str | None:
@@ -344,9 +363,10 @@ class Lockstep:
                 if nxt is None:
                     break
                 self._take(nxt)
-            for first in [f for f, held in ahead.items() if held.tick <= self._peer_tick]:
-                del ahead[first]  # overtaken by what was taken (a frame with other bounds)
-                self.duplicates += 1
+            if ahead:
+                for first in [f for f, held in ahead.items() if held.tick <= self._peer_tick]:
+                    del ahead[first]  # overtaken by what was taken (other frame bounds)
+                    self.duplicates += 1
             self._cond.notify_all()
         return None
 
@@ -367,23 +387,20 @@ class Lockstep:
         """
         start = time.monotonic()
         deadline = start + timeout_s
-        interval = RESEND_S
-        resend_at = start + interval
+        resends = _ResendClock(start)
         with self._cond:
             while not self._peer_last:
                 now = time.monotonic()
                 if now >= deadline:
                     return False
-                if resend is not None and now >= resend_at:
-                    interval = min(2 * interval, RESEND_MAX_S)
-                    resend_at = now + interval
+                if resend is not None and resends.due(now):
                     self._resend(resend)
                 self._cond.wait(min(deadline - now, 0.05))
         return True
 
     def _resend(self, resend: Resend) -> None:
         """Hand the unacknowledged frames to ``resend``, outside the lock (held on entry)."""
-        frames = [data for tick, data in self._unacked if tick > self._peer_ack]
+        frames = self._unacknowledged()
         if not frames:
             return
         self.resent += len(frames)
@@ -438,16 +455,13 @@ class Lockstep:
             if not self._known(tick):
                 t0 = time.monotonic_ns()
                 deadline = t0 + round(self.timeout_s * 1e9)
-                interval = RESEND_S
-                resend_at = t0 + round(interval * 1e9)
+                resends = _ResendClock(t0 * 1e-9)
                 self.waits += 1
                 while not self._known(tick):
                     if stopped is not None and stopped():
                         return False
                     now_ns = time.monotonic_ns()
-                    if resend is not None and now_ns >= resend_at:
-                        interval = min(2 * interval, RESEND_MAX_S)
-                        resend_at = now_ns + round(interval * 1e9)
+                    if resend is not None and resends.due(now_ns * 1e-9):
                         self._resend(resend)
                         continue
                     left = deadline - now_ns
