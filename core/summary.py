@@ -131,6 +131,21 @@ one way, against 4-5 for the plain coupling's growing oscillation)."""
 STABILITY_GROWTH_MAX = 2.0
 """... and one whose oscillation's envelope grows by more than this (last quarter of the
 coupled time over the first) while above half the index threshold, too."""
+REST_BIN_S = 0.5
+"""Bin of a site's rest envelope (:func:`rest_envelope`) [s]."""
+REST_SKIP_S = 1.0
+"""The rest window starts this long after the operator stopped driving (its plan done, or
+the hand let go) plus one round trip [s]: the last move's own ringing and the peer's
+delayed answer to it are not yet rest."""
+REST_MIN_S = 2.0
+"""A rest window shorter than this gives no verdict of its own [s] (then the whole-run
+index and growth decide)."""
+REST_SETTLED_M_S = 0.015
+"""At rest, an arm whose oscillating velocity (RMS over the window's last second, slow
+motion removed) still exceeds this [m/s] is unstable: about a 3 mm oscillation at 1 Hz."""
+REST_GROWTH_FLOOR_M_S = 0.005
+"""... and one whose oscillation grows over the window (last second above the first),
+above this floor [m/s] (about 1 mm at 1 Hz; below it the arm is at rest)."""
 CHANNEL_ENERGY_MAX_J = 0.5
 """The channel generated energy (both coupling wrenches' work on their arms, summed, less
 what the passivity layer's impedance-type dampers dissipated beside them — they are part
@@ -153,6 +168,69 @@ def site_unstable(index: float, growth: float) -> bool:
     if index > STABILITY_INDEX_MAX:
         return not growth < STABILITY_DECAY_MAX  # NaN growth: no verdict of decay
     return index > 0.5 * STABILITY_INDEX_MAX and growth > STABILITY_GROWTH_MAX
+
+
+def rest_envelope(
+    velocity_m_s: np.ndarray, time_s: np.ndarray, rate_hz: float, bin_s: float = REST_BIN_S
+) -> dict[str, Any]:
+    """The oscillating part of an end effector's velocity, as an RMS per time bin.
+
+    The velocity samples (n, 3) at ``rate_hz`` taken at ``time_s`` [s] (gaps allowed: a
+    hold) minus their 1 s moving average (slow motion, a creep toward rest, drops out; an
+    oscillation at 1 Hz passes unchanged, at 1.25 Hz ×1.18, at 2 Hz ×1.0, at 0.5 Hz ×0.36),
+    and of that the RMS of the three
+    axes in bins of ``bin_s`` of time: ``{"bin_s", "first_bin", "rms_m_s"}``, bin i
+    covering [(first_bin + i) bin_s, (first_bin + i + 1) bin_s), NaN where a bin has no
+    sample. Empty with fewer samples than one second.
+    """
+    k = round(rate_hz) | 1  # odd: a centred average
+    n = len(velocity_m_s)
+    if n < k:
+        return {"bin_s": bin_s, "first_bin": 0, "rms_m_s": []}
+    c = np.cumsum(np.vstack([np.zeros((1, 3)), velocity_m_s]), axis=0)
+    mean = (c[k:] - c[:-k]) / k
+    h = k // 2
+    hp2 = ((velocity_m_s[h : h + len(mean)] - mean) ** 2).sum(axis=1)
+    bins = np.floor(time_s[h : h + len(mean)] / bin_s).astype(np.int64)
+    first = int(bins[0])
+    idx = bins - first
+    count = np.bincount(idx)
+    total = np.bincount(idx, weights=hp2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rms = np.sqrt(total / count)
+    return {"bin_s": bin_s, "first_bin": first, "rms_m_s": [float(x) for x in rms]}
+
+
+def rest_verdict(
+    envelopes: dict[str, dict[str, Any]], start_s: float, end_s: float
+) -> dict[str, Any] | None:
+    """Whether the arms come to rest once nothing drives them (None: window too short).
+
+    ``envelopes`` per site (:func:`rest_envelope`); the window is [``start_s``,
+    ``end_s``) [s]. Per site, ``first`` and ``last`` are the oscillating velocity's RMS over
+    the window's first and last second [m/s]; a site is unstable when ``last`` exceeds
+    :data:`REST_SETTLED_M_S`, or exceeds :data:`REST_GROWTH_FLOOR_M_S` and ``first``.
+    """
+    if not end_s - start_s >= REST_MIN_S:
+        return None
+    out: dict[str, Any] = {"start_s": start_s, "window_s": end_s - start_s}
+    unstable = False
+    for name, env in envelopes.items():
+        bin_s = float(env.get("bin_s", REST_BIN_S))
+        rms = np.asarray(env.get("rms_m_s", []), dtype=float)
+        t = (int(env.get("first_bin", 0)) + np.arange(len(rms))) * bin_s
+        keep = (t >= start_s) & (t + bin_s <= end_s) & np.isfinite(rms)
+        r = rms[keep]
+        per = max(1, round(1.0 / bin_s))
+        if len(r) < 2 * per:
+            return None  # this site was not coupled through the window
+        first = float(np.sqrt((r[:per] ** 2).mean()))
+        last = float(np.sqrt((r[-per:] ** 2).mean()))
+        bad = last > REST_SETTLED_M_S or (last > REST_GROWTH_FLOOR_M_S and last > first)
+        out[name] = {"first_m_s": first, "last_m_s": last, "unstable": bool(bad)}
+        unstable = unstable or bad
+    out["unstable"] = unstable
+    return out
 
 
 def oscillation_index(
@@ -227,15 +305,25 @@ def stability_object(
         if "drift" in p:
             energy[name]["drift"] = p["drift"]
     generated = work > CHANNEL_ENERGY_MAX_J
+    rest = _rest_of(local, remote)
+    if rest is not None:  # the arms were left alone long enough: that decides
+        unstable = rest["unstable"]
     return {
         "oscillation_index": index,
         "envelope_growth": growth,
+        "rest": rest,
+        "verdict": "rest" if rest is not None else "whole run",
         "channel_generated_j": work,
         "unstable": bool(unstable or generated),
         "energy": energy,
         "passivity": passivity,
         "definition": (
-            f"index: share of the coupled end effector's velocity power above "
+            f"rest (when the operator stopped driving at least {REST_MIN_S:g} s before the "
+            f"end, from {REST_SKIP_S:g} s plus one round trip after it): unstable if either "
+            f"arm's oscillating velocity (1 s moving average removed) over the window's last "
+            f"second exceeds {REST_SETTLED_M_S * 1e3:g} mm/s, or {REST_GROWTH_FLOOR_M_S * 1e3:g} "
+            f"mm/s and its first second's; otherwise (whole run) index: share of the coupled "
+            f"end effector's velocity power above "
             f"{STABILITY_CUTOFF_HZ:g} Hz; unstable: index > {STABILITY_INDEX_MAX:g} at either "
             f"site unless its envelope falls below {STABILITY_DECAY_MAX:g}x (last quarter "
             f"over the first: dying out), or > {0.5 * STABILITY_INDEX_MAX:g} with it growing "
@@ -246,6 +334,30 @@ def stability_object(
     }
 
 
+def _rest_of(local: dict[str, Any], remote: dict[str, Any]) -> dict[str, Any] | None:
+    """The :func:`rest_verdict` of a run, if its operator stopped driving early enough.
+
+    The window starts :data:`REST_SKIP_S` plus the local's round trip (p50) after the
+    operator's plan ended (``operator.done_at_s``: the hand let go, or it holds still at its
+    last point, a spring to a fixed point) and ends with the shorter site run.
+    """
+    done = (local.get("operator") or {}).get("done_at_s")
+    if not isinstance(done, (int, float)):
+        return None
+    envs: dict[str, dict[str, Any]] = {}
+    ends: list[float] = []
+    for name, s in (("local", local), ("remote", remote)):
+        env = (s.get("motion") or {}).get("rest_envelope")
+        end = s.get("duration_s")
+        if not isinstance(env, dict) or not isinstance(end, (int, float)):
+            return None
+        envs[name] = env
+        ends.append(float(end))
+    rtt = (local.get("round_trip_ms") or {}).get("p50")
+    rtt_s = float(rtt) / 1e3 if isinstance(rtt, (int, float)) and math.isfinite(rtt) else 0.0
+    return rest_verdict(envs, float(done) + rtt_s + REST_SKIP_S, min(ends))
+
+
 class MotionStats:
     """Per-tick figures of a site's motion and coupling, for experiments.
 
@@ -253,8 +365,8 @@ class MotionStats:
     work it does on the arm, W = Σ (f·v + m·ω) dt [J] (energy the coupling put into this
     arm; the channel generated energy when both sites' W add up to more than zero). Always:
     the end effector's path length [m]. Every ``decimate``-th coupled tick the velocity is
-    kept (up to ``capacity`` samples) for :func:`oscillation_index`. :meth:`add` is a few
-    float operations.
+    kept with its time (up to ``capacity`` samples) for :func:`oscillation_index` and
+    :func:`rest_envelope`. :meth:`add` is a few float operations.
 
     Args:
         dt_s: Control period [s].
@@ -266,6 +378,7 @@ class MotionStats:
         self._dt = dt_s
         self._decimate = decimate
         self._velocity = np.empty((capacity, 3))
+        self._time = np.empty(capacity)
         self._n_v = 0
         self._coupled_ticks = 0
         self._force_sq_sum = 0.0
@@ -283,10 +396,17 @@ class MotionStats:
         return cls(1.0 / opts.rate_hz, capacity=capacity, decimate=decimate)
 
     def add(
-        self, position_m: Any, velocity_m_s: Any, omega: Any, wrench: Any, coupled: bool
+        self,
+        position_m: Any,
+        velocity_m_s: Any,
+        omega: Any,
+        wrench: Any,
+        coupled: bool,
+        time_s: float = 0.0,
     ) -> None:
-        """Count one tick: end effector position [m], velocity [m/s], angular velocity
-        [rad/s], and the wrench [N, N m] acting on the arm while ``coupled``."""
+        """Count one tick at the site's ``time_s`` [s]: end effector position [m], velocity
+        [m/s], angular velocity [rad/s], and the wrench [N, N m] acting on the arm while
+        ``coupled``."""
         p = position_m.tolist()
         if self._prev is not None:
             dx, dy, dz = p[0] - self._prev[0], p[1] - self._prev[1], p[2] - self._prev[2]
@@ -304,6 +424,7 @@ class MotionStats:
         self._work_j += (fx * vx + fy * vy + fz * vz + mx * wx + my * wy + mz * wz) * self._dt
         if self._coupled_ticks % self._decimate == 0 and self._n_v < len(self._velocity):
             self._velocity[self._n_v] = (vx, vy, vz)
+            self._time[self._n_v] = time_s
             self._n_v += 1
         self._coupled_ticks += 1
 
@@ -319,6 +440,9 @@ class MotionStats:
             "coupling_work_j": self._work_j,
             "oscillation": oscillation_index(self._velocity[: self._n_v], rate_hz),
             "stability": stability_of(self._velocity[: self._n_v], rate_hz),
+            "rest_envelope": rest_envelope(
+                self._velocity[: self._n_v], self._time[: self._n_v], rate_hz
+            ),
         }
 
 

@@ -65,6 +65,7 @@ class LocalSite(SiteCore):
         self.motion = MotionStats.for_options(self.opts)
         self.chart = NO_CHART
         self.action: Any = None
+        self.operator_done_at_s: float | None = None  # when its plan ended (hands off)
         self._fade_target = np.zeros(3)
         self._zero3 = np.zeros(3)
         self._ramp_from_peer = np.zeros(3)
@@ -80,7 +81,7 @@ class LocalSite(SiteCore):
         """
         self.motion.add(
             ee.position_m, ee.linear_velocity, ee.angular_velocity, self.ctl.last_wrench,
-            self.engagement.coupled,
+            self.engagement.coupled, self.time_s,
         )  # fmt: skip
         if self.operator is None:
             if self.operator_factory is None or self.engagement.phase is not Phase.ENGAGED:
@@ -97,6 +98,9 @@ class LocalSite(SiteCore):
             if peer is not None:  # the delayed view it settles on
                 self.operator.observe_remote_ee(peer.position_m, peer.linear_velocity_m_s)
         self.action = action = self.operator.step(self.time_s, ee)
+        if action.done and self.operator_done_at_s is None:
+            self.operator_done_at_s = self.time_s
+            self.event("operator done")
         self.robot.apply_external_wrench(action.wrench)
         if action.gripper_closed != self.gripper_closed:
             self.gripper_closed = action.gripper_closed
@@ -236,7 +240,11 @@ class LocalSite(SiteCore):
     def summary(self) -> dict[str, Any]:
         out = super().summary()
         if self.action is not None:
-            out["operator"] = {"phase": self.action.phase, "done": self.action.done}
+            out["operator"] = {
+                "phase": self.action.phase,
+                "done": self.action.done,
+                "done_at_s": self.operator_done_at_s,
+            }
         out["clutched_at_end"] = self.clutched
         out["clutches"] = self.clutches
         out["motion"] = self.motion.summary()

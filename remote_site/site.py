@@ -81,7 +81,7 @@ class RemoteSite(SiteCore):
         """Perceive the objects (rebuild the mapping on a new frame), follow the gripper."""
         self.motion.add(
             ee.position_m, ee.linear_velocity, ee.angular_velocity, self.ctl.last_wrench,
-            self.engagement.coupled,
+            self.engagement.coupled, self.time_s,
         )  # fmt: skip
         frame = self.perception.perceive()
         if frame is not None:

@@ -17,6 +17,8 @@ from site_procs import run_demo
 
 from telemap.core.summary import (
     CHANNEL_ENERGY_MAX_J,
+    REST_GROWTH_FLOOR_M_S,
+    REST_SETTLED_M_S,
     STABILITY_DECAY_MAX,
     STABILITY_GROWTH_MAX,
     STABILITY_INDEX_MAX,
@@ -83,6 +85,34 @@ def test_at_200_ms_the_plain_coupling_oscillates_and_the_tdpa_layer_keeps_it_sta
         assert st["envelope_growth"][site] < STABILITY_DECAY_MAX  # it rings down
     assert st["channel_generated_j"] < 0.0  # passive
     assert st["energy"]["remote"]["dissipated_j"] > 0.0  # the remote's controller acted
+    for s in (plain, tdpa):  # the hand let go early enough: the rest window decides
+        assert s["stability"]["verdict"] == "rest"
+    assert plain["stability"]["rest"]["local"]["last_m_s"] > REST_SETTLED_M_S
+    assert tdpa["stability"]["rest"]["remote"]["last_m_s"] < REST_GROWTH_FLOOR_M_S
+
+
+@pytest.mark.slow
+def test_pick_and_place_at_200_ms_comes_to_rest_with_the_layer_and_keeps_ringing_without(
+    tmp_path: Path,
+) -> None:
+    """While the operator moves, both couplings ripple at 200 ms one way (the whole-run index
+    is above its threshold for both); once its plan is done and the hand holds still, the
+    plain coupling keeps oscillating and the layered one comes to rest."""
+    args = (
+        "--clock", "lockstep", "--scenario", "pick-and-place", "--latency", "200ms",
+        "--duration", "18s", "--no-record", "--seed", "1",
+    )  # fmt: skip
+    plain, _ = run_demo(tmp_path, "pp-plain", *args, "--passivity", "none")
+    tdpa, _ = run_demo(tmp_path, "pp-tdpa", *args, "--passivity", "tdpa")
+    for s in (plain, tdpa):
+        assert s["sites"]["local"]["operator"]["done"]
+        assert s["stability"]["verdict"] == "rest"
+        assert max(s["stability"]["oscillation_index"].values()) > STABILITY_INDEX_MAX
+    assert plain["stability"]["unstable"]
+    for site in ("local", "remote"):
+        assert plain["stability"]["rest"][site]["last_m_s"] > REST_SETTLED_M_S
+        assert tdpa["stability"]["rest"][site]["last_m_s"] < REST_GROWTH_FLOOR_M_S
+    assert not tdpa["stability"]["unstable"], tdpa["stability"]
 
 
 def test_the_free_space_operator_pulls_toward_the_goal_then_lets_go() -> None:

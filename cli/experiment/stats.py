@@ -35,6 +35,8 @@ METRICS = (
     "safety_limit_ticks",
     "sim_time_s",
     "unstable",
+    "rest_verdict",
+    "rest_oscillation_m_s",
     "stability_index_local",
     "stability_index_remote",
     "channel_generated_j",

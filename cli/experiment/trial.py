@@ -272,8 +272,12 @@ def row_of(config: dict[str, Any], summary: dict[str, Any], wall_s: float) -> di
     st = summary.get("stability") or {}
     index = st.get("oscillation_index", {})
     energy = st.get("energy", {})
+    rest = st.get("rest") or {}
+    at_rest = [_num((rest.get(site) or {}).get("last_m_s")) for site in ("local", "remote")]
     row.update(
         unstable=bool(st.get("unstable", False)),
+        rest_verdict=bool(rest),  # the rest window decided, not the whole run
+        rest_oscillation_m_s=max((v for v in at_rest if math.isfinite(v)), default=math.nan),
         stability_index_local=_num(index.get("local")),
         stability_index_remote=_num(index.get("remote")),
         channel_generated_j=_num(st.get("channel_generated_j")),
