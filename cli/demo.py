@@ -46,6 +46,7 @@ from telemap.cli.processes import (
     stop_process,
     wait_ready,
 )
+from telemap.core.passivity import MODES as PASSIVITY_MODES
 from telemap.core.recording.config import require_viewer_display
 from telemap.errors import ConfigError
 from telemap.realtime import allowed_cpus
@@ -119,9 +120,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="with --secure: the router asks no client certificate (passwords only)",
     )  # fmt: skip
     parser.add_argument(
-        "--passivity", default="none", choices=("none", "tdpa"),
-        help="stability layer of both sites: none (the plain coupling) or tdpa (time "
-        "domain passivity, see telemap local --help)",
+        "--passivity", default="none", choices=PASSIVITY_MODES,
+        help="stability layer of both sites: none (the plain coupling), tdpa (time "
+        "domain passivity) or tdpa-drift (see telemap local --help)",
     )  # fmt: skip
     parser.add_argument("--quiet", action="store_true", help="print only the summary")
 

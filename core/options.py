@@ -67,8 +67,9 @@ class SiteOptions:
             the two processes go; :mod:`telemap.protocol.lockstep`).
         lockstep_timeout_s: In lockstep, wall-clock time [s] a tick may wait for the peer
             before the site stops with an error.
-        passivity: ``none`` (the plain coupling) or ``tdpa`` (the Time Domain Passivity
-            layer, :mod:`telemap.core.passivity`; both sites must use the same).
+        passivity: ``none`` (the plain coupling), ``tdpa`` (the Time Domain Passivity
+            layer, :mod:`telemap.core.passivity`; both sites must use a tdpa layer) or
+            ``tdpa-drift`` (its remote controller with position-drift compensation).
     """
 
     site: str

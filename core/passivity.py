@@ -64,8 +64,11 @@ from __future__ import annotations
 import math
 from typing import Any
 
-MODES = ("none", "tdpa")
-"""What ``--passivity`` chooses: the plain coupling, or the TDPA layer."""
+MODES = ("none", "tdpa", "tdpa-drift")
+"""What ``--passivity`` chooses: the plain coupling; the TDPA layer with an impedance-type
+controller (a damper, :class:`ImpedancePC`) at both ports; or the same with the remote's
+admittance-type controller with position-drift compensation (:class:`DriftPC`) instead
+(measured worse, see :mod:`telemap.core.site_passivity`)."""
 DAMPING_MAX_N_S_PER_M = 200.0
 """Largest damping α a passivity controller applies [N s/m] (the remote's braking kv:
 τ = m / α ≈ 25 ms at the Panda's ~5 kg effective mass, far from the 1 kHz loop's limit)."""

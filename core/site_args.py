@@ -87,8 +87,10 @@ def add_site_arguments(parser: argparse.ArgumentParser, site: str) -> None:
         "--passivity",
         default="none",
         choices=PASSIVITY_MODES,
-        help="stability layer: none (the plain coupling) or tdpa (time domain passivity "
-        "observers and controllers at both ports; both sites must use the same)",
+        help="stability layer: none (the plain coupling), tdpa (time domain passivity "
+        "observers and a damper at both ports; both sites must use a tdpa layer), or "
+        "tdpa-drift (the remote's controller with position-drift compensation instead of "
+        "its damper: for comparison, measured worse)",
     )
     g = parser.add_argument_group("robot")
     g.add_argument(

@@ -5,11 +5,22 @@ with it every tick (:class:`telemap.core.tick.SiteCore` holds one :class:`SitePa
 
 - every coupled tick, observe the port (the law's coupling force and the arm's velocity),
   in every mode, for the summary's energies;
-- with ``--passivity tdpa``: run this side's controller against the newest energy the peer
-  sent (a damper through Jᵀ, saturated like the law's torque, or the remote's drift), and
+- with ``--passivity tdpa`` (or ``tdpa-drift``): run this side's controller against the
+  newest energy the peer sent (a damper through Jᵀ, saturated like the law's torque, or
+  with ``tdpa-drift`` the remote's drift), and
   send this port's cumulative input energy with the state;
 - accept the peer's energy only if it does not decrease within one peer incarnation (a new
   incarnation starts a new stream: this port's energies count from there).
+
+Why ``tdpa`` (a damper at the remote too) is the layer to use and ``tdpa-drift`` (the
+remote's admittance-type controller with position-drift compensation,
+:class:`telemap.core.passivity.DriftPC`) is offered for comparison only: in lockstep at
+200 ms one way the drift controller chattered at its drift cap (velocity power above 1 Hz
+0.33/0.45 local/remote against 0.14/0.17 plain), the damper did not; with the bounded
+reserve it still runs into its 5 cm cap on every axis (pick-and-place: index 0.37/0.51,
+tracking error 42 mm against 16 mm with the damper; free space: envelope growth 0.19/0.44
+against 0.09/0.14). A drift kept as a spring offset acts like a preload that gives its
+energy back when the velocity turns, so it grows again the other way.
 """
 
 from __future__ import annotations
@@ -32,20 +43,9 @@ from telemap.core.passivity import (
 )
 from telemap.robot import CartesianState, ImpedanceController
 
-__all__ = ["REMOTE_PC", "SitePassivity"]
+__all__ = ["SitePassivity"]
 
 FloatArray = np.ndarray
-
-REMOTE_PC = "impedance"
-"""The remote port's passivity controller with ``--passivity tdpa``: ``impedance`` (a
-damping force through Jᵀ, as the local's) or ``drift`` (admittance type with position-drift
-compensation, :class:`telemap.core.passivity.DriftPC`). Impedance by default: in lockstep
-at 200 ms one way the drift controller chattered at its drift cap (velocity power above
-1 Hz 0.33/0.45 local/remote against 0.14/0.17 plain), the damper did not; with the bounded
-reserve it still runs into its 5 cm cap on every axis (pick-and-place: index 0.37/0.51,
-tracking error 42 mm against 16 mm with the damper; free space: envelope growth 0.19/0.44
-against 0.09/0.14). A drift kept as a spring offset acts like a preload that gives its
-energy back when the velocity turns, so it grows again the other way."""
 
 
 class SitePassivity:
@@ -59,13 +59,14 @@ class SitePassivity:
     def __init__(self, opts: SiteOptions, controller: ImpedanceController) -> None:
         self.ctl = controller
         self.port = PortObserver(opts.dt_s)
-        self.tdpa = opts.passivity == "tdpa"
+        self.mode = opts.passivity
+        self.tdpa = opts.passivity != "none"
         self.energy_ref = EnergyReference()
         self._base_out_j = 0.0
         self._base_pc_j = 0.0
         self.impedance_pc: ImpedancePC | None = None
         self.drift_pc: DriftPC | None = None
-        if self.tdpa and (opts.site == "local" or REMOTE_PC == "impedance"):
+        if self.tdpa and (opts.site == "local" or opts.passivity == "tdpa"):
             self.impedance_pc = ImpedancePC(opts.dt_s)
         elif self.tdpa:
             self.drift_pc = DriftPC(opts.dt_s, controller.gains.kp)
@@ -136,7 +137,7 @@ class SitePassivity:
         pc_l, pc_r = self.impedance_pc, self.drift_pc
         pc = pc_l or pc_r
         out: dict[str, Any] = {
-            "mode": "tdpa" if self.tdpa else "none",
+            "mode": self.mode,
             "in_j": self.port.in_j,
             "out_j": self.port.out_j,
             "dissipated_j": pc.dissipated_j if pc is not None else 0.0,

@@ -149,3 +149,25 @@ def test_the_free_space_case_runs_with_every_mapping(tmp_path: Path) -> None:
             "--clock", "lockstep", "--duration", "1.5s", "--no-record",
         )  # fmt: skip
         assert summary["exit_codes"] == {"local": 0, "remote": 0, "router": 0}, out
+
+
+@pytest.mark.slow
+def test_tdpa_drift_runs_the_remote_s_drift_controller_and_keeps_the_channel_passive(
+    tmp_path: Path,
+) -> None:
+    """``--passivity tdpa-drift``: the remote's admittance-type controller with position-drift
+    compensation instead of its damper (offered for comparison: its drift runs into the cap
+    and the remote keeps chattering, which the rest window shows), the local's damper as in
+    ``tdpa``; the channel stays passive."""
+    s, _ = run_demo(tmp_path, "drift", *ARGS, "--passivity", "tdpa-drift")
+    st = s["stability"]
+    assert st["passivity"] == "tdpa-drift"
+    remote, local = s["sites"]["remote"]["passivity"], s["sites"]["local"]["passivity"]
+    assert remote["mode"] == local["mode"] == "tdpa-drift"
+    assert remote["controller"] == "admittance with drift compensation"
+    assert local["controller"] == "impedance"
+    drift = st["energy"]["remote"]["drift"]
+    assert 0.0 < drift["max_m"] <= drift["cap_m"]
+    assert st["energy"]["remote"]["dissipated_j"] > 0.0  # it acted
+    assert st["channel_generated_j"] < CHANNEL_ENERGY_MAX_J  # passive
+    assert st["verdict"] == "rest"

@@ -43,8 +43,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--loss", default=None, help="e.g. 0%%,5%%")
     g.add_argument(
         "--layer", "--passivity", dest="layer", default=None,
-        help="stability layer: none (the plain coupling), tdpa (time domain passivity), or "
-        "both: none,tdpa",
+        help="stability layer: none (the plain coupling), tdpa (time domain passivity), "
+        "tdpa-drift (its remote with drift compensation), or a list: none,tdpa",
     )  # fmt: skip
     g = parser.add_argument_group("execution")
     g.add_argument("--workers", type=int, default=None, help="trials at once (default: cores / 2)")

@@ -8,8 +8,10 @@
   against the one-way latency (mean of the two directions), a line per scenario, mapping
   and layer; the instability boundary of a line (a dotted vertical line) is the lowest
   latency at which at least half of its trials are ``unstable`` by the documented rule of
-  :func:`telemap.core.summary.stability_of` (oscillation index with its envelope's growth,
-  or the channel's energy). A task that fails is not by itself unstable (the free-space
+  :func:`telemap.core.summary.stability_object` (whether the arms come to rest once the
+  operator stopped driving, :func:`telemap.core.summary.rest_verdict`; without such a
+  window the oscillation index with its envelope's growth; or the channel's energy). A
+  task that fails is not by itself unstable (the free-space
   case is never "done"): the success curve shows that apart.
 - The paper's Table 1 measured now (the paper's five objects), and its Figure 3 as a
   planar slice at the objects' mean height beside the 3-D view.

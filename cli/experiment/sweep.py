@@ -38,6 +38,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from telemap.core.passivity import MODES as PASSIVITY_MODES
 from telemap.errors import ConfigError
 from telemap.robot.scene import SCENARIOS
 from telemap.units import parse_duration_s, parse_fraction
@@ -48,7 +49,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 MAPPINGS = ("locally-linear", "diffeomorphic", "direct")
-LAYERS = ("none", "tdpa")
+LAYERS = PASSIVITY_MODES
 """The stability layers (a trial's ``--passivity``, :mod:`telemap.core.passivity`)."""
 FUTURE_LAYERS: tuple[str, ...] = ()
 """Refused as not available yet: the generic name; the layer that exists is ``tdpa``."""
