@@ -4,10 +4,11 @@ the passivity layer (issue 13).
 For each scenario, latency and layer it runs ``telemap demo --clock lockstep`` (the paper's
 gains kp = 300 N/m, kv = 10 N s/m) and keeps the ``stability`` object of its
 ``summary.json`` (:func:`telemap.core.summary.stability_object`): the oscillation index and
-its envelope's growth per site, the channel's generated energy, ``unstable``, and the
-energy per port. The scenarios: ``pick-and-place`` (the operator's hand drives the loop
-throughout) and ``free-space`` (one reach, then the hand lets go: the coupling alone moves
-the arms). Then pick-and-place at ``--completion-latencies`` for ``--completion-duration``:
+its envelope's growth per site, the rest window's last-second oscillation per site (when
+the run has one), the channel's generated energy, ``unstable``, and the energy per port.
+The scenarios: ``pick-and-place`` (the operator's hand drives the loop throughout) and
+``free-space`` (one reach, then the hand lets go: the coupling alone moves the arms).
+Then pick-and-place at ``--completion-latencies`` for ``--completion-duration``:
 whether and when the task completes. Prints the rows and writes
 ``benchmarks/results/bench_stability.json``.
 
@@ -56,6 +57,8 @@ def run(scenario: str, latency_ms: int, layer: str, duration: str, runs: Path) -
         "growth_remote": st["envelope_growth"]["remote"],
         "channel_generated_j": st["channel_generated_j"],
         "unstable": st["unstable"],
+        "verdict": st.get("verdict"),
+        "rest": st.get("rest"),
         "energy": st["energy"],
         "tracking_error_rms_m": s["tracking_error_rms_m"],
         "task": s["task"],
@@ -68,13 +71,21 @@ def _mm(value: object) -> str:
     return f"{value * 1e3:6.1f} mm" if isinstance(value, (int, float)) else "   n/a"
 
 
+def _rest(r: dict[str, Any]) -> str:
+    """The rest window's last-second oscillation per site [mm/s], or the whole run's verdict."""
+    rest = r.get("rest")
+    if not rest:
+        return "rest      n/a"
+    return "rest " + "/".join(f"{rest[s]['last_m_s'] * 1e3:.1f}" for s in ("local", "remote"))
+
+
 def _print(r: dict[str, Any]) -> None:
     task = r["task"]
     done = f"done at {task['duration_s']:.1f} s" if task.get("completed") else "not done"
     print(
         f"{r['scenario']:14s} {r['latency_ms']:5d} ms {r['layer']:5s} index "
         f"{r['index_local']:.3f}/{r['index_remote']:.3f} growth "
-        f"{r['growth_local']:.2f}/{r['growth_remote']:.2f} channel "
+        f"{r['growth_local']:.2f}/{r['growth_remote']:.2f} {_rest(r)} mm/s channel "
         f"{r['channel_generated_j']:+7.2f} J unstable {r['unstable']!s:5s} rms "
         f"{_mm(r['tracking_error_rms_m'])} {done}"
         + ("" if set(r["stopped_by"].values()) == {"duration"} else f" stopped {r['stopped_by']}"),
