@@ -221,6 +221,7 @@ class DriftPC:
         self.drift_return = drift_return
         self.drift_m = [0.0, 0.0, 0.0]
         self.dissipated_j = 0.0
+        self.damping = 0.0  # this tick's α [N s/m] (kept as the drift step), for the record
         self.max_damping = 0.0
         self.max_drift_m = 0.0
         self.active_ticks = 0
@@ -257,9 +258,11 @@ class DriftPC:
             self.forgotten_j += w - self.reserve_j
             w = self.reserve_j
         v2 = vx * vx + vy * vy + vz * vz
+        self.damping = 0.0
         if w < 0.0:
             speed = math.sqrt(max(v2, self.velocity_floor * self.velocity_floor))
             alpha = min(-w / (dt * speed * speed), self.damping_max)
+            self.damping = alpha
             step = alpha / kp  # kp Δd = α v: one tick's damping force, kept as an offset
             for i, v in enumerate((vx, vy, vz)):
                 d[i] = min(max(d[i] + step * v, -self.drift_max), self.drift_max)

@@ -127,6 +127,15 @@ class SitePassivity:
         limit = self.ctl.limits.torque_max_nm
         return np.asarray(np.clip(tau, -limit, limit))
 
+    def record_values(self) -> tuple[float, float, float, float, float]:
+        """This port's E_in, E_out, the controller's dissipation [J], this tick's damping α
+        [N s/m] and the drift |d| [m] (0 where the layer has none), for the recording."""
+        pc = self.impedance_pc or self.drift_pc
+        if pc is None:
+            return self.port.in_j, self.port.out_j, 0.0, 0.0, 0.0
+        drift = self.drift_pc.drift_norm_m if self.drift_pc is not None else 0.0
+        return self.port.in_j, self.port.out_j, pc.dissipated_j, pc.damping, drift
+
     def uncoupled(self) -> None:
         """A tick without coupling: the remote's drift starts again from zero."""
         if self.drift_pc is not None:

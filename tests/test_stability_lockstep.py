@@ -171,3 +171,40 @@ def test_tdpa_drift_runs_the_remote_s_drift_controller_and_keeps_the_channel_pas
     assert st["energy"]["remote"]["dissipated_j"] > 0.0  # it acted
     assert st["channel_generated_j"] < CHANNEL_ENERGY_MAX_J  # passive
     assert st["verdict"] == "rest"
+
+
+@pytest.mark.slow
+def test_the_recording_shows_each_port_s_energies_damping_and_drift(tmp_path: Path) -> None:
+    """``plots/energy_in_j``, ``energy_out_j``, ``energy_dissipated_j``, ``damping_n_s_per_m``
+    and ``drift_m`` per site: the observers' cumulative energies (never decreasing; so is
+    the local damper's dissipation), ending where the summary does; the damping and the
+    drift within their caps."""
+    import numpy as np
+
+    from telemap.core.recording import read_scalars
+
+    args = [a for a in ARGS if a != "--no-record"]
+    s, _ = run_demo(tmp_path, "rec", *args, "--passivity", "tdpa-drift")
+    run = tmp_path / "rec"
+    for site in ("local", "remote"):
+        p = s["sites"][site]["passivity"]
+        series = {
+            k: read_scalars(run / f"{site}.rrd", f"plots/{k}/{site}")[1]
+            for k in ("energy_in_j", "energy_out_j", "energy_dissipated_j", "damping_n_s_per_m",
+                      "drift_m")
+        }  # fmt: skip
+        for k in ("energy_in_j", "energy_out_j", "energy_dissipated_j"):
+            v = series[k]
+            assert len(v) > 100
+            if k != "energy_dissipated_j" or site == "local":  # a damper only ever takes;
+                assert np.all(np.diff(v) >= -1e-12), k  # the drift's return gives back
+            assert v[-1] == pytest.approx(p[k.removeprefix("energy_")], rel=0.05, abs=1e-3), k
+        damping = series["damping_n_s_per_m"]
+        assert damping.min() >= 0.0
+        assert damping.max() <= p["damping_cap_n_s_per_m"]
+        assert damping.max() > 0.0  # the controller acted
+        drift = series["drift_m"]
+        if site == "remote":
+            assert 0.0 < drift.max() <= p["drift"]["cap_m"] * math.sqrt(3) + 1e-9
+        else:
+            assert not drift.any()  # the local has a damper, no drift

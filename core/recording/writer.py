@@ -238,6 +238,11 @@ PLOT_TABS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("loop slack [ms]", ("slack_ms",)),
     ("gripper closed", ("gripper_closed",)),
     ("chart centre", ("chart_n1",)),
+    (
+        "passivity: port energy in, out, dissipated [J]",
+        ("energy_in_j", "energy_out_j", "energy_dissipated_j"),
+    ),
+    ("passivity: damping [N s/m], drift [m]", ("damping_n_s_per_m", "drift_m")),
 )
 """The time-series tabs: a title and the ``plots/<name>`` series each shows (both sites)."""
 CAMERA_POSITION_M = (1.55, -1.05, 0.95)
