@@ -204,6 +204,7 @@ class SiteBase:
             "ticks": self.ticks,
             "tracking_error_rms_m": self.tracking.rms_m,
             "tracking_error_max_m": self.tracking.max_m,
+            "tracking_error_final_m": self.tracking.last_m,
             "latency_from_peer_ms": incoming["age_ms"],
             "round_trip_ms": incoming["rtt_ms"],
             "dropped": dropped_both_ways(incoming["dropped"], outgoing["dropped"]),

@@ -13,19 +13,23 @@ import numpy as np
 class TrackingError:
     """The distance [m] between the end effector and the mapped peer position, while engaged.
 
-    :meth:`add` is a few float operations (it runs every tick); :attr:`rms_m` and
-    :attr:`max_m` are NaN until a sample was added.
+    :meth:`add` is a few float operations (it runs every tick); :attr:`rms_m`,
+    :attr:`max_m` and :attr:`last_m` are NaN until a sample was added.
     """
 
     def __init__(self) -> None:
         self._sq_sum = 0.0
         self._n = 0
         self._max = 0.0
+        self.last_m = math.nan
+        """The newest error [m]: at the end of a run that came to rest, the position drift
+        the coupling (and a passivity layer) left between the two sites."""
 
     def add(self, err_m: float) -> None:
         """Count one tick's error [m]."""
         self._sq_sum += err_m * err_m
         self._n += 1
+        self.last_m = err_m
         if err_m > self._max:
             self._max = err_m
 

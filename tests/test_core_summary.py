@@ -11,14 +11,16 @@ import numpy as np
 from telemap.core.summary import Percentiles, TrackingError, dropped_both_ways, write_summary
 
 
-def test_tracking_error_is_nan_until_a_sample_then_rms_and_max() -> None:
+def test_tracking_error_is_nan_until_a_sample_then_rms_max_and_last() -> None:
     err = TrackingError()
     assert math.isnan(err.rms_m)
     assert math.isnan(err.max_m)
-    for e in (0.003, 0.004):
+    assert math.isnan(err.last_m)
+    for e in (0.003, 0.004, 0.001):
         err.add(e)
-    assert err.rms_m == np.sqrt((0.003**2 + 0.004**2) / 2)
+    assert err.rms_m == np.sqrt((0.003**2 + 0.004**2 + 0.001**2) / 3)
     assert err.max_m == 0.004
+    assert err.last_m == 0.001  # the drift left at the end
 
 
 def test_drops_of_both_directions_add_up_per_reason() -> None:

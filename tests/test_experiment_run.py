@@ -51,6 +51,8 @@ def test_the_quick_sweep_writes_rows_summary_figures_and_report_and_a_rerun_skip
         assert r["clean_exit"]
         assert r["sim_time_s"] > 0
         assert r["path_length_remote_m"] > 0  # the operator moved the arms
+        # the remote's offset from the mapped local pose at its last engaged tick
+        assert 0.0 <= r["drift_m"] <= r["tracking_error_max_m"]
     csv_lines = (out / "trials.csv").read_text().splitlines()
     assert len(csv_lines) == 5
     summary = json.loads((out / "summary.json").read_text())
@@ -60,6 +62,7 @@ def test_the_quick_sweep_writes_rows_summary_figures_and_report_and_a_rerun_skip
         assert (out / "figures" / f"{png}.png").stat().st_size > 0
     report = (out / "report.md").read_text()
     assert "figures/fig7.png" in report
+    assert "drift [mm]" in report
     assert "The paper's reading" in report
     assert "<table>" in (out / "report.html").read_text()
 

@@ -22,6 +22,7 @@ METRICS = (
     "path_length_remote_m",
     "tracking_error_rms_m",
     "tracking_error_max_m",
+    "drift_m",
     "coupling_force_peak_n",
     "coupling_force_rms_n",
     "channel_energy_j",

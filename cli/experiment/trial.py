@@ -250,6 +250,9 @@ def row_of(config: dict[str, Any], summary: dict[str, Any], wall_s: float) -> di
         path_length_remote_m=_num(rm.get("path_length_m")),
         tracking_error_rms_m=_num(summary.get("tracking_error_rms_m")),
         tracking_error_max_m=_num(summary.get("tracking_error_max_m")),
+        # the remote's distance to the mapped local pose at its last engaged tick: after a
+        # rest, the position drift the coupling and its layer leave
+        drift_m=_num(remote.get("tracking_error_final_m")),
         coupling_force_peak_n=_num(lm.get("coupling_force_max_n")),
         coupling_force_rms_n=_num(lm.get("coupling_force_rms_n")),
         channel_energy_j=_num(lm.get("coupling_work_j")) + _num(rm.get("coupling_work_j")),
