@@ -182,10 +182,11 @@ def rest_envelope(
     The velocity samples (n, 3) at ``rate_hz`` taken at ``time_s`` [s] (gaps allowed: a
     hold) minus their 1 s moving average (slow motion, a creep toward rest, drops out; an
     oscillation at 1 Hz passes unchanged, at 1.25 Hz ×1.18, at 2 Hz ×1.0, at 0.5 Hz ×0.36),
-    and of that the RMS of the three
-    axes in bins of ``bin_s`` of time: ``{"bin_s", "first_bin", "rms_m_s"}``, bin i
-    covering [(first_bin + i) bin_s, (first_bin + i + 1) bin_s), NaN where a bin has no
-    sample. Empty with fewer samples than one second.
+    and of that the RMS of the three axes in bins of ``bin_s`` of time:
+    ``{"bin_s", "first_bin", "rms_m_s"}``, bin i covering [(first_bin + i) bin_s,
+    (first_bin + i + 1) bin_s), NaN where a bin has no sample. Empty with fewer samples
+    than one second. The times are the site's own clock; a run's two sites share it in
+    lockstep and start within a few hundred ms of each other in real time.
     """
     k = round(rate_hz) | 1  # odd: a centred average
     n = len(velocity_m_s)
