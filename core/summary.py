@@ -407,7 +407,7 @@ class MotionStats:
         omega: Any,
         wrench: Any,
         coupled: bool,
-        time_s: float = 0.0,
+        time_s: float,
     ) -> None:
         """Count one tick at the site's ``time_s`` [s]: end effector position [m], velocity
         [m/s], angular velocity [rad/s], and the wrench [N, N m] acting on the arm while
