@@ -143,7 +143,22 @@ the hand let go) plus one round trip [s]: the last move's own ringing and the pe
 delayed answer to it are not yet rest."""
 REST_MIN_S = 2.0
 """A rest window shorter than this gives no verdict of its own [s] (then the whole-run
-index and growth decide)."""
+index and growth decide) ..."""
+REST_ROUND_TRIPS = 8.0
+"""... nor one shorter than this many round trips: a delayed coupling rings with a period
+of one to two round trips (1.33 Hz at 200 ms one way, 1.0 Hz at 400 ms), and it dies out
+over cycles, not seconds, so the window's first and last second must be several periods
+apart (:func:`rest_window_s`)."""
+REST_TREND_S = 1.0
+"""The slow motion :func:`rest_envelope` removes: a centred moving average this long [s] ..."""
+REST_TREND_ROUND_TRIPS = 2.0
+"""... or this many round trips if longer (:func:`rest_trend_s`): an average of length L
+passes an oscillation of period P by 1 − sinc(L/P), so a 1 s average would hide most of a
+0.5 Hz ringing (×0.36), which a 1 s one-way delay rings at; two round trips pass every
+period up to two round trips whole."""
+REST_MARGIN_S = 0.5
+"""What :func:`rest_run_s` adds for the measured round trip's ticks of processing and the
+last whole bin [s]."""
 REST_SETTLED_M_S = 0.015
 """At rest, an arm whose oscillating velocity (RMS over the window's last second, slow
 motion removed) still exceeds this [m/s] is unstable: about a 3 mm oscillation at 1 Hz."""
@@ -174,24 +189,43 @@ def site_unstable(index: float, growth: float) -> bool:
     return index > 0.5 * STABILITY_INDEX_MAX and growth > STABILITY_GROWTH_MAX
 
 
+def measured_round_trip_s(site: dict[str, Any]) -> float | None:
+    """A site summary's measured round trip (p50) [s], None if no peer answered."""
+    rtt = (site.get("round_trip_ms") or {}).get("p50")
+    return float(rtt) / 1e3 if isinstance(rtt, (int, float)) and math.isfinite(rtt) else None
+
+
+def rest_trend_s(round_trip_s: float | None) -> float:
+    """The moving average :func:`rest_envelope` removes at this round trip [s] (None or NaN:
+    not measured, :data:`REST_TREND_S`)."""
+    if round_trip_s is None or not math.isfinite(round_trip_s):
+        return REST_TREND_S
+    return max(REST_TREND_S, REST_TREND_ROUND_TRIPS * round_trip_s)
+
+
 def rest_envelope(
-    velocity_m_s: np.ndarray, time_s: np.ndarray, rate_hz: float, bin_s: float = REST_BIN_S
+    velocity_m_s: np.ndarray,
+    time_s: np.ndarray,
+    rate_hz: float,
+    bin_s: float = REST_BIN_S,
+    trend_s: float = REST_TREND_S,
 ) -> dict[str, Any]:
     """The oscillating part of an end effector's velocity, as an RMS per time bin.
 
     The velocity samples (n, 3) at ``rate_hz`` taken at ``time_s`` [s] (gaps allowed: a
-    hold) minus their 1 s moving average (slow motion, a creep toward rest, drops out; an
-    oscillation at 1 Hz passes unchanged, at 1.25 Hz ×1.18, at 2 Hz ×1.0, at 0.5 Hz ×0.36),
-    and of that the RMS of the three axes in bins of ``bin_s`` of time:
-    ``{"bin_s", "first_bin", "rms_m_s"}``, bin i covering [(first_bin + i) bin_s,
+    hold) minus their moving average over ``trend_s`` (slow motion, a creep toward rest,
+    drops out; with 1 s an oscillation at 1 Hz passes unchanged, at 1.25 Hz ×1.18, at 2 Hz
+    ×1.0, at 0.5 Hz ×0.36: a site passes :func:`rest_trend_s` of its round trip), and of
+    that the RMS of the three axes in bins of ``bin_s`` of time:
+    ``{"bin_s", "first_bin", "trend_s", "rms_m_s"}``, bin i covering [(first_bin + i) bin_s,
     (first_bin + i + 1) bin_s), NaN where a bin has no sample. Empty with fewer samples
-    than one second. The times are the site's own clock; a run's two sites share it in
+    than ``trend_s``. The times are the site's own clock; a run's two sites share it in
     lockstep and start within a few hundred ms of each other in real time.
     """
-    k = round(rate_hz) | 1  # odd: a centred average
+    k = round(trend_s * rate_hz) | 1  # odd: a centred average
     n = len(velocity_m_s)
     if n < k:
-        return {"bin_s": bin_s, "first_bin": 0, "rms_m_s": []}
+        return {"bin_s": bin_s, "first_bin": 0, "trend_s": trend_s, "rms_m_s": []}
     c = np.cumsum(np.vstack([np.zeros((1, 3)), velocity_m_s]), axis=0)
     mean = (c[k:] - c[:-k]) / k
     h = k // 2
@@ -203,22 +237,47 @@ def rest_envelope(
     total = np.bincount(idx, weights=hp2)
     with np.errstate(invalid="ignore", divide="ignore"):
         rms = np.sqrt(total / count)
-    return {"bin_s": bin_s, "first_bin": first, "rms_m_s": [float(x) for x in rms]}
+    return {
+        "bin_s": bin_s, "first_bin": first, "trend_s": trend_s, "rms_m_s": [float(x) for x in rms]
+    }  # fmt: skip
+
+
+def rest_window_s(round_trip_s: float) -> float:
+    """The shortest rest window that decides at this round trip [s]: :data:`REST_MIN_S`, or
+    :data:`REST_ROUND_TRIPS` round trips if longer."""
+    return max(REST_MIN_S, REST_ROUND_TRIPS * max(0.0, round_trip_s))
+
+
+def rest_run_s(round_trip_s: float) -> float:
+    """How long a run must go on after its operator's plan ended for the rest window to
+    decide [s]: :data:`REST_SKIP_S` and one round trip before the window, the window
+    (:func:`rest_window_s`), and :data:`REST_MARGIN_S`. ``telemap experiment`` ends a trial
+    of a sweep with ``until = "rest"`` this long after the plan (at its nominal round trip).
+    """
+    return REST_SKIP_S + round_trip_s + rest_window_s(round_trip_s) + REST_MARGIN_S
 
 
 def rest_verdict(
-    envelopes: dict[str, dict[str, Any]], start_s: float, end_s: float
+    envelopes: dict[str, dict[str, Any]],
+    start_s: float,
+    end_s: float,
+    min_window_s: float = REST_MIN_S,
+    span_s: float = 1.0,
 ) -> dict[str, Any] | None:
     """Whether the arms come to rest once nothing drives them (None: window too short).
 
     ``envelopes`` per site (:func:`rest_envelope`); the window is [``start_s``,
-    ``end_s``) [s]. Per site, ``first`` and ``last`` are the oscillating velocity's RMS over
-    the window's first and last second [m/s]; a site is unstable when ``last`` exceeds
+    ``end_s``) [s] and decides only if it lasts ``min_window_s`` (:func:`rest_window_s`).
+    Per site, ``first`` and ``last`` are the oscillating velocity's RMS over the window's
+    first and last ``span_s`` (a second, or a round trip if longer: half a period of the
+    slowest ringing) [m/s]; a site is unstable when ``last`` exceeds
     :data:`REST_SETTLED_M_S`, or exceeds :data:`REST_GROWTH_FLOOR_M_S` and ``first``.
+    ``settled_s`` is how long into the window its oscillation took to stay below
+    :data:`REST_SETTLED_M_S` for good (None: it never did), the price of the rest.
     """
-    if not end_s - start_s >= REST_MIN_S:
+    if not end_s - start_s >= max(REST_MIN_S, min_window_s, 2.0 * span_s):
         return None
-    out: dict[str, Any] = {"start_s": start_s, "window_s": end_s - start_s}
+    out: dict[str, Any] = {"start_s": start_s, "window_s": end_s - start_s, "span_s": span_s}
     unstable = False
     for name, env in envelopes.items():
         bin_s = float(env.get("bin_s", REST_BIN_S))
@@ -226,13 +285,21 @@ def rest_verdict(
         t = (int(env.get("first_bin", 0)) + np.arange(len(rms))) * bin_s
         keep = (t >= start_s) & (t + bin_s <= end_s) & np.isfinite(rms)
         r = rms[keep]
-        per = max(1, round(1.0 / bin_s))
+        per = max(1, round(span_s / bin_s))
         if len(r) < 2 * per:
             return None  # this site was not coupled through the window
         first = float(np.sqrt((r[:per] ** 2).mean()))
         last = float(np.sqrt((r[-per:] ** 2).mean()))
         bad = last > REST_SETTLED_M_S or (last > REST_GROWTH_FLOOR_M_S and last > first)
-        out[name] = {"first_m_s": first, "last_m_s": last, "unstable": bool(bad)}
+        above = np.flatnonzero(r > REST_SETTLED_M_S)  # the bins still ringing
+        settled: float | None = 0.0
+        if len(above) and above[-1] == len(r) - 1:
+            settled = None
+        elif len(above):
+            settled = float(t[keep][above[-1] + 1] - start_s)
+        out[name] = {
+            "first_m_s": first, "last_m_s": last, "settled_s": settled, "unstable": bool(bad)
+        }  # fmt: skip
         unstable = unstable or bad
     out["unstable"] = unstable
     return out
@@ -323,12 +390,14 @@ def stability_object(
         "energy": energy,
         "passivity": passivity,
         "definition": (
-            f"rest (when the operator stopped driving at least {REST_MIN_S:g} s before the "
-            f"end, from {REST_SKIP_S:g} s plus one round trip after it): unstable if either "
-            f"arm's oscillating velocity (1 s moving average removed) over the window's last "
-            f"second exceeds {REST_SETTLED_M_S * 1e3:g} mm/s, or {REST_GROWTH_FLOOR_M_S * 1e3:g} "
-            f"mm/s and its first second's; otherwise (whole run) index: share of the coupled "
-            f"end effector's velocity power above "
+            f"rest (when the operator stopped driving early enough for a window of at "
+            f"least {REST_MIN_S:g} s and {REST_ROUND_TRIPS:g} round trips, from "
+            f"{REST_SKIP_S:g} s plus one round trip after it, to the end): unstable if either "
+            f"arm's oscillating velocity (moving average of {REST_TREND_S:g} s or "
+            f"{REST_TREND_ROUND_TRIPS:g} round trips removed) over the window's last second "
+            f"(or round trip) exceeds {REST_SETTLED_M_S * 1e3:g} mm/s, or "
+            f"{REST_GROWTH_FLOOR_M_S * 1e3:g} mm/s and the window's first; otherwise (whole "
+            f"run) index: share of the coupled end effector's velocity power above "
             f"{STABILITY_CUTOFF_HZ:g} Hz; unstable: index > {STABILITY_INDEX_MAX:g} at either "
             f"site unless its envelope falls below {STABILITY_DECAY_MAX:g}x (last quarter "
             f"over the first: dying out), or > {0.5 * STABILITY_INDEX_MAX:g} with it growing "
@@ -358,9 +427,14 @@ def _rest_of(local: dict[str, Any], remote: dict[str, Any]) -> dict[str, Any] | 
             return None
         envs[name] = env
         ends.append(float(end))
-    rtt = (local.get("round_trip_ms") or {}).get("p50")
-    rtt_s = float(rtt) / 1e3 if isinstance(rtt, (int, float)) and math.isfinite(rtt) else 0.0
-    return rest_verdict(envs, float(done) + rtt_s + REST_SKIP_S, min(ends))
+    rtt_s = measured_round_trip_s(local) or 0.0
+    return rest_verdict(
+        envs,
+        float(done) + rtt_s + REST_SKIP_S,
+        min(ends),
+        min_window_s=rest_window_s(rtt_s),
+        span_s=max(1.0, rtt_s),
+    )
 
 
 class MotionStats:
@@ -433,8 +507,10 @@ class MotionStats:
             self._n_v += 1
         self._coupled_ticks += 1
 
-    def summary(self) -> dict[str, Any]:
-        """The figures for the site's summary (NaN where nothing was coupled)."""
+    def summary(self, round_trip_s: float | None = None) -> dict[str, Any]:
+        """The figures for the site's summary (NaN where nothing was coupled); the rest
+        envelope removes the slow motion of :func:`rest_trend_s` at ``round_trip_s`` (the
+        site's measured p50; None: no peer answered)."""
         n = self._coupled_ticks
         rate_hz = 1.0 / (self._dt * self._decimate)
         return {
@@ -446,7 +522,10 @@ class MotionStats:
             "oscillation": oscillation_index(self._velocity[: self._n_v], rate_hz),
             "stability": stability_of(self._velocity[: self._n_v], rate_hz),
             "rest_envelope": rest_envelope(
-                self._velocity[: self._n_v], self._time[: self._n_v], rate_hz
+                self._velocity[: self._n_v],
+                self._time[: self._n_v],
+                rate_hz,
+                trend_s=rest_trend_s(round_trip_s),
             ),
         }
 

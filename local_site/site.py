@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from telemap.core.safety import Phase, rotated, rotvec_between
-from telemap.core.summary import MotionStats
+from telemap.core.summary import MotionStats, measured_round_trip_s
 from telemap.core.tick import SiteCore
 from telemap.mapping import DirectMapping, LocallyLinearMapping, MappingError
 from telemap.protocol import NO_CHART, Chart, Command, CommandKind, EEState
@@ -247,5 +247,5 @@ class LocalSite(SiteCore):
             }
         out["clutched_at_end"] = self.clutched
         out["clutches"] = self.clutches
-        out["motion"] = self.motion.summary()
+        out["motion"] = self.motion.summary(measured_round_trip_s(out))
         return out

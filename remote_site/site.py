@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from telemap.core.safety import Phase, rotated, rotvec_between
-from telemap.core.summary import MotionStats
+from telemap.core.summary import MotionStats, measured_round_trip_s
 from telemap.core.tick import SiteCore
 from telemap.mapping import DirectMapping, MappingError
 from telemap.protocol import EEState
@@ -203,7 +203,7 @@ class RemoteSite(SiteCore):
 
     def summary(self) -> dict[str, Any]:
         out = super().summary()
-        out["motion"] = self.motion.summary()
+        out["motion"] = self.motion.summary(measured_round_trip_s(out))
         if self.monitor is not None:
             st = self.monitor.status
             out["task"] = {

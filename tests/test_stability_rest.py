@@ -18,13 +18,20 @@ import pytest
 
 from telemap.core.summary import (
     REST_GROWTH_FLOOR_M_S,
+    REST_MARGIN_S,
     REST_MIN_S,
+    REST_ROUND_TRIPS,
     REST_SETTLED_M_S,
     REST_SKIP_S,
+    REST_TREND_ROUND_TRIPS,
+    REST_TREND_S,
     STABILITY_INDEX_MAX,
     MotionStats,
     rest_envelope,
+    rest_run_s,
+    rest_trend_s,
     rest_verdict,
+    rest_window_s,
     stability_object,
     write_summary,
 )
@@ -82,10 +89,53 @@ def test_the_verdict_on_decaying_sustained_growing_and_tiny_oscillations() -> No
     v = rest_verdict({"local": tiny, "remote": decaying}, 2.0, 10.0)
     assert v is not None
     assert not v["unstable"]
+    # how long each took to stop ringing: at once, within its decay, never
+    assert v["local"]["settled_s"] == 0.0
+    slower = _env(_oscillation(0.05, t, tau_s=2.0), t)  # above the bound until about 2.4 s
+    v = rest_verdict({"local": tiny, "remote": slower}, 2.0, 10.0)
+    assert v is not None
+    assert 0.0 < v["remote"]["settled_s"] < 2.0
+    v = rest_verdict({"local": decaying, "remote": sustained}, 2.0, 10.0)
+    assert v is not None
+    assert v["remote"]["settled_s"] is None
     # too short a window, or a site with no samples in it: no verdict of its own
     assert rest_verdict({"local": decaying, "remote": decaying}, 2.0, 2.0 + REST_MIN_S / 2) is None
     empty = {"bin_s": 0.5, "first_bin": 0, "rms_m_s": []}
     assert rest_verdict({"local": decaying, "remote": empty}, 2.0, 10.0) is None
+
+
+def test_the_window_needs_several_round_trips_to_decide() -> None:
+    """A long delay rings slowly and long before it dies out: the slow motion removed must
+    not hide that ringing, and the window must span several round trips."""
+    assert rest_window_s(0.0) == REST_MIN_S
+    assert rest_window_s(1.2) == pytest.approx(REST_ROUND_TRIPS * 1.2)
+    assert rest_run_s(1.2) == pytest.approx(REST_SKIP_S + 1.2 + rest_window_s(1.2) + REST_MARGIN_S)
+    assert rest_trend_s(None) == REST_TREND_S
+    assert rest_trend_s(0.04) == REST_TREND_S
+    assert rest_trend_s(1.2) == pytest.approx(REST_TREND_ROUND_TRIPS * 1.2)
+    rtt = 1.2  # 600 ms one way
+    t = np.arange(0.0, 30.0, 1.0 / RATE)
+    # 0.5 Hz at twice the settled bound for 8 s, then dying out within a few seconds
+    amp = np.where(t < 8.0, 1.0, np.exp(-(t - 8.0) / 1.0))[:, None]
+    v = _oscillation(2 * REST_SETTLED_M_S, t, f_hz=0.5) * amp
+    one_second = np.asarray(rest_envelope(v, t, RATE)["rms_m_s"])
+    env = rest_envelope(v, t, RATE, trend_s=rest_trend_s(rtt))
+    rms = np.asarray(env["rms_m_s"])
+    assert env["trend_s"] == pytest.approx(2.4)
+    assert rms[4:10] == pytest.approx(2 * REST_SETTLED_M_S, rel=0.25)  # kept whole
+    assert max(one_second[4:10]) < REST_SETTLED_M_S  # a 1 s average would hide it
+    envs = {"local": env, "remote": env}
+    span = max(1.0, rtt)
+    short = rest_verdict(envs, 2.0, 2.0 + 4 * rtt, min_window_s=4 * rtt, span_s=span)
+    assert short is not None
+    assert short["unstable"]  # judged while it still rings
+    assert rest_verdict(envs, 2.0, 2.0 + 4 * rtt, min_window_s=rest_window_s(rtt)) is None
+    long = rest_verdict(
+        envs, 2.0, 2.0 + rest_window_s(rtt), min_window_s=rest_window_s(rtt), span_s=span
+    )
+    assert long is not None
+    assert not long["unstable"]
+    assert 6.0 <= long["local"]["settled_s"] <= 9.0  # the price: it rang that long
 
 
 def _site(motion: MotionStats, *, done_at_s: float | None, duration_s: float) -> dict:
