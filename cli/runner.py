@@ -110,6 +110,23 @@ def task_done_stopper(core: Any, settle_s: float) -> Any:
     return on_tick
 
 
+def plan_done_stopper(core: Any, rest_s: float) -> Any:
+    """An ``on_tick`` that stops the local's loop ``rest_s`` [s] after its operator's plan
+    ended (:attr:`~telemap.local_site.site.LocalSite.operator_done_at_s`).
+
+    Checked every 100th tick; the remote sees the farewell and stops after it (in lockstep
+    at the tick the local's last frame decides).
+    """
+
+    def on_tick(ticks: int) -> bool:
+        if ticks % 100:
+            return True
+        done = core.operator_done_at_s
+        return done is None or core.time_s < done + rest_s
+
+    return on_tick
+
+
 def build_site(
     opts: SiteOptions, scenario: Any, ws: Any, robot: Any, ctl: Any, link: Any, recorder: Any
 ) -> Any:
@@ -243,6 +260,8 @@ def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
                     )
                     if opts.stop_after_task_s is not None and opts.site == "remote":
                         on_tick = task_done_stopper(core, opts.stop_after_task_s)
+                    if opts.stop_after_plan_s is not None and opts.site == "local":
+                        on_tick = plan_done_stopper(core, opts.stop_after_plan_s)
                     timing = run_loop(core, stop, on_tick)
                     with contextlib.suppress(TelemapError):  # the peer may be gone already
                         core.farewell("stopped by signal" if stop.stop else "duration reached")

@@ -58,6 +58,8 @@ class SiteOptions:
             :func:`telemap.realtime.pin_to_cpu`), or None to let the kernel place them.
         stop_after_task_s: Remote site only: stop this long [s] after the task completed
             (``--stop-after-task``), or None to run the whole duration.
+        stop_after_plan_s: Local site only: stop this long [s] after the virtual operator's
+            plan ended (``--stop-after-plan``), or None to run the whole duration.
         robot: ``sim`` (MuJoCo) or ``franka`` (a real Panda through pylibfranka).
         robot_host: The Franka's address (``--robot franka`` only).
         robot_model: The controller's model with a Franka: ``pinocchio`` (the URDF) or
@@ -93,6 +95,7 @@ class SiteOptions:
     realtime: bool = False
     cpu: int | None = None
     stop_after_task_s: float | None = None
+    stop_after_plan_s: float | None = None
     robot: str = "sim"
     robot_host: str | None = None
     robot_model: str = "pinocchio"
@@ -140,6 +143,13 @@ class SiteOptions:
             raise ConfigError("--run-id '': must not be empty (any text shared by both sites)")
         if self.stop_after_task_s is not None and not (0.0 <= self.stop_after_task_s < 1e7):
             raise ConfigError(f"--stop-after-task must be >= 0, got {self.stop_after_task_s} s")
+        if self.stop_after_plan_s is not None and not (0.0 <= self.stop_after_plan_s < 1e7):
+            raise ConfigError(f"--stop-after-plan must be >= 0, got {self.stop_after_plan_s} s")
+        if self.stop_after_plan_s is not None and self.operator != "virtual":
+            raise ConfigError(
+                "--stop-after-plan needs the virtual operator's plan, not "
+                f"--operator {self.operator}"
+            )
         if self.clock not in CLOCKS:
             raise ConfigError(f"--clock {self.clock!r}: choose one of {', '.join(CLOCKS)}")
         if not (0.1 <= self.lockstep_timeout_s <= 3600.0):

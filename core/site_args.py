@@ -55,6 +55,12 @@ def add_site_arguments(parser: argparse.ArgumentParser, site: str) -> None:
             "--stop-after-task", default=None, metavar="SETTLE",
             help="stop SETTLE (e.g. 1s) after the task completed (default: run --duration)",
         )  # fmt: skip
+    if site == "local":
+        g.add_argument(
+            "--stop-after-plan", default=None, metavar="REST",
+            help="stop REST (e.g. 5s) after the virtual operator's plan ended: the arms left "
+            "alone that long (default: run --duration)",
+        )  # fmt: skip
     g.add_argument(
         "--clock",
         default="realtime",
@@ -175,6 +181,11 @@ def options_from_args(args: argparse.Namespace, site: str) -> SiteOptions:
             None
             if getattr(args, "stop_after_task", None) is None
             else parse_duration_s(args.stop_after_task, name="--stop-after-task")
+        ),
+        stop_after_plan_s=(
+            None
+            if getattr(args, "stop_after_plan", None) is None
+            else parse_duration_s(args.stop_after_plan, name="--stop-after-plan")
         ),
         realtime=args.realtime,
         cpu=args.cpu,

@@ -43,6 +43,7 @@ BAD: dict[str, str] = {
     "--connect-viewer": "carrier-pigeon",
     "--sample-every": "0",
     "--stop-after-task": "soon",
+    "--stop-after-plan": "soon",
     "--mode": "server",
     "--connect": "tcp/999.1.1.1:99999",
     "--listen": "tcp/127.0.0.1:99999",
@@ -326,6 +327,16 @@ def test_once_tracebacks_and_silent_acceptances_are_one_line_as_real_processes(
     assert len(lines) == 1, proc.stderr
     assert message.replace("{file}", str(file)) in lines[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]
+
+
+def test_stopping_after_the_plan_needs_the_virtual_operator(
+    traps: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code = main(["local", "--stop-after-plan", "5s", "--operator", "none", "--no-record"])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(lines) == 1
+    assert "--stop-after-plan needs the virtual operator's plan, not --operator none" in lines[0]
 
 
 def test_a_scene_whose_objects_are_collinear_is_refused_at_start(tmp_path: Path) -> None:

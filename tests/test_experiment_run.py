@@ -250,3 +250,37 @@ def test_a_lockstep_trial_is_never_stopped_for_being_slow(
     exits = json.loads((rt_dir / "summary.json").read_text())["exit_codes"]
     assert set(exits) == {"local", "remote", "router"}  # real time: through the router
     assert realtime["sim_time_s"] < 2.99 or math.isnan(realtime["sim_time_s"])
+
+
+def test_a_trial_until_rest_ends_once_the_arms_were_left_alone_long_enough(
+    tmp_path: Path,
+) -> None:
+    """``until = "rest"``: the local stops ``rest_after_plan_s`` after its operator's plan,
+    the remote after its farewell, and the rest window (8 round trips) decides."""
+    from telemap.cli.experiment import trial as trial_mod
+    from telemap.core.summary import REST_MARGIN_S, rest_window_s
+
+    config = build_sweep(
+        {"until": "rest", "time_limit": {"free-space": "30s"},
+         "grid": [{"scenarios": ["free-space"], "latency": ["100ms"], "layers": ["tdpa"]}]}
+    ).trials[0]  # fmt: skip
+    rest_s = trial_mod.rest_after_plan_s(config)
+    assert rest_s == pytest.approx(1.0 + 0.2 + rest_window_s(0.2) + REST_MARGIN_S)
+    row = trial_mod.run_trial(config, tmp_path / "lockstep")
+    assert row["clean_exit"], row
+    summary = json.loads(
+        (trial_mod.trial_dir(tmp_path / "lockstep", config, False) / "summary.json").read_text()
+    )
+    local = summary["sites"]["local"]
+    done = local["operator"]["done_at_s"]
+    assert local["duration_s"] == pytest.approx(done + rest_s, abs=0.15)  # not at 30 s
+    assert summary["sites"]["remote"]["duration_s"] < done + rest_s + 1.0
+    assert summary["stability"]["verdict"] == "rest"
+    assert summary["stability"]["rest"]["window_s"] >= rest_window_s(0.2)
+    assert row["rest_verdict"]
+    assert 0.0 <= row["rest_settle_s"] < rest_window_s(0.2)  # the layer brings them to rest
+    assert not row["unstable"]
+    # in real time the remote, which would wait for a new peer, is stopped after the local
+    rt = trial_mod.run_trial({**config, "clock": "realtime"}, tmp_path / "realtime")
+    assert rt["clean_exit"], rt
+    assert rt["sim_time_s"] < done + rest_s + 5.0

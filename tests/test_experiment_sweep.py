@@ -37,6 +37,7 @@ def _run(tmp_path: Path, text: str, capsys: pytest.CaptureFixture[str]) -> tuple
         ('[[grid]]\nlatency = ["0ms"]\n[[grid]]\nloss = ["150%"]\n', "grid[1].loss[0]"),
         ('[[grid]]\nlayers = ["passivity"]\n', "grid[0].layers[0]"),
         ('clock = "sundial"\n', "clock"),
+        ('until = "dawn"\n', "until"),
         ("trials = 0\n", "trials"),
         ('[time_limit]\npick-and-place = "soon"\n', "time_limit.pick-and-place"),
         ('[[grid]]\nlatency = [["20ms"]]\n', "grid[0].latency[0]"),
@@ -76,6 +77,16 @@ def test_the_shipped_sweeps_hold_the_papers_grid_and_the_latency_range() -> None
     assert one_way[0] == 0.0
     assert one_way[-1] == 1000.0  # the plain coupling fails long before; the layer is tried
     assert {t["layer"] for t in lat.trials} == {"none", "tdpa"}
+    assert {t["until"] for t in lat.trials} == {"rest"}  # judged at rest, not after the task
+    assert {t["until"] for t in fig7.trials} == {"task"}  # the paper's: ends with its task
+
+
+def test_a_trial_ended_at_rest_is_the_same_run_as_one_ended_after_its_task() -> None:
+    """``until`` decides when a trial ends, not what happens before: same seeds, new keys."""
+    task = build_sweep(dict(QUICK))
+    rest = build_sweep({**QUICK, "until": "rest"})
+    assert [t["seed"] for t in task.trials] == [t["seed"] for t in rest.trials]
+    assert not {t["key"] for t in task.trials} & {t["key"] for t in rest.trials}
 
 
 def test_seeds_and_keys_are_derived_from_the_base_seed_cell_and_index() -> None:

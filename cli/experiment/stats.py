@@ -38,6 +38,7 @@ METRICS = (
     "unstable",
     "rest_verdict",
     "rest_oscillation_m_s",
+    "rest_settle_s",
     "stability_index_local",
     "stability_index_remote",
     "channel_generated_j",
@@ -58,7 +59,7 @@ ROW_IDENTITY = ("trial", "seed", "cell", "key", "passivity", "clean_exit")
 layer, as the sites reported it; ``clean_exit`` is a property of the run's processes)."""
 CELL_FIELDS = (
     "scenario", "mapping", "latency_l2r_ms", "latency_r2l_ms", "jitter_ms", "jitter_dist",
-    "loss", "layer", "clock", "time_limit_s", "settle_s", "watchdog_ms",
+    "loss", "layer", "clock", "time_limit_s", "settle_s", "until", "watchdog_ms",
 )  # fmt: skip
 
 # two-sided 95 % quantiles of Student's t for 1..30 degrees of freedom

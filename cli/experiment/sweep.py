@@ -8,7 +8,10 @@ axis missing from a grid takes the top-level value (or the default)::
     clock = "lockstep"        # the default: deterministic; or "realtime" (wall clock)
     trials = 20               # trials (seeds) per cell
     seed = 0                  # base seed: trial i of a cell gets a seed derived from it
-    settle = "1s"             # a trial ends this long after its task completed
+    settle = "1s"             # a trial ends this long after its task completed ...
+    until = "task"            # ... or "rest": once its arms were left alone long enough
+                              # for the rest verdict to decide (telemap.core.summary.rest_run_s
+                              # after the operator's plan ended, at the cell's round trip)
     watchdog = "50ms"
     jitter_dist = "uniform"   # or "normal"
     [time_limit]              # per scenario; a task not done by then is a failure
@@ -78,13 +81,20 @@ AXES = (
     "loss",
     "layers",
 )
-SETTINGS = ("name", "clock", "trials", "seed", "settle", "watchdog", "jitter_dist", "time_limit")
+SETTINGS = (
+    "name", "clock", "trials", "seed", "settle", "until", "watchdog", "jitter_dist",
+    "time_limit",
+)  # fmt: skip
+UNTIL = ("task", "rest")
+"""When a trial ends (the ``until`` setting): ``settle`` after its task completed, or once its
+arms were left alone long enough for the rest verdict (both: or at the time limit)."""
 DEFAULTS: dict[str, Any] = {
     "name": "sweep",
     "clock": "lockstep",
     "trials": 1,
     "seed": 0,
     "settle": "1s",
+    "until": "task",
     "watchdog": "50ms",
     "jitter_dist": "uniform",
     "scenarios": ["pick-and-place"],
@@ -205,8 +215,11 @@ def trial_config(cell: dict[str, Any], base_seed: int, index: int) -> dict[str, 
 
     The seed is derived from the base seed, the cell and the index; the key is a hash of
     everything (so a changed setting or seed is a new trial, a finished one is skipped).
+    The seed leaves out ``until``: when a trial ends does not change what happens before,
+    so the same trial ended after its task or after its rest window is the same run.
     """
-    seed = int(digest({"base_seed": base_seed, "cell": cell, "trial": index}, 8), 16) % (2**31)
+    drawn = {k: v for k, v in cell.items() if k != "until"}
+    seed = int(digest({"base_seed": base_seed, "cell": drawn, "trial": index}, 8), 16) % (2**31)
     config = dict(cell, trial=index, seed=seed)
     config["cell"] = cell_name(cell)
     config["key"] = digest(config)
@@ -257,6 +270,7 @@ def _build(data: dict[str, Any]) -> Sweep:
     n_trials = SETTING_VALUE["trials"](top["trials"], "trials")
     base_seed = SETTING_VALUE["seed"](top["seed"], "seed")
     settle_s = parse_duration_s(top["settle"], name="settle")
+    until = _choice(top["until"], "until", UNTIL)
     watchdog_ms = _ms(top["watchdog"], "watchdog")
     jitter_dist = _choice(top["jitter_dist"], "jitter_dist", ("uniform", "normal"))
     limits = dict(DEFAULT_TIME_LIMIT_S)
@@ -296,7 +310,7 @@ def _build(data: dict[str, Any]) -> Sweep:
                 "scenario": scn, "mapping": mp, "latency_l2r_ms": l2r, "latency_r2l_ms": r2l,
                 "jitter_ms": jit, "jitter_dist": jitter_dist, "loss": loss, "layer": layer,
                 "clock": clock, "time_limit_s": limits[scn], "settle_s": settle_s,
-                "watchdog_ms": watchdog_ms,
+                "until": until, "watchdog_ms": watchdog_ms,
             }  # fmt: skip
             name = cell_name(cell)
             if name in seen:

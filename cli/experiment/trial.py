@@ -3,7 +3,10 @@
 The processes are started with ``telemap demo``'s machinery (:mod:`telemap.cli.demo`):
 the same command lines, environment and summary merge. The remote site runs with
 ``--stop-after-task SETTLE``, so a trial ends ``settle_s`` after its task completed, or at
-the scenario's time limit (the sites' ``--duration``: a failure). Then the local site is
+the scenario's time limit (the sites' ``--duration``: a failure). With ``until = "rest"``
+the local runs with ``--stop-after-plan`` instead (:func:`rest_after_plan_s`): the trial
+ends once the arms were left alone long enough for the rest verdict, and the remote stops
+after the local's farewell. Then the local site (or, after a real-time rest, the remote) is
 stopped by SIGINT and the router too. The site processes run in their own sessions, so a
 Ctrl-C reaches them only through this module (which stops them in ``finally``).
 
@@ -46,9 +49,12 @@ STOP_TIMEOUT_S = 30.0
 site's teardown down to seconds) before it is killed."""
 PEER_GRACE_S = 15.0
 """Wall time [s] the remote may still run after the local site exited."""
+REST_GRACE_S = 1.0
+"""A real-time ``until = "rest"`` trial: the local stopped after its rest window, and the
+remote, which would wait for a new peer, is stopped this long after it [s]."""
 LOCAL_EXTRA_S = 30.0
-"""The local site runs this much longer [s] than the time limit: the remote always ends a
-trial, and the local is stopped in its loop, never in its own teardown."""
+"""The local site runs this much longer [s] than the time limit: the remote ends a trial at
+the latest, and the local is stopped in its loop, never in its own teardown."""
 SLOWDOWN_ALLOWED = 4.0
 """On a loaded machine the sites' loops fall behind the wall clock (they re-anchor and
 never burst): a real-time trial's time limit in sim time may take this many times as long
@@ -103,6 +109,16 @@ def demo_args(config: dict[str, Any], record: bool) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="telemap experiment (trial)")
     demo.add_arguments(parser)
     return parser.parse_args(argv)
+
+
+def rest_after_plan_s(config: dict[str, Any]) -> float:
+    """How long a trial with ``until = "rest"`` goes on after its operator's plan ended [s]:
+    :func:`telemap.core.summary.rest_run_s` at the cell's nominal round trip (both one-way
+    latencies and twice the jitter, the most it adds)."""
+    from telemap.core.summary import rest_run_s
+
+    rtt_ms = config["latency_l2r_ms"] + config["latency_r2l_ms"] + 2.0 * config["jitter_ms"]
+    return rest_run_s(rtt_ms / 1e3)
 
 
 def _default_signals() -> None:
@@ -177,10 +193,13 @@ def run_trial(config: dict[str, Any], out_dir: str | Path, record: bool = False)
                 wait_ready(procs["router"], port, STARTUP_TIMEOUT_S)
             run_id = f"{config['cell']}-{config['key']}"
             remote = site_argv(args, "remote", endpoint, run_dir, run_id, session)
-            remote += ["--stop-after-task", f"{config['settle_s']:g}s"]
             longer = f"{config['time_limit_s'] + LOCAL_EXTRA_S:g}s"
             local_args = argparse.Namespace(**{**vars(args), "duration": longer})
             local = site_argv(local_args, "local", endpoint, run_dir, run_id, session)
+            if config.get("until", "task") == "rest":  # the local ends it, the remote follows
+                local += ["--stop-after-plan", f"{rest_after_plan_s(config):.3f}s"]
+            else:
+                remote += ["--stop-after-task", f"{config['settle_s']:g}s"]
             if lockstep:
                 remote = peer_to_peer(remote, endpoint, listen=True)
                 local = peer_to_peer(local, endpoint, listen=False)
@@ -195,8 +214,11 @@ def run_trial(config: dict[str, Any], out_dir: str | Path, record: bool = False)
                 else t0 + SLOWDOWN_ALLOWED * config["time_limit_s"] + STARTUP_MARGIN_S
             )
             grace_s = LOCKSTEP_GRACE_S if lockstep else PEER_GRACE_S
+            if config.get("until", "task") == "rest" and not lockstep:
+                grace_s = REST_GRACE_S  # the local ended it; in real time the remote waits on
             # The remote ends the trial (task done + settle, or its duration); a local that
-            # ends first (its duration too, or a crash) leaves the remote a grace to finish.
+            # ends first (its duration too, its rest, or a crash) leaves the remote a grace
+            # to finish (in lockstep it stops after the local's last frame by itself).
             while procs["remote"].poll() is None and time.monotonic() < deadline:
                 if procs["local"].poll() is not None:
                     deadline = min(deadline, time.monotonic() + grace_s)
@@ -221,6 +243,13 @@ def run_trial(config: dict[str, Any], out_dir: str | Path, record: bool = False)
 
 def _num(value: Any) -> float:
     return float(value) if isinstance(value, (int, float)) and value is not None else math.nan
+
+
+def _settle_of(rest: dict[str, Any]) -> float:
+    """The larger of the two sites' ``settled_s`` in a rest verdict, NaN if either is None."""
+    times = [(rest.get(site) or {}).get("settled_s") for site in ("local", "remote")]
+    ok = [float(t) for t in times if isinstance(t, (int, float))]
+    return max(ok) if rest and len(ok) == len(times) else math.nan
 
 
 def row_of(config: dict[str, Any], summary: dict[str, Any], wall_s: float) -> dict[str, Any]:
@@ -281,6 +310,9 @@ def row_of(config: dict[str, Any], summary: dict[str, Any], wall_s: float) -> di
         unstable=bool(st.get("unstable", False)),
         rest_verdict=bool(rest),  # the rest window decided, not the whole run
         rest_oscillation_m_s=max((v for v in at_rest if math.isfinite(v)), default=math.nan),
+        # how long into the rest window the slower arm took to stop ringing (NaN: one never
+        # did, or no window)
+        rest_settle_s=_settle_of(rest),
         stability_index_local=_num(index.get("local")),
         stability_index_remote=_num(index.get("remote")),
         channel_generated_j=_num(st.get("channel_generated_j")),
