@@ -219,8 +219,12 @@ def rest_envelope(
     that the RMS of the three axes in bins of ``bin_s`` of time:
     ``{"bin_s", "first_bin", "trend_s", "rms_m_s"}``, bin i covering [(first_bin + i) bin_s,
     (first_bin + i + 1) bin_s), NaN where a bin has no sample. Empty with fewer samples
-    than ``trend_s``. The times are the site's own clock; a run's two sites share it in
-    lockstep and start within a few hundred ms of each other in real time.
+    than ``trend_s``. The average is centred, so the bins start and end ``trend_s / 2``
+    inside the run: a rest window's last span ends that much before the run does (2 s at
+    1 s one way; :func:`rest_verdict` judges the oscillation then, a little earlier, which
+    only makes it stricter on one dying out). The times are the site's own clock; a run's
+    two sites share it in lockstep and start within a few hundred ms of each other in real
+    time.
     """
     k = round(trend_s * rate_hz) | 1  # odd: a centred average
     n = len(velocity_m_s)
