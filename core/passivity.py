@@ -46,7 +46,9 @@ one way) becomes a budget the remote may later give back as an oscillation: the 
 alone after the hand lets go rang for 7 s at 200 ms one way with the unbounded reference,
 and came to rest within about 2 s with 0.05 J.
 
-Limits (in the site summary): α ≤ :data:`DAMPING_MAX_N_S_PER_M`; the speed in the
+Limits (in the site summary): α ≤ :func:`damping_cap` of the measured round trip
+(:data:`DAMPING_MAX_N_S_PER_M` up to :data:`DAMPING_CAP_ROUND_TRIP_S`, in proportion beyond,
+at most :data:`DAMPING_CAP_CEILING_N_S_PER_M`); the speed in the
 division is at least :data:`VELOCITY_FLOOR_M_S` (below it the damper dissipates less than
 the deficit, and the rest stays a deficit for the next ticks: no division by a vanishing
 velocity); |d| ≤ :data:`DRIFT_MAX_M` per axis.
@@ -70,8 +72,33 @@ controller (a damper, :class:`ImpedancePC`) at both ports; or the same with the 
 admittance-type controller with position-drift compensation (:class:`DriftPC`) instead
 (measured worse, see :mod:`telemap.core.site_passivity`)."""
 DAMPING_MAX_N_S_PER_M = 200.0
-"""Largest damping α a passivity controller applies [N s/m] (the remote's braking kv:
-τ = m / α ≈ 25 ms at the Panda's ~5 kg effective mass, far from the 1 kHz loop's limit)."""
+"""Largest damping α a passivity controller applies [N s/m] up to a round trip of
+:data:`DAMPING_CAP_ROUND_TRIP_S` (the remote's braking kv: τ = m / α ≈ 25 ms at the Panda's
+~5 kg effective mass, far from the 1 kHz loop's limit) ..."""
+DAMPING_CAP_ROUND_TRIP_S = 0.42
+"""... (200 ms one way and the few milliseconds a round trip adds to the two delays), and in
+proportion to the round trip beyond it (:func:`damping_cap`; 950 N s/m at 1 s one way).
+A capped damper dissipates less than the deficit, and what it leaves is energy the channel
+generates: the longer the delay, the larger the deficits a delayed spring builds per
+cycle. With 200 N s/m at 1 s one way the controllers sat at their cap on 85-95 % of the
+ticks of a free-space run, the arms still rang after 16 s, and over 60 s the channel
+generated +0.7 to +1.0 J (2 of 3 seeds); with the cap at 1000 N s/m the same 25 s trials
+stayed at -2.5 J and came to rest within 13 s. Up to 200 ms one way nothing changes; at
+600 ms-1 s pick-and-place rings a little longer at rest (README, Delay stability)."""
+DAMPING_CAP_CEILING_N_S_PER_M = 2000.0
+"""The cap never exceeds this [N s/m]: α dt / m = 0.4 at 5 kg and 1 kHz, well inside the
+explicit damper's stability limit of 2."""
+
+
+def damping_cap(round_trip_s: float | None) -> float:
+    """The damping cap at this measured round trip [N s/m] (None: not measured yet, the base
+    :data:`DAMPING_MAX_N_S_PER_M`)."""
+    if round_trip_s is None or not round_trip_s > DAMPING_CAP_ROUND_TRIP_S:  # also NaN
+        return DAMPING_MAX_N_S_PER_M
+    scaled = DAMPING_MAX_N_S_PER_M * round_trip_s / DAMPING_CAP_ROUND_TRIP_S
+    return min(scaled, DAMPING_CAP_CEILING_N_S_PER_M)
+
+
 VELOCITY_FLOOR_M_S = 1e-3
 """The speed a deficit is divided by is at least this [m/s]."""
 RESERVE_J = 0.05

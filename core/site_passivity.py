@@ -31,6 +31,8 @@ import numpy as np
 
 from telemap.core.options import SiteOptions
 from telemap.core.passivity import (
+    DAMPING_CAP_CEILING_N_S_PER_M,
+    DAMPING_CAP_ROUND_TRIP_S,
     DAMPING_MAX_N_S_PER_M,
     DRIFT_MAX_M,
     DRIFT_RETURN_M_S,
@@ -40,10 +42,15 @@ from telemap.core.passivity import (
     EnergyReference,
     ImpedancePC,
     PortObserver,
+    damping_cap,
 )
 from telemap.robot import CartesianState, ImpedanceController
 
 __all__ = ["SitePassivity"]
+
+RTT_SMOOTHING = 256
+"""The damping cap follows the measured round trip through a moving average over about this
+many peer states (a quarter of a second at 1 kHz): one late state does not move it."""
 
 FloatArray = np.ndarray
 
@@ -66,6 +73,9 @@ class SitePassivity:
         self._base_pc_j = 0.0
         self.impedance_pc: ImpedancePC | None = None
         self.drift_pc: DriftPC | None = None
+        self.round_trip_s: float | None = None
+        """The measured round trip, smoothed (:meth:`observe_round_trip`) [s]."""
+        self.max_cap = DAMPING_MAX_N_S_PER_M
         if self.tdpa and (opts.site == "local" or opts.passivity == "tdpa"):
             self.impedance_pc = ImpedancePC(opts.dt_s)
         elif self.tdpa:
@@ -90,6 +100,23 @@ class SitePassivity:
     def peer_in_j(self) -> float:
         """The newest accepted peer input energy [J]."""
         return self.energy_ref.peer_in_j
+
+    def observe_round_trip(self, rtt_ns: int) -> None:
+        """A round trip measured from a peer state's echo [ns]: smoothed over about
+        :data:`RTT_SMOOTHING` states, it sets the controller's damping cap
+        (:func:`telemap.core.passivity.damping_cap`)."""
+        if rtt_ns < 0:
+            return
+        x = rtt_ns * 1e-9
+        r = self.round_trip_s
+        r = x if r is None else r + (x - r) / RTT_SMOOTHING
+        self.round_trip_s = r
+        pc = self.impedance_pc or self.drift_pc
+        if pc is not None:
+            cap = damping_cap(r)
+            pc.damping_max = cap
+            if cap > self.max_cap:
+                self.max_cap = cap
 
     def offer(self, energy_j: float, incarnation: int) -> bool:
         """The peer's energy of a new state: False if it decreased (refuse the state)."""
@@ -162,7 +189,10 @@ class SitePassivity:
                 else "admittance with drift compensation",
                 max_damping_n_s_per_m=pc.max_damping,
                 active_ticks=pc.active_ticks,
-                damping_cap_n_s_per_m=DAMPING_MAX_N_S_PER_M,
+                damping_cap_n_s_per_m=self.max_cap,  # the largest the round trip set
+                damping_cap_base_n_s_per_m=DAMPING_MAX_N_S_PER_M,
+                damping_cap_round_trip_s=DAMPING_CAP_ROUND_TRIP_S,
+                damping_cap_ceiling_n_s_per_m=DAMPING_CAP_CEILING_N_S_PER_M,
                 velocity_floor_m_s=VELOCITY_FLOOR_M_S,
                 reserve_j=RESERVE_J,
                 forgotten_j=pc.forgotten_j,

@@ -205,6 +205,10 @@ class SiteCore(SiteBase):
                 self.watchdog.observe(receive_ns)
                 self.peer_state = msg
                 self.peer_receive_ns = receive_ns
+                if msg.echo_stamp_ns and self.passivity.tdpa:  # the cap follows the delay
+                    self.passivity.observe_round_trip(
+                        receive_ns - msg.echo_stamp_ns - msg.echo_age_ns
+                    )
         objs = self.link.latest_objects()
         if objs is not None and objs[0].seq != self._peer_objects_seq:
             self._peer_objects_seq = objs[0].seq

@@ -9,12 +9,15 @@ import numpy as np
 import pytest
 
 from telemap.core.passivity import (
+    DAMPING_CAP_CEILING_N_S_PER_M,
+    DAMPING_CAP_ROUND_TRIP_S,
     DAMPING_MAX_N_S_PER_M,
     RESERVE_J,
     DriftPC,
     EnergyReference,
     ImpedancePC,
     PortObserver,
+    damping_cap,
 )
 
 DT = 1e-3
@@ -204,3 +207,44 @@ def test_a_site_refuses_a_decreasing_energy_like_a_bad_message_and_keeps_the_las
     assert site._incoming.dropped["energy_decreasing"] == 1
     assert site.passivity.energy_ref.received_j == 2.0
     assert any("passivity energy" in e for e in events)
+
+
+def test_the_damping_cap_grows_with_the_round_trip_beyond_200_ms_one_way() -> None:
+    assert damping_cap(None) == DAMPING_MAX_N_S_PER_M  # no echo yet
+    assert damping_cap(math.nan) == DAMPING_MAX_N_S_PER_M
+    assert damping_cap(0.0) == DAMPING_MAX_N_S_PER_M
+    assert damping_cap(DAMPING_CAP_ROUND_TRIP_S) == DAMPING_MAX_N_S_PER_M
+    assert damping_cap(2 * DAMPING_CAP_ROUND_TRIP_S) == pytest.approx(2 * DAMPING_MAX_N_S_PER_M)
+    assert damping_cap(1e3) == DAMPING_CAP_CEILING_N_S_PER_M
+
+
+def test_a_site_sets_its_controllers_cap_from_the_smoothed_round_trip() -> None:
+    from types import SimpleNamespace
+
+    from telemap.core.site_passivity import RTT_SMOOTHING, SitePassivity
+
+    sp = SitePassivity(
+        SimpleNamespace(dt_s=DT, passivity="tdpa", site="local"),  # type: ignore[arg-type]
+        SimpleNamespace(),  # type: ignore[arg-type]
+    )
+    pc = sp.impedance_pc
+    assert pc is not None
+    assert pc.damping_max == DAMPING_MAX_N_S_PER_M
+    sp.observe_round_trip(-5)  # a clock glitch: ignored
+    assert sp.round_trip_s is None
+    for _ in range(20 * RTT_SMOOTHING):
+        sp.observe_round_trip(2_000_000_000)  # 1 s one way
+    assert sp.round_trip_s == pytest.approx(2.0)
+    assert pc.damping_max == pytest.approx(damping_cap(2.0))
+    sp.observe_round_trip(20_000_000_000)  # one state 10x late moves it by a few percent
+    assert pc.damping_max == pytest.approx(damping_cap(2.0), rel=0.05)
+    assert sp.summary()["damping_cap_n_s_per_m"] >= damping_cap(2.0)
+    assert sp.summary()["damping_cap_base_n_s_per_m"] == DAMPING_MAX_N_S_PER_M
+    # a site without the layer keeps none
+    plain = SitePassivity(
+        SimpleNamespace(dt_s=DT, passivity="none", site="remote"),  # type: ignore[arg-type]
+        SimpleNamespace(),  # type: ignore[arg-type]
+    )
+    plain.observe_round_trip(2_000_000_000)
+    assert plain.impedance_pc is None
+    assert plain.drift_pc is None
