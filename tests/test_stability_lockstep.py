@@ -115,6 +115,36 @@ def test_pick_and_place_at_200_ms_comes_to_rest_with_the_layer_and_keeps_ringing
     assert not tdpa["stability"]["unstable"], tdpa["stability"]
 
 
+@pytest.mark.slow
+def test_at_1_s_one_way_the_layers_cap_follows_the_round_trip_and_the_arms_come_to_rest(
+    tmp_path: Path,
+) -> None:
+    """Free space at 1 s one way: with a fixed 200 N s/m cap the controllers sat at it and
+    the arms still rang 16 s later; the cap grown with the 2 s round trip keeps the channel
+    passive and brings them to rest within the 8-round-trip window."""
+    from telemap.core.passivity import DAMPING_MAX_N_S_PER_M, damping_cap
+    from telemap.core.summary import rest_run_s
+
+    args = (
+        "--clock", "lockstep", "--scenario", "free-space", "--latency", "1000ms",
+        "--duration", "26s", "--no-record", "--seed", "0", "--passivity", "tdpa",
+    )  # fmt: skip
+    s, _ = run_demo(tmp_path, "tdpa-1s", *args)
+    local = s["sites"]["local"]
+    assert local["operator"]["done_at_s"] + rest_run_s(2.0) < 26.0  # a window that decides
+    for site in ("local", "remote"):
+        p = s["sites"][site]["passivity"]
+        assert p["damping_cap_n_s_per_m"] == pytest.approx(damping_cap(2.0), rel=0.01)
+        assert p["damping_cap_n_s_per_m"] > 4 * DAMPING_MAX_N_S_PER_M
+        assert p["max_damping_n_s_per_m"] > DAMPING_MAX_N_S_PER_M  # it used the room
+    st = s["stability"]
+    assert st["verdict"] == "rest"
+    assert not st["unstable"], st
+    assert st["channel_generated_j"] < 0.0
+    for site in ("local", "remote"):
+        assert st["rest"][site]["settled_s"] is not None  # at rest before the window's end
+
+
 def test_the_free_space_operator_pulls_toward_the_goal_then_lets_go() -> None:
     import numpy as np
 
