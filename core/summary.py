@@ -141,9 +141,11 @@ REST_SKIP_S = 1.0
 """The rest window starts this long after the operator stopped driving (its plan done, or
 the hand let go) plus one round trip [s]: the last move's own ringing and the peer's
 delayed answer to it are not yet rest."""
-REST_MIN_S = 2.0
+REST_MIN_S = 4.0
 """A rest window shorter than this gives no verdict of its own [s] (then the whole-run
-index and growth decide) ..."""
+index and growth decide): the coupling's own mode (1.25 Hz, ζ ≈ 0.13) dies out with a
+time constant of about 1 s, and a 2 s window called a plain ring-down at 0-100 ms
+unstable in 1-2 of 3 free-space trials (15-22 mm/s at its end) ..."""
 REST_ROUND_TRIPS = 8.0
 """... nor one shorter than this many round trips: a delayed coupling rings with a period
 of one to two round trips (1.33 Hz at 200 ms one way, 1.0 Hz at 400 ms), and it dies out

@@ -28,7 +28,7 @@ from telemap.core.summary import (
 
 ARGS = (
     "--clock", "lockstep", "--scenario", "free-space", "--latency", "200ms",
-    "--duration", "8s", "--no-record", "--seed", "0",
+    "--duration", "9s", "--no-record", "--seed", "0",
 )  # fmt: skip
 
 
@@ -100,7 +100,7 @@ def test_pick_and_place_at_200_ms_comes_to_rest_with_the_layer_and_keeps_ringing
     plain coupling keeps oscillating and the layered one comes to rest."""
     args = (
         "--clock", "lockstep", "--scenario", "pick-and-place", "--latency", "200ms",
-        "--duration", "18s", "--no-record", "--seed", "1",
+        "--duration", "20s", "--no-record", "--seed", "1",
     )  # fmt: skip
     plain, _ = run_demo(tmp_path, "pp-plain", *args, "--passivity", "none")
     tdpa, _ = run_demo(tmp_path, "pp-tdpa", *args, "--passivity", "tdpa")
