@@ -103,9 +103,19 @@ class Mapping(abc.ABC):
 
 
 def vec3(value: ArrayLike, name: str) -> Vec3:
-    """Read a finite 3-vector as three Python floats (fast path for float64 arrays)."""
+    """Read a finite 3-vector as three Python floats.
+
+    Fast paths for float64 arrays and for tuples of three floats (a decoded message's
+    fields, what the sites map every tick): both give the floats the general path would.
+    """
     if type(value) is np.ndarray and value.shape == (3,) and value.dtype is _F64:
         a, b, c = value.tolist()
+    elif (
+        type(value) is tuple
+        and len(value) == 3
+        and type(value[0]) is type(value[1]) is type(value[2]) is float
+    ):
+        a, b, c = value
     else:
         try:
             arr = np.asarray(value, dtype=np.float64)

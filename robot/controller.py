@@ -17,6 +17,7 @@ the mode passed to :meth:`ImpedanceController.compute` selects them.
 from __future__ import annotations
 
 import math
+import operator
 from typing import cast
 
 import numpy as np
@@ -309,8 +310,9 @@ class ImpedanceController:
         counts = self.limit_ticks
         if self._have_prev and rate >= self._rate_at:
             counts["torque_rate"] += 1
+        # |τ_i| >= bound_i for some joint (maps, not a generator: half the cost per tick)
         if peak >= self._torque_at_min and any(
-            abs(v) >= m for v, m in zip(self.last_tau.tolist(), self._torque_at, strict=True)
+            map(operator.ge, map(abs, self.last_tau.tolist()), self._torque_at)
         ):
             counts["torque"] += 1
 
@@ -320,7 +322,7 @@ class ImpedanceController:
             self._slew_position[:] = self.model.terms.position_m
             self._slew_valid = True
         step = requested_m - self._slew_position
-        n = math.sqrt(float(step @ step))
+        n = math.sqrt(step.dot(step))  # the BLAS dot of ``@``, without matmul's dispatch
         max_step = vmax * self.dt_s
         if n > max_step:
             step *= max_step / n

@@ -55,6 +55,7 @@ plan, tick by tick.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -72,6 +73,12 @@ __all__ = ["Aim", "HandParameters", "OperatorAction", "VirtualOperator"]
 
 FloatArray = NDArray[np.float64]
 _MAX_CLUTCHES = 3  # per movement; then the hand just goes as far as the box allows
+
+
+def _norm(v: FloatArray) -> float:
+    """|v| for a float64 vector, as ``np.linalg.norm`` computes it (√(v·v)), without its
+    dispatch (several µs, in the checks the plan makes every tick)."""
+    return math.sqrt(v.dot(v))
 
 
 @dataclass(frozen=True)
@@ -93,6 +100,25 @@ class OperatorAction:
     phase: str
     done: bool
     plan_position_m: FloatArray = field(default_factory=lambda: np.zeros(3))
+
+    @classmethod
+    def build(
+        cls,
+        wrench: FloatArray,
+        gripper_closed: bool,
+        clutch_request: bool,
+        phase: str,
+        done: bool,
+        plan_position_m: FloatArray,
+    ) -> OperatorAction:
+        """The constructor of the operators' 1 kHz ``step``: the same fields, without the
+        frozen dataclass's per-field setattr (about half its cost)."""
+        self = object.__new__(cls)
+        self.__dict__.update(
+            wrench=wrench, gripper_closed=gripper_closed, clutch_request=clutch_request,
+            phase=phase, done=done, plan_position_m=plan_position_m,
+        )  # fmt: skip
+        return self
 
 
 class VirtualOperator(RemoteView):
@@ -198,7 +224,7 @@ class VirtualOperator(RemoteView):
                 break
         done = self._i >= len(self._steps)
         wrench = self._wrench(ee)
-        return OperatorAction(
+        return OperatorAction.build(
             wrench=wrench,
             gripper_closed=self._closed,
             clutch_request=self._clutch,
@@ -236,9 +262,12 @@ class VirtualOperator(RemoteView):
             tau = (elapsed - self._delay) / self._T if self._T > 0 else 1.0
             s, ds = min_jerk(tau)
             rate = ds / self._T if (self._T > 0 and 0.0 <= tau <= 1.0) else 0.0
+            # p0 + s d and rate d, written in place (the same products and sums as the
+            # expressions, without their temporaries)
             d = self._goal - self._p0
-            self._plan_p[:] = self._p0 + s * d
-            self._plan_v[:] = rate * d
+            np.multiply(d, s, out=self._plan_p)
+            self._plan_p += self._p0
+            np.multiply(d, rate, out=self._plan_v)
             dyaw = self._yaw_goal - self._yaw0
             self._plan_yaw = self._yaw0 + s * dyaw
             self._plan_yaw_rate = rate * dyaw
@@ -246,7 +275,7 @@ class VirtualOperator(RemoteView):
                 return False
             if self._clutch or self._partial:
                 # wait until the arm has settled there (or timed out), then go on
-                far = np.linalg.norm(ee.position_m - self._goal) > 2 * self.hand.settle_tolerance_m
+                far = _norm(ee.position_m - self._goal) > 2 * self.hand.settle_tolerance_m
                 if far and elapsed < self._delay + self._T + self.hand.settle_timeout_s:
                     return False
                 if self._clutch:
@@ -265,8 +294,8 @@ class VirtualOperator(RemoteView):
         if step.kind == "settle" and self._sees_remote():
             return self._finish()  # the move before it settled on the view
         if step.kind == "settle":
-            err = float(np.linalg.norm(ee.position_m - self._plan_p))
-            slow = float(np.linalg.norm(ee.linear_velocity)) < 0.03
+            err = _norm(ee.position_m - self._plan_p)
+            slow = _norm(ee.linear_velocity) < 0.03
             if (err < step.tolerance_m and slow) or elapsed > self.hand.settle_timeout_s:
                 return self._finish()
             return False

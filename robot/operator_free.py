@@ -91,9 +91,10 @@ class FreeSpaceOperator:
         if not self._released:
             tau = (time_s - self._t0) / self._T
             s, ds = min_jerk(tau)
-            d = self._goal - self._p0
-            self._plan_p[:] = self._p0 + s * d
-            self._plan_v[:] = (ds / self._T if 0.0 <= tau <= 1.0 else 0.0) * d
+            d = self._goal - self._p0  # p0 + s d and its rate, in place (as the operator's)
+            np.multiply(d, s, out=self._plan_p)
+            self._plan_p += self._p0
+            np.multiply(d, ds / self._T if 0.0 <= tau <= 1.0 else 0.0, out=self._plan_v)
             if tau >= 1.0:
                 self._released = True
                 self.release_s = time_s
@@ -102,7 +103,7 @@ class FreeSpaceOperator:
         else:
             R_ref = self._R_ref if self._R_ref is not None else ee.rotation
             wrench = hand_wrench(self.hand, self._plan_p, self._plan_v, 0.0, 0.0, R_ref, ee)
-        return OperatorAction(
+        return OperatorAction.build(
             wrench=wrench,
             gripper_closed=False,
             clutch_request=False,

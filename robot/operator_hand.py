@@ -134,7 +134,7 @@ def hand_wrench(
     n = math.sqrt(fx * fx + fy * fy + fz * fz)
     s = hand.force_max_n / n if n > hand.force_max_n else 1.0
     # R_plan Rᵀ with R_plan = Rz(yaw) R_ref: rotate the rows of E = R_ref Rᵀ about z.
-    a, b, c3 = (R_ref @ ee.rotation.T).tolist()
+    a, b, c3 = R_ref.dot(ee.rotation.T).tolist()  # (the BLAS product of ``@``, dispatched faster)
     cy, sy = math.cos(plan_yaw), math.sin(plan_yaw)
     rows = [
         [cy * a[0] - sy * b[0], cy * a[1] - sy * b[1], cy * a[2] - sy * b[2]],

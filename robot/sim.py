@@ -77,6 +77,12 @@ class MujocoBackend:
         self._dsl = _as_slice(self._dadr)
         self._asl = _as_slice(self._act)
         self._jac = np.zeros((6, model.nv))
+        # The per-tick calls keep views of MjData's arrays (fixed buffers for the model's
+        # life) and of the Jacobian's halves: each MjData attribute access builds a new view.
+        self._qpos, self._qvel, self._ctrl = self.data.qpos, self.data.qvel, self.data.ctrl
+        self._qfrc = self.data.qfrc_applied
+        self._jacp, self._jacr, self._jac_t = self._jac[:3], self._jac[3:], self._jac.T
+        self._f0, self._f1 = (int(i) for i in self._fadr)
         self._wrench = np.zeros(6)
         self._wrench_on = False
         self._closed = False
@@ -89,13 +95,12 @@ class MujocoBackend:
     # -- RobotBackend --------------------------------------------------------------------
     def read(self) -> JointState:
         """Joint state now (simulated time in ``time_s``)."""
-        d = self.data
-        fq = self._fadr
+        qpos = self._qpos
         return JointState.from_backend(
-            d.qpos[self._qsl],
-            d.qvel[self._dsl],
-            float(d.time),
-            float(d.qpos[fq[0]] + d.qpos[fq[1]]),
+            qpos[self._qsl],
+            self._qvel[self._dsl],
+            float(self.data.time),
+            float(qpos[self._f0] + qpos[self._f1]),
         )
 
     def write(self, tau_nm: FloatArray) -> None:
@@ -104,15 +109,16 @@ class MujocoBackend:
         MuJoCo clamps them to the motors' ``ctrlrange`` (the Panda's torque limits).
         """
         tau = np.asarray(tau_nm, dtype=float)
-        if tau.shape != (N_JOINTS,) or not math.isfinite(float(tau @ tau)):
+        if tau.shape != (N_JOINTS,) or not math.isfinite(tau.dot(tau)):
             raise RobotError(f"write: torques must be 7 finite numbers, got {tau!r}")
-        self.data.ctrl[self._asl] = tau
+        self._ctrl[self._asl] = tau
 
     def step(self) -> None:
         """Advance one control period (``substeps`` physics steps)."""
+        model, data, before = self.model, self.data, self._before_physics_step
         for _ in range(self.substeps):
-            self._before_physics_step()
-            mujoco.mj_step(self.model, self.data)
+            before()
+            mujoco.mj_step(model, data)
         self._after_control_step()
 
     def set_gripper(self, closed: bool) -> None:
@@ -158,10 +164,10 @@ class MujocoBackend:
             self.data.qfrc_applied[:] = 0.0
             return
         w = np.asarray(wrench, dtype=float)
-        if w.shape != (6,) or not math.isfinite(float(w @ w)):  # NaN, inf (or |w| > 1e150)
+        if w.shape != (6,) or not math.isfinite(w.dot(w)):  # NaN, inf (or |w| > 1e150)
             raise RobotError(f"apply_external_wrench: need 6 finite numbers, got {w!r}")
         self._wrench[:] = w
-        self._wrench_on = bool(w.any())
+        self._wrench_on = any(w.tolist())  # (w.any() costs a few times more, every tick)
         if not self._wrench_on:
             self.data.qfrc_applied[:] = 0.0
 
@@ -173,8 +179,8 @@ class MujocoBackend:
     # -- hooks ---------------------------------------------------------------------------
     def _before_physics_step(self) -> None:
         if self._wrench_on:
-            mujoco.mj_jacSite(self.model, self.data, self._jac[:3], self._jac[3:], self._site)
-            np.dot(self._jac.T, self._wrench, out=self.data.qfrc_applied)
+            mujoco.mj_jacSite(self.model, self.data, self._jacp, self._jacr, self._site)
+            np.dot(self._jac_t, self._wrench, out=self._qfrc)
 
     def _after_control_step(self) -> None:
         """Called after each control period (scene logic in subclasses)."""

@@ -8,6 +8,7 @@ state. Frames and units as in :mod:`telemap.robot.types`.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,17 +77,27 @@ class CartesianTarget:
         return self
 
 
-def _floats(name: str, value: object, n: int) -> list[float]:
-    """``value`` (array, tuple or list of ``n`` numbers) as a list, or RobotError naming it."""
+_NAMES = ("position_m", "linear_velocity", "angular_velocity", "quat_wxyz")
+
+
+def _floats(name: str, value: object, n: int) -> Sequence[float]:
+    """``value`` (array, tuple or list of ``n`` numbers) as a sequence, or RobotError naming it.
+
+    A tuple or list comes back as it is (the caller only reads it): a decoded message's
+    fields are tuples, and copying them is most of what this would cost.
+    """
     if isinstance(value, np.ndarray):
         value = value.tolist()
-    try:
-        items = list(value)  # type: ignore[call-overload]
-    except TypeError:
-        raise RobotError(f"CartesianTarget.{name}: cannot read {value!r} as {n} numbers") from None
-    if len(items) != n:
+    if type(value) is not tuple and type(value) is not list:
+        try:
+            value = list(value)  # type: ignore[call-overload]
+        except TypeError:
+            raise RobotError(
+                f"CartesianTarget.{name}: cannot read {value!r} as {n} numbers"
+            ) from None
+    if len(value) != n:  # type: ignore[arg-type]
         raise RobotError(f"CartesianTarget.{name}: expected {n} numbers, got {value!r}")
-    return items
+    return value  # type: ignore[return-value]
 
 
 def _target_fields(
@@ -105,43 +116,45 @@ def _target_fields(
     o = "CartesianTarget"
     if rotation is not None and quat_wxyz is not None:
         raise RobotError(f"{o}: give rotation or quat_wxyz, not both")
-    names = ["position_m", "linear_velocity", "angular_velocity"]
-    values = _floats("position_m", position_m, 3)
-    values += _ZERO3_LIST if linear_velocity is None else _floats(names[1], linear_velocity, 3)
-    values += _ZERO3_LIST if angular_velocity is None else _floats(names[2], angular_velocity, 3)
+    values = [*_floats("position_m", position_m, 3)]
+    values += _ZERO3_LIST if linear_velocity is None else _floats(_NAMES[1], linear_velocity, 3)
+    values += _ZERO3_LIST if angular_velocity is None else _floats(_NAMES[2], angular_velocity, 3)
     if quat_wxyz is not None:
         values += _floats("quat_wxyz", quat_wxyz, 4)
-        names.append("quat_wxyz")
     try:  # plain floats: a sum is the cheapest finiteness check (NaN and inf propagate)
         finite = math.isfinite(sum(values))
     except TypeError:
         raise RobotError(f"{o}: cannot read {values!r} as numbers") from None
-    if not finite:
-        spans = ((0, 3), (3, 6), (6, 9), (9, 13))[: len(names)]
+    if not finite:  # (without a quaternion, values[9:13] is empty: its sum is 0)
+        spans = ((0, 3), (3, 6), (6, 9), (9, 13))
         bad = next(
-            n for n, (a, b) in zip(names, spans, strict=True) if not math.isfinite(sum(values[a:b]))
+            n
+            for n, (a, b) in zip(_NAMES, spans, strict=True)
+            if not math.isfinite(sum(values[a:b]))
         )
         raise RobotError(f"{o}.{bad}: values must be finite, got {values[:13]}")
-    fields: dict[str, FloatArray | None] = {"rotation": None, "quat_wxyz": None}
     if quat_wxyz is not None:
-        w, x, y, z = (float(v) for v in values[9:13])
+        w, x, y, z = map(float, values[9:13])
         n = math.sqrt(w * w + x * x + y * y + z * z)
         if not 0.5 < n < 1.5:
             raise RobotError(f"{o}.quat_wxyz: quaternion (w, x, y, z) norm {n:.3f} is not ≈ 1")
         values[9:13] = (w / n, x / n, y / n, z / n)
         values += rotation_from_quat(w, x, y, z)
     buf = np.array(values, dtype=np.float64)
-    buf.flags.writeable = False
+    buf.setflags(write=False)  # (cheaper than ``buf.flags.writeable = False``)
+    R: FloatArray | None = None
+    q: FloatArray | None = None
     if quat_wxyz is not None:
-        fields["quat_wxyz"] = buf[9:13]
-        fields["rotation"] = buf[13:22].reshape(3, 3)
+        q = buf[9:13]
+        R = buf[13:22].reshape(3, 3)
     elif rotation is not None:
         R = _rotation("rotation", rotation, o)
         q = quat_from_matrix(R)
-        q.flags.writeable = False
-        fields["rotation"] = R
-        fields["quat_wxyz"] = q
-    fields["position_m"] = buf[0:3]
-    fields["linear_velocity"] = buf[3:6]
-    fields["angular_velocity"] = buf[6:9]
-    return fields
+        q.setflags(write=False)
+    return {
+        "position_m": buf[0:3],
+        "linear_velocity": buf[3:6],
+        "angular_velocity": buf[6:9],
+        "rotation": R,
+        "quat_wxyz": q,
+    }

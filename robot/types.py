@@ -168,9 +168,11 @@ class JointState:
             RobotError: A value is not finite (e.g. a diverging simulation).
         """
         buf = np.concatenate((q, dq))
-        if buf.shape != (2 * N_JOINTS,) or not math.isfinite(float(buf @ buf)):
+        # ndarray.dot and setflags: the same BLAS dot and flag as ``@`` and ``.flags``, at
+        # half their dispatch cost (this runs every tick)
+        if buf.shape != (2 * N_JOINTS,) or not math.isfinite(buf.dot(buf)):
             raise RobotError(f"JointState.from_backend: q, q̇ must be 7 finite numbers each: {buf}")
-        buf.flags.writeable = False
+        buf.setflags(write=False)
         self = object.__new__(cls)  # frozen: fill the fields in one dict update
         self.__dict__.update(q=buf[:7], dq=buf[7:], time_s=time_s, gripper_width_m=gripper_width_m)
         return self
@@ -272,7 +274,7 @@ def _as_list(value: object) -> list[float]:
 
 def _state_on(buf: FloatArray, time_s: float) -> CartesianState:
     """A CartesianState whose fields are read-only views of the packed ``buf`` (22,)."""
-    buf.flags.writeable = False
+    buf.setflags(write=False)
     self = object.__new__(CartesianState)
     # frozen dataclass: fill the instance dict in one call (no per-field __setattr__)
     self.__dict__.update(
