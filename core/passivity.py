@@ -53,10 +53,19 @@ division is at least :data:`VELOCITY_FLOOR_M_S` (below it the damper dissipates 
 the deficit, and the rest stays a deficit for the next ticks: no division by a vanishing
 velocity); |d| ≤ :data:`DRIFT_MAX_M` per axis.
 
-Rotation is not observed: the state message carries one energy value (a second reference
-for the orientation coupling would need a schema change), and the paper's rotational
-coupling (kpr) is weak next to the translational one; its work is in the site's
-``motion.coupling_work_j``.
+Rotation is a second port of the same kind, per rotational axis: the law's coupling torque
+m (eq. 2's orientation part) and the hand's angular velocity ω, P = −m·ω, its own observer,
+its own cumulative input energy in the state (``EEState.passivity_energy_rot_j``), and an
+impedance-type controller (a rotational damper m_pc = −β ω) at both sites (with
+``tdpa-drift`` too: an orientation drift is not offered). Its limits follow the
+translational ones scaled by the ratio of the paper's gains kpr/kp
+(:data:`ROTATION_SCALE_M2`, 0.05 m²): the cap β ≤ 0.05 m² × :func:`damping_cap` (10 N m
+s/rad up to a 0.42 s round trip, at most 100: β dt / I = 1.2 at the Panda's smallest
+rotational inertia at the hand, about 0.08 kg m², still inside the explicit damper's limit
+of 2), the reserve :data:`RESERVE_ROT_J` and the speed floor
+:data:`VELOCITY_FLOOR_RAD_S`. The two ports are kept apart (rather than one six-axis
+port) so that the translational layer acts exactly as it does without a rotation in the
+task, and a rotation cannot spend what a translation was given.
 
 Everything here is a few float operations a tick, on Python floats (no arrays, no I/O).
 """
@@ -99,11 +108,28 @@ def damping_cap(round_trip_s: float | None) -> float:
     return min(scaled, DAMPING_CAP_CEILING_N_S_PER_M)
 
 
+ROTATION_SCALE_M2 = 0.05
+"""The rotational port's damping cap and reserve are the translational ones times this
+[m²]: the paper's kpr / kp (15 N m/rad over 300 N/m)."""
+
+
+def rotational_damping_cap(round_trip_s: float | None) -> float:
+    """The rotational damper's cap at this measured round trip [N m s/rad]:
+    :data:`ROTATION_SCALE_M2` × :func:`damping_cap`."""
+    return ROTATION_SCALE_M2 * damping_cap(round_trip_s)
+
+
+VELOCITY_FLOOR_RAD_S = 5e-3
+"""The angular speed a rotational deficit is divided by is at least this [rad/s] (the
+translational floor over the 0.22 m that √:data:`ROTATION_SCALE_M2` stands for)."""
 VELOCITY_FLOOR_M_S = 1e-3
 """The speed a deficit is divided by is at least this [m/s]."""
 RESERVE_J = 0.05
 """Largest surplus a port keeps [J] (the spring energy of 1.8 cm of stretch at kp = 300 N/m):
 see the module docstring."""
+RESERVE_ROT_J = ROTATION_SCALE_M2 * 0.05
+"""Largest surplus the rotational port keeps [J] (2.5 mJ: the spring energy of 1° of twist
+at kpr = 15 N m/rad)."""
 DRIFT_MAX_M = 0.05
 """Largest remote drift per axis [m]."""
 DRIFT_RETURN_M_S = 0.02
@@ -111,7 +137,9 @@ DRIFT_RETURN_M_S = 0.02
 
 
 class PortObserver:
-    """Passivity observer of one port, per translational axis (see the module docstring).
+    """Passivity observer of one port, per axis: three translational (force [N], velocity
+    [m/s]) or three rotational ones (torque [N m], angular velocity [rad/s]); see the module
+    docstring.
 
     Args:
         dt_s: Control period [s].
@@ -151,7 +179,8 @@ class PortObserver:
 
 
 class ImpedancePC:
-    """Energy-reference passivity controller, impedance type (the local, operator side).
+    """Energy-reference passivity controller, impedance type (the local, operator side; at
+    both sites for the rotational port, with torques, angular velocities and N m s/rad).
 
     Args:
         dt_s: Control period [s].
@@ -338,6 +367,10 @@ class EnergyReference:
         self.peer_in_j = 0.0
         self.base_peer_j = 0.0
         self.refused = 0
+
+    def decreases(self, energy_j: float, incarnation: int) -> bool:
+        """Whether :meth:`offer` would refuse this value (changes nothing)."""
+        return incarnation == self.incarnation and not energy_j >= self.peer_in_j
 
     def offer(self, energy_j: float, incarnation: int) -> str:
         """``"ok"``, ``"new"`` (a new stream, rebased here) or ``"decreasing"`` (refused)."""

@@ -48,6 +48,10 @@ SCALARS = (
     "energy_dissipated_j",
     "damping_n_s_per_m",
     "drift_m",
+    "energy_rot_in_j",
+    "energy_rot_out_j",
+    "energy_rot_dissipated_j",
+    "damping_rot_n_m_s_per_rad",
 )
 """The time series a site records, in the order :meth:`SiteBase._statistics` fills them."""
 VECTORS = ("ee", "target")
@@ -177,7 +181,7 @@ class SiteBase:
             s[6] = self.slack_ms
             s[7] = float(self.gripper_closed)
             s[8] = self.chart_n1()
-            s[9], s[10], s[11], s[12], s[13] = self.passivity.record_values()
+            s[9:18] = self.passivity.record_values()
             self._vectors[0] = ee.position_m
             self._vectors[1] = self.ctl.last_target_position_m
             self.rec.sample(self.time_s, s, self._vectors, ee.quat_wxyz, js.q, js.gripper_width_m)

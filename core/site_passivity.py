@@ -10,7 +10,10 @@ with it every tick (:class:`telemap.core.tick.SiteCore` holds one :class:`SitePa
   with ``tdpa-drift`` the remote's drift), and
   send this port's cumulative input energy with the state;
 - accept the peer's energy only if it does not decrease within one peer incarnation (a new
-  incarnation starts a new stream: this port's energies count from there).
+  incarnation starts a new stream: this port's energies count from there);
+- the same for the rotational port (the law's coupling torque and the angular velocity):
+  its observer in every mode, with tdpa a rotational damper at both sites, its energy
+  sent and checked beside the translational one.
 
 Why ``tdpa`` (a damper at the remote too) is the layer to use and ``tdpa-drift`` (the
 remote's admittance-type controller with position-drift compensation,
@@ -37,12 +40,16 @@ from telemap.core.passivity import (
     DRIFT_MAX_M,
     DRIFT_RETURN_M_S,
     RESERVE_J,
+    RESERVE_ROT_J,
+    ROTATION_SCALE_M2,
     VELOCITY_FLOOR_M_S,
+    VELOCITY_FLOOR_RAD_S,
     DriftPC,
     EnergyReference,
     ImpedancePC,
     PortObserver,
     damping_cap,
+    rotational_damping_cap,
 )
 from telemap.robot import CartesianState, ImpedanceController
 
@@ -80,11 +87,29 @@ class SitePassivity:
             self.impedance_pc = ImpedancePC(opts.dt_s)
         elif self.tdpa:
             self.drift_pc = DriftPC(opts.dt_s, controller.gains.kp)
+        # the rotational port (see telemap.core.passivity): a damper at both sites
+        self.port_rot = PortObserver(opts.dt_s)
+        self.energy_rot_ref = EnergyReference()
+        self._base_out_rot_j = 0.0
+        self._base_pc_rot_j = 0.0
+        self.rot_pc: ImpedancePC | None = None
+        if self.tdpa:
+            self.rot_pc = ImpedancePC(
+                opts.dt_s,
+                damping_max=rotational_damping_cap(None),
+                velocity_floor=VELOCITY_FLOOR_RAD_S,
+                reserve_j=RESERVE_ROT_J,
+            )
 
     @property
     def energy_sent_j(self) -> float:
         """What this site's state carries: its port's cumulative input energy (0 without tdpa)."""
         return self.port.in_j if self.tdpa else 0.0
+
+    @property
+    def energy_rot_sent_j(self) -> float:
+        """The same for the rotational port (0 without tdpa)."""
+        return self.port_rot.in_j if self.tdpa else 0.0
 
     @property
     def drift_m(self) -> list[float] | None:
@@ -93,8 +118,8 @@ class SitePassivity:
 
     @property
     def refused(self) -> int:
-        """Peer states refused for a decreasing energy."""
-        return self.energy_ref.refused
+        """Peer states refused for a decreasing energy (either port's)."""
+        return self.energy_ref.refused + self.energy_rot_ref.refused
 
     @property
     def peer_in_j(self) -> float:
@@ -117,16 +142,26 @@ class SitePassivity:
             pc.damping_max = cap
             if cap > self.max_cap:
                 self.max_cap = cap
+        if self.rot_pc is not None:
+            self.rot_pc.damping_max = rotational_damping_cap(r)
 
-    def offer(self, energy_j: float, incarnation: int) -> bool:
-        """The peer's energy of a new state: False if it decreased (refuse the state)."""
+    def offer(self, energy_j: float, energy_rot_j: float, incarnation: int) -> bool:
+        """The peer's energies of a new state (translational and rotational port): False if
+        either decreased (refuse the state; then neither is taken)."""
+        if self.energy_rot_ref.decreases(energy_rot_j, incarnation):
+            self.energy_rot_ref.refused += 1
+            return False
         verdict = self.energy_ref.offer(energy_j, incarnation)
         if verdict == "decreasing":
             return False
+        self.energy_rot_ref.offer(energy_rot_j, incarnation)
         if verdict == "new":
             self._base_out_j = self.port.out_j
             pc = self.impedance_pc or self.drift_pc
             self._base_pc_j = pc.dissipated_j - pc.forgotten_j if pc is not None else 0.0
+            self._base_out_rot_j = self.port_rot.out_j
+            rpc = self.rot_pc
+            self._base_pc_rot_j = rpc.dissipated_j - rpc.forgotten_j if rpc is not None else 0.0
         return True
 
     def coupled(self, ee: CartesianState, tau: FloatArray) -> FloatArray:
@@ -136,32 +171,49 @@ class SitePassivity:
         (saturated like the law's torque); the remote's drift moves its next target.
         """
         v = ee.linear_velocity
-        pc_l, pc_r = self.impedance_pc, self.drift_pc
+        wrench = self.ctl.last_wrench
+        pc_l, pc_r, pc_rot = self.impedance_pc, self.drift_pc, self.rot_pc
+        self.port_rot.add(wrench[3:], ee.angular_velocity)
+        J = self.ctl.model.terms.J
+        damped = False
+        if pc_rot is not None:
+            out_rot = self.port_rot.out_j - self._base_out_rot_j + self._base_pc_rot_j
+            mx, my, mz = pc_rot.step(out_rot, self.energy_rot_ref.received_j, ee.angular_velocity)
+            if pc_rot.damping != 0.0:
+                tau = tau + J[3] * mx + J[4] * my + J[5] * mz
+                damped = True
         if pc_r is not None:
-            self.port.add(pc_r.network_force(self.ctl.last_wrench[:3]), v)
+            self.port.add(pc_r.network_force(wrench[:3]), v)
             out = self.port.out_j - self._base_out_j + self._base_pc_j
             pc_r.step(out, self.energy_ref.received_j, v)
+        else:
+            self.port.add(wrench[:3], v)
+            if pc_l is not None:
+                out = self.port.out_j - self._base_out_j + self._base_pc_j
+                fx, fy, fz = pc_l.step(out, self.energy_ref.received_j, v)
+                if pc_l.damping != 0.0:
+                    tau = tau + J[0] * fx + J[1] * fy + J[2] * fz
+                    damped = True
+        if not damped:
             return tau
-        self.port.add(self.ctl.last_wrench[:3], v)
-        if pc_l is None:
-            return tau
-        out = self.port.out_j - self._base_out_j + self._base_pc_j
-        fx, fy, fz = pc_l.step(out, self.energy_ref.received_j, v)
-        if pc_l.damping == 0.0:
-            return tau
-        J = self.ctl.model.terms.J
-        tau = tau + J[0] * fx + J[1] * fy + J[2] * fz
         limit = self.ctl.limits.torque_max_nm
         return np.asarray(np.clip(tau, -limit, limit))
 
-    def record_values(self) -> tuple[float, float, float, float, float]:
-        """This port's E_in, E_out, the controller's dissipation [J], this tick's damping α
-        [N s/m] and the drift |d| [m] (0 where the layer has none), for the recording."""
+    def record_values(self) -> tuple[float, ...]:
+        """For the recording: this port's E_in, E_out, the controller's dissipation [J], this
+        tick's damping α [N s/m] and the drift |d| [m] (0 where the layer has none), then
+        the rotational port's E_in, E_out, dissipation [J] and damping β [N m s/rad]."""
+        rot, rpc = self.port_rot, self.rot_pc
+        rot_values = (
+            (rot.in_j, rot.out_j, rpc.dissipated_j, rpc.damping)
+            if rpc is not None
+            else (rot.in_j, rot.out_j, 0.0, 0.0)
+        )
         pc = self.impedance_pc or self.drift_pc
         if pc is None:
-            return self.port.in_j, self.port.out_j, 0.0, 0.0, 0.0
+            return (self.port.in_j, self.port.out_j, 0.0, 0.0, 0.0, *rot_values)
         drift = self.drift_pc.drift_norm_m if self.drift_pc is not None else 0.0
-        return self.port.in_j, self.port.out_j, pc.dissipated_j, pc.damping, drift
+        return (self.port.in_j, self.port.out_j, pc.dissipated_j, pc.damping, drift, *rot_values)
 
     def uncoupled(self) -> None:
         """A tick without coupling: the remote's drift starts again from zero."""
@@ -196,6 +248,26 @@ class SitePassivity:
                 velocity_floor_m_s=VELOCITY_FLOOR_M_S,
                 reserve_j=RESERVE_J,
                 forgotten_j=pc.forgotten_j,
+            )
+        rot = self.port_rot
+        out["rotation"] = {
+            "in_j": rot.in_j,
+            "out_j": rot.out_j,
+            "dissipated_j": self.rot_pc.dissipated_j if self.rot_pc is not None else 0.0,
+            "in_axes_j": list(rot.in_axes_j),
+            "out_axes_j": list(rot.out_axes_j),
+            "peer_in_j": self.energy_rot_ref.peer_in_j,
+            "refused_decreasing": self.energy_rot_ref.refused,
+        }
+        if self.rot_pc is not None:
+            out["rotation"].update(
+                controller="impedance",
+                max_damping_n_m_s_per_rad=self.rot_pc.max_damping,
+                active_ticks=self.rot_pc.active_ticks,
+                damping_cap_n_m_s_per_rad=ROTATION_SCALE_M2 * self.max_cap,
+                velocity_floor_rad_s=VELOCITY_FLOOR_RAD_S,
+                reserve_j=RESERVE_ROT_J,
+                forgotten_j=self.rot_pc.forgotten_j,
             )
         if pc_r is not None:
             out["drift"] = {

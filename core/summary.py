@@ -373,6 +373,10 @@ def stability_object(
         if p.get("controller") == "impedance":  # its damper acts beside the coupling wrench
             d = p.get("dissipated_j")
             work -= float(d) if isinstance(d, (int, float)) else 0.0
+        rot = p.get("rotation", {})
+        if rot.get("controller") == "impedance":  # so does the rotational damper
+            d = rot.get("dissipated_j")
+            work -= float(d) if isinstance(d, (int, float)) else 0.0
         energy[name] = {k: p.get(k, math.nan) for k in ("in_j", "out_j", "dissipated_j")}
         for k in (
             "max_damping_n_s_per_m", "damping_cap_n_s_per_m", "velocity_floor_m_s",
@@ -382,6 +386,16 @@ def stability_object(
                 energy[name][k] = p[k]
         if "drift" in p:
             energy[name]["drift"] = p["drift"]
+        if rot:
+            energy[name]["rotation"] = {
+                k: rot[k]
+                for k in (
+                    "in_j", "out_j", "dissipated_j", "max_damping_n_m_s_per_rad",
+                    "damping_cap_n_m_s_per_rad", "velocity_floor_rad_s", "reserve_j",
+                    "forgotten_j",
+                )
+                if k in rot
+            }  # fmt: skip
     generated = work > CHANNEL_ENERGY_MAX_J
     rest = _rest_of(local, remote)
     if rest is not None:  # the arms were left alone long enough: that decides

@@ -222,15 +222,16 @@ class SiteCore(SiteBase):
         A decreasing value is refused like a bad message: counted in the link's dropped
         (``energy_decreasing``), the last valid state kept.
         """
-        if self.passivity.offer(msg.passivity_energy_j, msg.incarnation):
+        p = self.passivity
+        if p.offer(msg.passivity_energy_j, msg.passivity_energy_rot_j, msg.incarnation):
             return True
         with self.link.stats.lock:  # shared with the link's callbacks
             self._incoming.dropped["energy_decreasing"] += 1
-        if self.passivity.refused <= MAX_STALL_EVENTS:
+        if p.refused <= MAX_STALL_EVENTS:
             self.event(
                 f"refused a {self.peer} state: its passivity energy "
-                f"{msg.passivity_energy_j!r} J is below the last "
-                f"{self.passivity.peer_in_j!r} J",
+                f"{msg.passivity_energy_j!r} J (rotation {msg.passivity_energy_rot_j!r} J) "
+                f"is below the last {p.peer_in_j!r} J ({p.energy_rot_ref.peer_in_j!r} J)",
                 "WARN",
             )
         return False
@@ -275,6 +276,7 @@ class SiteCore(SiteBase):
             sim_time_s=self.time_s,
             incarnation=self.link.incarnation,
             passivity_energy_j=self.passivity.energy_sent_j,
+            passivity_energy_rot_j=self.passivity.energy_rot_sent_j,
             **extras,
         )
         self.link.publish_state(state)

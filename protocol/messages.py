@@ -33,7 +33,8 @@ Conventions (the same everywhere in telemap):
 Schema: every message carries ``v`` (:data:`SCHEMA_VERSION`) and, on the wire, a ``type``
 tag (``"ee_state"``, ``"object_set"``, ``"command"``). Any change to a field bumps the
 version; receivers refuse versions they do not speak (a counted drop, reason ``version``).
-Version 2 added ``incarnation`` to every message and ``ready`` to the state.
+Version 2 added ``incarnation`` to every message and ``ready`` to the state; version 3
+``passivity_energy_rot_j`` to the state (the passivity layer's rotational port).
 
 Incarnation: each sending process draws a random 63-bit id at start
 (:func:`new_incarnation`; int64 on the wire) and puts it in every message it sends;

@@ -10,7 +10,7 @@ from typing import Any, Literal, NamedTuple
 
 from telemap.protocol.fields import fail
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 """Version of the message schema written in every message's ``v`` field."""
 
 

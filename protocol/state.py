@@ -82,6 +82,8 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
             finite (0 with ``--passivity none``). Non-decreasing within one incarnation:
             a property of the stream, checked where the peer receives it
             (:mod:`telemap.core.passivity`), not here.
+        passivity_energy_rot_j: The same for the port's rotational axes [J] (the
+            orientation coupling's observer; version 3).
         v: Schema version, :data:`SCHEMA_VERSION`.
     """
 
@@ -103,6 +105,7 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
     ready: bool = False
     sim_time_s: float = 0.0
     passivity_energy_j: float = 0.0
+    passivity_energy_rot_j: float = 0.0
     incarnation: int = 0
     v: int = SCHEMA_VERSION
 
@@ -144,6 +147,7 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
         gw = self.gripper_width_m
         sim = self.sim_time_s
         en = self.passivity_energy_j
+        er = self.passivity_energy_rot_j
         site = self.site
         if (
             type(p0) is float
@@ -162,13 +166,15 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
             and type(gw) is float
             and type(sim) is float
             and type(en) is float
+            and type(er) is float
             # inf + (-inf) is NaN and huge + huge is inf: both refused here, and the
             # slow path then checks each value on its own.
-            and _isfinite(p0 + p1 + p2 + l0 + l1 + l2 + a0 + a1 + a2 + gw + sim + en)
+            and _isfinite(p0 + p1 + p2 + l0 + l1 + l2 + a0 + a1 + a2 + gw + sim + en + er)
             and abs(_hypot(w, x, y, z) - 1.0) <= QUATERNION_TOLERANCE  # NaN/inf fail too
             and gw >= 0.0
             and sim >= 0.0
             and en >= 0.0
+            and er >= 0.0
             and type(seq) is int
             and type(st) is int
             and type(es) is int
@@ -258,6 +264,11 @@ class EEState(msgspec.Struct, tag="ee_state", **_STRUCT_OPTIONS):
             self,
             "passivity_energy_j",
             as_scalar(o, "passivity_energy_j", self.passivity_energy_j, minimum=0.0),
+        )
+        set_(
+            self,
+            "passivity_energy_rot_j",
+            as_scalar(o, "passivity_energy_rot_j", self.passivity_energy_rot_j, minimum=0.0),
         )
         for name in ("gripper_closed", "engaged", "holding", "clutched", "ready"):
             set_(self, name, as_flag(o, name, getattr(self, name)))

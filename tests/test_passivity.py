@@ -248,3 +248,95 @@ def test_a_site_sets_its_controllers_cap_from_the_smoothed_round_trip() -> None:
     plain.observe_round_trip(2_000_000_000)
     assert plain.impedance_pc is None
     assert plain.drift_pc is None
+
+
+def _rot_site(mode: str = "tdpa", site: str = "local") -> Any:
+    """A SitePassivity on a stand-in controller: a fixed wrench, an identity-like Jacobian."""
+    from types import SimpleNamespace
+
+    from telemap.core.site_passivity import SitePassivity
+
+    J = np.zeros((6, 7))
+    J[:6, :6] = np.eye(6)  # wrench component i acts on joint i
+    ctl = SimpleNamespace(
+        last_wrench=np.zeros(6),
+        model=SimpleNamespace(terms=SimpleNamespace(J=J)),
+        limits=SimpleNamespace(torque_max_nm=np.full(7, 87.0)),
+        gains=SimpleNamespace(kp=300.0),
+    )
+    opts = SimpleNamespace(dt_s=DT, passivity=mode, site=site)
+    return SitePassivity(opts, ctl), ctl  # type: ignore[arg-type]
+
+
+def test_the_rotational_port_is_observed_in_every_mode_and_its_energy_sent_with_tdpa() -> None:
+    from types import SimpleNamespace
+
+    for mode in ("none", "tdpa"):
+        sp, ctl = _rot_site(mode)
+        ctl.last_wrench[:] = [0.0, 0.0, 0.0, 0.0, 0.0, 2.0]  # 2 N m about z
+        ee = SimpleNamespace(linear_velocity=np.zeros(3), angular_velocity=np.array([0, 0, -0.5]))
+        for _ in range(1000):  # the arm turns against the torque: the network takes energy
+            sp.coupled(ee, np.zeros(7))
+        assert sp.port_rot.in_j == pytest.approx(1.0)  # 2 N m * 0.5 rad/s * 1 s
+        assert sp.port_rot.out_j == 0.0
+        assert sp.port.in_j == 0.0  # the translational port saw nothing
+        assert sp.energy_rot_sent_j == (pytest.approx(1.0) if mode == "tdpa" else 0.0)
+        assert sp.summary()["rotation"]["in_j"] == pytest.approx(1.0)
+
+
+def test_the_rotational_damper_dissipates_exactly_a_deficit_and_never_adds_energy() -> None:
+    from types import SimpleNamespace
+
+    from telemap.core.passivity import RESERVE_ROT_J, rotational_damping_cap
+
+    sp, ctl = _rot_site("tdpa", "remote")
+    assert sp.rot_pc is not None
+    assert sp.rot_pc.damping_max == rotational_damping_cap(None)
+    assert sp.offer(0.0, 0.0, 7)  # the peer's stream starts: nothing received yet
+    # the network pushes the arm along its turning: energy leaves through this port
+    ctl.last_wrench[:] = [0.0, 0.0, 0.0, 0.5, 0.0, 0.0]
+    w = np.array([0.2, 0.0, 0.0])
+    ee = SimpleNamespace(linear_velocity=np.zeros(3), angular_velocity=w)
+    powers = []
+    for _ in range(500):
+        tau = sp.coupled(ee, np.zeros(7))
+        powers.append(float(tau[3] * w[0]))  # the damper's torque is J[3]ᵀ m: on joint 3
+    out_rot = sp.port_rot.out_j
+    assert out_rot == pytest.approx(0.5 * 0.2 * 0.5)
+    assert max(powers) <= 0.0  # it only brakes
+    assert min(powers) < 0.0  # and it did act
+    assert tau[:3].tolist() == [0.0, 0.0, 0.0]
+    assert tau[4:].tolist() == [0.0] * 3
+    # with nothing received, it dissipates all that left (the cap permitting)
+    dissipated = sp.rot_pc.dissipated_j
+    assert dissipated == pytest.approx(out_rot, rel=1e-9)
+    assert sp.summary()["rotation"]["dissipated_j"] == dissipated
+    # energy received from the peer covers what leaves: the damper stops acting
+    assert sp.offer(0.0, 1.0, 7)
+    sp.coupled(ee, np.zeros(7))
+    assert sp.rot_pc.damping == 0.0
+    # and what lies above the rotational reserve is forgotten
+    assert sp.rot_pc.forgotten_j == pytest.approx(1.0 - RESERVE_ROT_J - 0.5 * 0.2 * DT, rel=1e-6)
+
+
+def test_a_decreasing_rotational_energy_refuses_the_state_and_takes_neither_value() -> None:
+    sp, _ = _rot_site("tdpa")
+    assert sp.offer(1.0, 1.0, 3)
+    assert not sp.offer(2.0, 0.5, 3)  # translation rose, rotation fell: refused whole
+    assert sp.energy_ref.peer_in_j == 1.0
+    assert sp.energy_rot_ref.peer_in_j == 1.0
+    assert sp.refused == 1
+    assert sp.offer(2.0, 1.5, 3)
+    assert sp.offer(0.1, 0.1, 4)  # a restarted peer: a new stream for both
+    assert sp.energy_rot_ref.received_j == 0.0
+
+
+def test_a_negative_rotational_energy_field_is_refused_when_built() -> None:
+    from telemap.protocol import EEState, ProtocolError
+
+    for bad in (-1e-9, math.nan, math.inf):
+        with pytest.raises(ProtocolError, match="passivity_energy_rot_j"):
+            EEState(
+                site="local", seq=1, stamp_ns=1, position_m=(0.0, 0.0, 0.0),
+                orientation_wxyz=(1.0, 0.0, 0.0, 0.0), passivity_energy_rot_j=bad,
+            )  # fmt: skip

@@ -15,6 +15,7 @@ from telemap.protocol import (
     DECODE_REASONS,
     MAX_MESSAGE_BYTES,
     NO_CHART,
+    SCHEMA_VERSION,
     Chart,
     Command,
     CommandKind,
@@ -69,6 +70,7 @@ ee_states = st.builds(
     clutched=st.booleans(),
     sim_time_s=st.floats(0, 1e6),
     passivity_energy_j=st.floats(0, 1e6),  # cumulative energy: never negative
+    passivity_energy_rot_j=st.floats(0, 1e6),
 )
 
 
@@ -139,7 +141,7 @@ def test_a_state_from_another_msgpack_writer_is_accepted() -> None:
             "stamp_ns": 10,
             "position_m": [1, 2, 3],  # integers are fine for float fields
             "orientation_wxyz": [0.0, 0.0, 0.0, 1.0],
-            "v": 2,
+            "v": SCHEMA_VERSION,
         }
     )
     s = decode(payload)

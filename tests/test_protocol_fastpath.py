@@ -48,6 +48,8 @@ def _payload(**change: Any) -> bytes:
         ("gripper_width_m", math.inf, "non_finite"),
         ("passivity_energy_j", math.nan, "non_finite"),
         ("passivity_energy_j", -math.inf, "non_finite"),
+        ("passivity_energy_rot_j", math.nan, "non_finite"),
+        ("passivity_energy_rot_j", -1e-9, "range"),
         ("angular_velocity_rad_s", [0.0, -math.inf, 0.0], "non_finite"),
         ("orientation_wxyz", [math.nan, 0.0, 0.0, 1.0], "non_finite"),
         ("orientation_wxyz", [0.6, 0.5, 0.5, 0.5], "quaternion"),

@@ -127,6 +127,7 @@ def test_replace_validates_again() -> None:
         ({"gripper_closed": 1}, "type", "gripper_closed"),
         ({"sim_time_s": math.nan}, "non_finite", "sim_time_s"),
         ({"passivity_energy_j": math.inf}, "non_finite", "passivity"),
+        ({"passivity_energy_rot_j": -0.5}, "range", "passivity_energy_rot_j"),
         ({"chart": (1, 2, 3)}, "shape", "chart"),
         ({"chart": (1, 2, 3, -2)}, "range", "chart"),
         ({"chart": (1, 2, 3, 0.5)}, "type", "chart"),

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import pytest
 from site_procs import run_demo
@@ -59,6 +60,15 @@ def test_the_channel_energy_counts_the_layers_dampers_as_part_of_the_network() -
     )
     assert st["channel_generated_j"] == pytest.approx(3.0)
     assert st["unstable"]
+    # the rotational dampers act beside the coupling torque: their share counts too
+    a, b = site(2.0, "impedance", 1.0), site(1.0, "impedance", 1.0)
+    for s_ in (a, b):
+        s_["passivity"]["rotation"] = {  # type: ignore[index]
+            "in_j": 0.1, "out_j": 0.2, "dissipated_j": 0.25, "controller": "impedance",
+        }  # fmt: skip
+    st = stability_object(a, b, "tdpa")
+    assert st["channel_generated_j"] == pytest.approx(0.5)
+    assert st["energy"]["local"]["rotation"]["dissipated_j"] == 0.25
     st = stability_object(site(0.2, None, 0.0), site(0.2, None, 0.0), "none")
     assert st["channel_generated_j"] == pytest.approx(0.4)
     assert not st["unstable"]
@@ -89,6 +99,21 @@ def test_at_200_ms_the_plain_coupling_oscillates_and_the_tdpa_layer_keeps_it_sta
         assert s["stability"]["verdict"] == "rest"
     assert plain["stability"]["rest"]["local"]["last_m_s"] > REST_SETTLED_M_S
     assert tdpa["stability"]["rest"]["remote"]["last_m_s"] < REST_GROWTH_FLOOR_M_S
+
+    # the rotational port: the plain coupling's orientation channel generates too (the
+    # ports' output beyond their input), the layer's rotational dampers keep it passive
+    def rotational_net_j(s: dict[str, Any]) -> float:
+        rot = [s["stability"]["energy"][site]["rotation"] for site in ("local", "remote")]
+        return sum(r["out_j"] - r["in_j"] - r["dissipated_j"] for r in rot)
+
+    assert rotational_net_j(plain) > CHANNEL_ENERGY_MAX_J
+    assert rotational_net_j(tdpa) < 0.0
+    for site in ("local", "remote"):
+        rot = tdpa["stability"]["energy"][site]["rotation"]
+        assert rot["dissipated_j"] > 0.0  # both sites' rotational dampers acted
+        assert 0.0 < rot["max_damping_n_m_s_per_rad"] <= rot["damping_cap_n_m_s_per_rad"]
+        assert plain["stability"]["energy"][site]["rotation"]["dissipated_j"] == 0.0
+        assert tdpa["sites"][site]["passivity"]["rotation"]["refused_decreasing"] == 0
 
 
 @pytest.mark.slow
@@ -233,6 +258,14 @@ def test_the_recording_shows_each_port_s_energies_damping_and_drift(tmp_path: Pa
         assert damping.min() >= 0.0
         assert damping.max() <= p["damping_cap_n_s_per_m"]
         assert damping.max() > 0.0  # the controller acted
+        rot = p["rotation"]
+        for k in ("in_j", "out_j", "dissipated_j"):
+            v = read_scalars(run / f"{site}.rrd", f"plots/energy_rot_{k}/{site}")[1]
+            assert np.all(np.diff(v) >= -1e-12), k  # cumulative, and a damper only takes
+            assert v[-1] == pytest.approx(rot[k], rel=0.05, abs=1e-3), k
+        beta = read_scalars(run / f"{site}.rrd", f"plots/damping_rot_n_m_s_per_rad/{site}")[1]
+        assert beta.min() >= 0.0
+        assert beta.max() <= rot["damping_cap_n_m_s_per_rad"]
         drift = series["drift_m"]
         if site == "remote":
             assert 0.0 < drift.max() <= p["drift"]["cap_m"] * math.sqrt(3) + 1e-9

@@ -243,6 +243,15 @@ PLOT_TABS: tuple[tuple[str, tuple[str, ...]], ...] = (
         ("energy_in_j", "energy_out_j", "energy_dissipated_j"),
     ),
     ("passivity: damping [N s/m], drift [m]", ("damping_n_s_per_m", "drift_m")),
+    (
+        "passivity, rotation: energy in, out, dissipated [J], damping [N m s/rad]",
+        (
+            "energy_rot_in_j",
+            "energy_rot_out_j",
+            "energy_rot_dissipated_j",
+            "damping_rot_n_m_s_per_rad",
+        ),
+    ),
 )
 """The time-series tabs: a title and the ``plots/<name>`` series each shows (both sites)."""
 CAMERA_POSITION_M = (1.55, -1.05, 0.95)
