@@ -82,18 +82,23 @@ def run_loop(
     streak = longest = 0
     stopped_by = None
     causes = LateTickCauses()
+    # A lockstep tick has no deadline (its slack is 0): none is ever late, so the causes'
+    # two getrusage a tick (for the late ones) would measure nothing.
+    track_causes = lockstep is None
     frozen = freeze_startup_objects()
     if lockstep is not None and not lockstep.start(opts.lockstep_timeout_s):
         stopped_by = "signal" if stop.stop else "lockstep_timeout"
         core.event(f"lockstep: the peer did not subscribe within {opts.lockstep_timeout_s:g} s")
     while stopped_by is None and not stop.stop and (max_ticks is None or core.ticks < max_ticks):
         t0 = monotonic_ns()
-        causes.tick_started(t0)
+        if track_causes:
+            causes.tick_started(t0)
         core.tick(now_ns())
         work.add((monotonic_ns() - t0) * 1e-6)
         if on_tick is not None and not on_tick(core.ticks):
             break
-        causes.tick_ended()
+        if track_causes:
+            causes.tick_ended()
         try:
             timing = clock.wait()
         except TelemapError as exc:

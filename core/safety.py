@@ -186,6 +186,13 @@ class Engagement:
         self.ready = False
         self.enabled = True
         self.settled = True
+        self.coupled = False
+        """Whether the peer's mapped state drives this site now (ENGAGING or ENGAGED).
+
+        An attribute kept by :meth:`_enter` (the one place the phase changes), not a
+        property: the tick and the sites read it several times a tick, and each Python
+        3.11 look-up of an enum member (``Phase.ENGAGED``) costs about 0.1 µs.
+        """
         self._started = False
 
     def update(
@@ -209,25 +216,25 @@ class Engagement:
         if not self._started:
             self._started = True
             self.hold_position = position_m.copy()
-        phase = self.phase
         if not self.enabled:
             self.ready = False
-            if phase is not Phase.WAITING:
+            if self.phase is not Phase.WAITING:
                 self._enter(Phase.WAITING, time_s, position_m, "disengaged")
             self.blend, self.gain_scale = 0.0, 0.0
             return self.phase
+        coupled = self.coupled  # at the start of this update: ENGAGING or ENGAGED
         self.ready = peer_fresh
-        if phase in (Phase.WAITING, Phase.HOLDING) and not self.settled:
+        if not coupled and not self.settled:
             self.ready = False  # not at rest yet (braking): neither engage nor invite the peer
         both = self.ready and peer_ready
-        if phase in (Phase.WAITING, Phase.HOLDING) and both:
+        if not coupled and both:
             self._ramp_from = position_m.copy()
             self._ramp_s = cfg.ramp_s
             self._ramp_tau = 0.0
             self._ramp_t = time_s
             self._fade_from = self.gain_scale
             self._enter(Phase.ENGAGING, time_s, position_m, "peer fresh and ready")
-        elif phase in (Phase.ENGAGING, Phase.ENGAGED) and not both:
+        elif coupled and not both:
             reason = "peer_stale" if not peer_fresh else "peer_not_ready"
             self.holds += 1
             self.hold_reasons[reason] += 1
@@ -236,7 +243,10 @@ class Engagement:
             self._enter(Phase.HOLDING, time_s, position_m, why)
         elapsed = time_s - self._since_s
         self.blend_rate = 0.0
-        if self.phase is Phase.ENGAGING:
+        phase = self.phase
+        if phase is Phase.ENGAGED:  # the common case first (one enum look-up a tick)
+            self.blend, self.gain_scale = 1.0, 1.0
+        elif phase is Phase.ENGAGING:
             # τ advances at 1/T with T sized by target() to the current distance, so the
             # blend's speed ṡ·d stays bounded while the target moves away (an operator
             # walking off during the ramp) and s stays continuous.
@@ -248,9 +258,7 @@ class Engagement:
             self.gain_scale = self._fade_from + (1.0 - self._fade_from) * self.blend
             if self.blend >= 1.0 and peer_coupled:
                 self._enter(Phase.ENGAGED, time_s, position_m, "ramp done, peer coupled")
-        elif self.phase is Phase.ENGAGED:
-            self.blend, self.gain_scale = 1.0, 1.0
-        elif self.phase is Phase.HOLDING:
+        elif phase is Phase.HOLDING:
             self.blend = 0.0
             self.gain_scale = self._fade_from * (1.0 - min_jerk(elapsed / cfg.fade_s)[0])
         else:
@@ -309,13 +317,9 @@ class Engagement:
             out[:] = self.hold_position
         return out
 
-    @property
-    def coupled(self) -> bool:
-        """Whether the peer's mapped state drives this site now."""
-        return self.phase in (Phase.ENGAGING, Phase.ENGAGED)
-
     def _enter(self, phase: Phase, time_s: float, position_m: Vec3, why: str) -> None:
         self.phase = phase
+        self.coupled = phase is Phase.ENGAGING or phase is Phase.ENGAGED
         self._since_s = time_s
         if phase in (Phase.HOLDING, Phase.WAITING):
             self.hold_position = position_m.copy()

@@ -161,7 +161,10 @@ class SiteBase:
 
     def _statistics(self, ee: CartesianState, js: JointState) -> None:
         if self.engagement.phase is Phase.ENGAGED and not math.isnan(self.mapped_position[0]):
-            ex, ey, ez = (ee.position_m - self.mapped_position).tolist()
+            # in Python floats: the same IEEE differences as numpy's, without a temporary array
+            px, py, pz = ee.position_m.tolist()
+            mx, my, mz = self.mapped_position.tolist()
+            ex, ey, ez = px - mx, py - my, pz - mz
             err = math.sqrt(ex * ex + ey * ey + ez * ez)
             self.tracking.add(err)
         else:

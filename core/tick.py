@@ -99,13 +99,21 @@ class SiteCore(SiteBase):
 
     # -- the tick ------------------------------------------------------------------------
     def tick(self, now_ns: int) -> None:
-        """One control step (read → map → control → publish → record)."""
-        js = self.robot.read()
+        """One control step (read → map → control → publish → record).
+
+        The phase and coupling that :meth:`~telemap.core.safety.Engagement.update` decides
+        are read once and passed on (to the re-engagement figures and the own state), and
+        the parts used several times are local names: a tick runs a thousand times a second.
+        """
+        robot = self.robot
+        eng = self.engagement
+        js = robot.read()
         ee = self.ctl.observe(js)
         self.ee = ee
-        self.time_s = js.time_s
-        if self._last_tick_ns and now_ns - self._last_tick_ns > self._stall_ns:
-            self._stall(now_ns - self._last_tick_ns, ee)
+        self.time_s = time_s = js.time_s
+        last_ns = self._last_tick_ns
+        if last_ns and now_ns - last_ns > self._stall_ns:
+            self._stall(now_ns - last_ns, ee)
         self._last_tick_ns = now_ns
         self._receive(now_ns)
         self.inputs(ee, now_ns)
@@ -115,34 +123,34 @@ class SiteCore(SiteBase):
             self.peer_alive_before = alive
             if alive:
                 self.peer_stopped = False  # a (re)started peer may couple again
-        self.engagement.enabled = (
+        eng.enabled = (
             not self.peer_stopped
             and self.coupling_allowed()
-            and not (self._robot_can_fault and self.robot.fault is not None)
+            and not (self._robot_can_fault and robot.fault is not None)
         )  # a faulted robot holds this site, and (not ready) its peer too
-        self.engagement.settled = self.settled()
+        eng.settled = self.settled()
         ready = self.holder.ready
         if ready and not self._grid_logged:
             self._grid_logged = True
             if self._grid is not None:
                 self._grid.start(self.holder.mapping, self.holder.local_objects)
-        fresh = alive and self.watchdog.fresh(now_ns) and ready
-        before = self.engagement.phase
+        watchdog = self.watchdog
+        fresh = alive and watchdog.fresh(now_ns) and ready
+        before = eng.phase
         peer = self.peer_state
-        phase = self.engagement.update(
-            self.time_s,
+        phase = eng.update(
+            time_s,
             fresh and peer is not None,
             ee.position_m,
             peer_ready=peer is not None and peer.ready,
             peer_coupled=peer is not None and peer.engaged,
         )
+        gap = watchdog.gap_ns(now_ns)
         if phase is not before:
-            self.reengagement.phase_changed(before, phase, self.time_s)
-        if phase is Phase.ENGAGING and before is not Phase.ENGAGING and self.peer_state:
-            self.on_engage(ee, self.peer_state)
-        gap = self.watchdog.gap_ns(now_ns)
-        if phase is not before:
-            cause = self.engagement.events[-1] if self.engagement.events else ""
+            self.reengagement.phase_changed(before, phase, time_s)
+            if phase is Phase.ENGAGING and peer is not None:
+                self.on_engage(ee, peer)
+            cause = eng.events[-1] if eng.events else ""
             if gap is None:
                 why = f" ({cause})"
             else:
@@ -152,22 +160,22 @@ class SiteCore(SiteBase):
                 )
             self.event(f"{before.value} -> {phase.value}{why}")
         self._prev_gap_ns = gap if gap is not None else 0
-        self.mapped_position[:] = math.nan
-        if self.engagement.coupled and self.peer_state is not None:
-            target = self.target(ee, self.peer_state)
+        self.mapped_position.fill(math.nan)  # target() sets it when it maps
+        coupled = eng.coupled
+        if coupled and peer is not None:
+            target = self.target(ee, peer)
             tau = self.ctl.compute(target, ControlMode.TRACK)
             tau = self.passivity.coupled(ee, tau)
         else:
             target_u, mode = self.uncoupled(ee)
             tau = self.ctl.compute(target_u, mode)
             self.passivity.uncoupled()
-        self.robot.write(tau)
-        self.robot.step()
-        if self.engagement.coupled:
-            self.reengagement.add(self.time_s, self.engagement.phase, self.ctl,
-                                  self.uncoupled_force)  # fmt: skip
+        robot.write(tau)
+        robot.step()
+        if coupled:
+            self.reengagement.add(time_s, phase, self.ctl, self.uncoupled_force)
         self._prev_position[:] = ee.position_m
-        self._publish(ee, now_ns)
+        self._publish(ee, now_ns, coupled, phase)
         self._statistics(ee, js)
         if self._grid is not None and self._grid.busy:
             self._grid.step()
@@ -255,10 +263,13 @@ class SiteCore(SiteBase):
         else:
             self.holder.set_objects(local=positions)
 
-    def _publish(self, ee: CartesianState, now_ns: int) -> None:
+    def _publish(self, ee: CartesianState, now_ns: int, coupled: bool, phase: Phase) -> None:
+        """Publish this tick's own state (``coupled`` and ``phase``: the engagement's now)."""
         self.seq += 1
         extras = self.state_extras()
-        echo_stamp_ns, echo_age_ns = self.link.echo(now_ns)
+        link = self.link
+        echo_stamp_ns, echo_age_ns = link.echo(now_ns)
+        passivity = self.passivity
         state = EEState(
             site=self._site_literal,
             seq=self.seq,
@@ -270,16 +281,16 @@ class SiteCore(SiteBase):
             echo_stamp_ns=echo_stamp_ns,
             echo_age_ns=echo_age_ns,
             gripper_closed=self.gripper_closed,
-            engaged=self.engagement.coupled,
-            holding=self.engagement.phase is Phase.HOLDING,
+            engaged=coupled,
+            holding=phase is Phase.HOLDING,
             ready=self.engagement.ready,
             sim_time_s=self.time_s,
-            incarnation=self.link.incarnation,
-            passivity_energy_j=self.passivity.energy_sent_j,
-            passivity_energy_rot_j=self.passivity.energy_rot_sent_j,
+            incarnation=link.incarnation,
+            passivity_energy_j=passivity.energy_sent_j,
+            passivity_energy_rot_j=passivity.energy_rot_sent_j,
             **extras,
         )
-        self.link.publish_state(state)
+        link.publish_state(state)
         if now_ns >= self._next_objects_ns:
             self._next_objects_ns = now_ns + round(self.opts.objects_period_s * 1e9)
             positions = self.own_objects()

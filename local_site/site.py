@@ -64,6 +64,7 @@ class LocalSite(SiteCore):
         self.clutches = 0
         self.motion = MotionStats.for_options(self.opts)
         self.chart = NO_CHART
+        self._chart_report: Any = None  # the mapping's chart that self.chart copies
         self.action: Any = None
         self.operator_done_at_s: float | None = None  # when its plan ended (hands off)
         self._fade_target = np.zeros(3)
@@ -143,9 +144,13 @@ class LocalSite(SiteCore):
         if isinstance(m, LocallyLinearMapping):
             centre = m.select_center(ee.position_m)
         x_d, v_d = m.backward(peer.position_m, peer.linear_velocity_m_s, center=centre)
-        if isinstance(m, LocallyLinearMapping) and m.chart is not None:
+        if isinstance(m, LocallyLinearMapping):
             c = m.chart
-            self.chart = Chart(c.n1, c.n2, c.c, c.d)
+            # the mapping keeps one report per chart and sector: a new wire chart only
+            # when the report changed (a centre, a sector or a rebuild)
+            if c is not None and c is not self._chart_report:
+                self._chart_report = c
+                self.chart = Chart(c.n1, c.n2, c.c, c.d)
         self.mapped_position[:] = x_d
         eng = self.engagement
         v = v_d if v_d is not None else self._zero3

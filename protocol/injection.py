@@ -181,6 +181,8 @@ class Injector:
             config.outage_period_s if config.outage_offset_s is None else (config.outage_offset_s)
         )
         self._offset = round(offset_s * scale)
+        self._loss = config.loss  # the config is frozen: read once, not per message
+        self._keep_order = config.keep_order
         self._origin: int | None = None
         self._last_due: int | None = None
         self.sent = 0
@@ -226,12 +228,12 @@ class Injector:
                 self.last_drop_reason = "outage"
                 return None
             start = end
-        if not reliable and u_loss < self.config.loss:
+        if not reliable and u_loss < self._loss:
             self.dropped["loss"] += 1
             self.last_drop_reason = "loss"
             return None
         due = start + max(0, round(self._delay + eps))
-        if self.config.keep_order and self._last_due is not None and due < self._last_due:
+        if self._keep_order and self._last_due is not None and due < self._last_due:
             due = self._last_due
         self._last_due = due
         return due

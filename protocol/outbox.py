@@ -59,7 +59,7 @@ class Outbox:
             self._state_put(_encode_checked(msg))  # msg is an EEState: checked above
             self._sent["state"] += 1
             return
-        self._send(self._put_state, encode(msg), "state", reliable=False)
+        self._send(self._put_state, _encode_checked(msg), "state", reliable=False)
 
     def publish_objects(self, msg: ObjectSet) -> None:
         """Publish this site's object set (republish it periodically; injection applies).

@@ -109,7 +109,8 @@ class RemoteSite(SiteCore):
         m = self.holder.mapping
         if m is None:
             return CartesianTarget.build(ee.position_m)
-        centre = peer.chart.n1 if peer.chart.n1 >= 0 else None
+        n1 = peer.chart.n1
+        centre = n1 if n1 >= 0 else None
         y_d, v_d = m.forward(peer.position_m, peer.linear_velocity_m_s, center=centre)
         self.mapped_position[:] = y_d
         eng = self.engagement
