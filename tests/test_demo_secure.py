@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import re
 import subprocess
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
@@ -59,13 +60,18 @@ def test_secure_demo_runs_secured_end_to_end(certs: Path, tmp_path: Path) -> Non
         m = re.search(r"listening on (tls/127\.0\.0\.1:(\d+))", line)
         assert m, line
         endpoint, port = m.group(1), int(m.group(2))
+        # the router completes a handshake with the set's CA and a site's cert ...
+        assert answers(port, tls_context(certs, "local"))
+        # ... and refuses a plain TCP client: it speaks TLS only. (That client gives up
+        # after its timeout, and on a loaded machine may close a connection before its
+        # first byte: the router then logs "tls handshake eof", so the check of the
+        # log below stops where this starts.)
+        plain_from = datetime.now(timezone.utc)
         plain = SessionConfig(
             mode="client", connect=(f"tcp/127.0.0.1:{port}",), connect_timeout_s=1.0
         )
         with pytest.raises(ProtocolError, match="no router accepted this client"):
-            open_session(plain).close()  # the router speaks TLS only
-        # ... and it was there: it completes a handshake with the set's CA and a site's cert
-        assert answers(port, tls_context(certs, "local"))
+            open_session(plain).close()
         code = proc.wait(timeout=240)
     finally:
         stop(proc)
@@ -80,7 +86,14 @@ def test_secure_demo_runs_secured_end_to_end(certs: Path, tmp_path: Path) -> Non
     _assert_coupled_and_exchanged(summary)
     assert f"telemap router: secured from {certs}: TLS with client certificates" in text
     assert f"secured     {endpoint}: TLS with client certificates" in text
-    assert "handshake eof" not in text  # the readiness check completes its TLS handshake
+    # the readiness checks (the demo's and the one above) complete their TLS handshakes:
+    # any "tls handshake eof" the router logged is stamped after the plain client started
+    eofs = [
+        datetime.fromisoformat(m.group(1).replace("Z", "+00:00"))
+        for m in re.finditer(r"(\d{4}-\d\d-\d\dT[\d:.]+Z)[^\n]*tls handshake eof", text)
+    ]
+    assert len(eofs) == text.count("tls handshake eof"), text  # every one has its time
+    assert all(t >= plain_from for t in eofs), text
 
 
 def test_secure_demo_without_dir_makes_and_removes_a_throw_away_set(tmp_path: Path) -> None:
