@@ -148,14 +148,12 @@ class SitePassivity:
     def offer(self, energy_j: float, energy_rot_j: float, incarnation: int) -> bool:
         """The peer's energies of a new state (translational and rotational port): False if
         either decreased (refuse the state; then neither is taken)."""
-        if self.energy_rot_ref.decreases(energy_rot_j, incarnation):
-            self.energy_rot_ref.refused += 1
-            return False
-        verdict = self.energy_ref.offer(energy_j, incarnation)
-        if verdict == "decreasing":
-            return False
+        for ref, energy in ((self.energy_ref, energy_j), (self.energy_rot_ref, energy_rot_j)):
+            if ref.decreases(energy, incarnation):
+                ref.refused += 1
+                return False
         self.energy_rot_ref.offer(energy_rot_j, incarnation)
-        if verdict == "new":
+        if self.energy_ref.offer(energy_j, incarnation) == "new":
             self._base_out_j = self.port.out_j
             pc = self.impedance_pc or self.drift_pc
             self._base_pc_j = pc.dissipated_j - pc.forgotten_j if pc is not None else 0.0

@@ -164,14 +164,17 @@ def test_the_energy_stream_refuses_a_decreasing_value_and_restarts_per_incarnati
     assert ref.received_j == pytest.approx(0.5)
 
 
-def test_a_negative_or_non_finite_energy_field_is_refused_when_built_or_decoded() -> None:
+@pytest.mark.parametrize("field", ["passivity_energy_j", "passivity_energy_rot_j"])
+def test_a_negative_or_non_finite_energy_field_is_refused_when_built_or_decoded(
+    field: str,
+) -> None:
     from telemap.protocol import EEState, ProtocolError
 
     for bad in (-1e-9, math.nan, math.inf):
-        with pytest.raises(ProtocolError, match="passivity_energy_j"):
+        with pytest.raises(ProtocolError, match=field):
             EEState(
                 site="local", seq=1, stamp_ns=1, position_m=(0.0, 0.0, 0.0),
-                orientation_wxyz=(1.0, 0.0, 0.0, 0.0), passivity_energy_j=bad,
+                orientation_wxyz=(1.0, 0.0, 0.0, 0.0), **{field: bad},
             )  # fmt: skip
 
 
@@ -329,14 +332,3 @@ def test_a_decreasing_rotational_energy_refuses_the_state_and_takes_neither_valu
     assert sp.offer(2.0, 1.5, 3)
     assert sp.offer(0.1, 0.1, 4)  # a restarted peer: a new stream for both
     assert sp.energy_rot_ref.received_j == 0.0
-
-
-def test_a_negative_rotational_energy_field_is_refused_when_built() -> None:
-    from telemap.protocol import EEState, ProtocolError
-
-    for bad in (-1e-9, math.nan, math.inf):
-        with pytest.raises(ProtocolError, match="passivity_energy_rot_j"):
-            EEState(
-                site="local", seq=1, stamp_ns=1, position_m=(0.0, 0.0, 0.0),
-                orientation_wxyz=(1.0, 0.0, 0.0, 0.0), passivity_energy_rot_j=bad,
-            )  # fmt: skip
