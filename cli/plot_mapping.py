@@ -123,6 +123,7 @@ def _check(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
 
 def run(args: argparse.Namespace) -> int:
     """Build both mappings, draw the PNG, write the recording."""
+    X, Y = _check(args)  # before matplotlib: its first import may build a font cache
     import matplotlib
 
     matplotlib.use("Agg")
@@ -131,7 +132,6 @@ def run(args: argparse.Namespace) -> int:
     from telemap.mapping import DiffeomorphicMapping, LocallyLinearMapping
     from telemap.mapping.grid import grid_lines, map_lines
 
-    X, Y = _check(args)
     ll = LocallyLinearMapping(X, Y)
     dm = DiffeomorphicMapping(X, Y)
     lines = grid_lines(X.min(0) - args.margin, X.max(0) + args.margin, args.grid)
