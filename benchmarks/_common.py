@@ -10,6 +10,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
 
 
@@ -79,3 +81,26 @@ def host_steal_s() -> float:
     except OSError:
         return 0.0
     return int(fields[8]) / os.sysconf("SC_CLK_TCK") if len(fields) > 8 else 0.0
+
+
+def memory_figures(samples: list[tuple[float, float]], settle_s: float) -> dict[str, Any]:
+    """A process's resident memory over the run: growth after ``settle_s`` (the target's
+    figure), growth above the highest value before it (what a warm-up that first frees, then
+    refills its heap does not show) and the slope over the run's second half [MB/min] (a
+    leak is a steady slope)."""
+    settled = [rss for ts, rss in samples if ts >= settle_s] or [rss for _, rss in samples]
+    warmup = [rss for ts, rss in samples if ts < settle_s] or [samples[0][1]]
+    half = [(ts, rss) for ts, rss in samples if ts >= samples[-1][0] / 2]
+    slope = float("nan")
+    if len(half) >= 3 and half[-1][0] > half[0][0]:
+        ts, rss = zip(*half, strict=True)
+        slope = 60.0 * float(np.polyfit(ts, rss, 1)[0])
+    return {
+        "first": samples[0][1],
+        "settled": settled[0],
+        "last": samples[-1][1],
+        "growth_after_settle": samples[-1][1] - settled[0],
+        "above_warmup_peak": samples[-1][1] - max(warmup),
+        "slope_second_half_mb_per_min": slope,
+        "samples": [(round(ts, 1), round(rss, 2)) for ts, rss in samples],
+    }

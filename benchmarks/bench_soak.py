@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from benchmarks._common import host_steal_s, print_table, write_results
+from benchmarks._common import host_steal_s, memory_figures, print_table, write_results
 
 JITTER_P99_TARGET_MS = 0.5
 OVERRUN_FRACTION_TARGET = 0.001
@@ -145,15 +145,7 @@ def run(duration_s: float, realtime: bool, keep: Path | None = None) -> dict[str
             "realtime": t.get("realtime"),
         }
     for name, samples in sorted(series.items()):
-        settled = [rss for ts, rss in samples if ts >= min(SETTLE_S, duration_s / 2)]
-        settled = settled or [rss for _, rss in samples]
-        out["rss_mb"][name] = {
-            "first": samples[0][1],
-            "settled": settled[0],
-            "last": samples[-1][1],
-            "growth_after_settle": samples[-1][1] - settled[0],
-            "samples": [(round(ts, 1), round(rss, 2)) for ts, rss in samples],
-        }
+        out["rss_mb"][name] = memory_figures(samples, min(SETTLE_S, duration_s / 2))
     return out
 
 
@@ -182,7 +174,8 @@ def main() -> None:
             ])  # fmt: skip
         for name, m in r["rss_mb"].items():
             rss_rows.append([key, name, m["first"], m["settled"], m["last"],
-                             m["growth_after_settle"]])  # fmt: skip
+                             m["growth_after_settle"], m["above_warmup_peak"],
+                             m["slope_second_half_mb_per_min"]])  # fmt: skip
         print(f"[{key}] host steal during the run: {r['host_steal_s']:.2f} s of CPU")
         for line in r["realtime_warnings"]:
             print(f"[{key}] {line}")
@@ -196,7 +189,16 @@ def main() -> None:
     )  # fmt: skip
     print_table(
         f"resident memory [MB] (target: growth < {GROWTH_TARGET_MB} MB after {SETTLE_S:.0f} s)",
-        ["mode", "process", "first", f"at {SETTLE_S:.0f} s", "last", "growth"],
+        [
+            "mode",
+            "process",
+            "first",
+            f"at {SETTLE_S:.0f} s",
+            "last",
+            "growth",
+            f"above the peak before {SETTLE_S:.0f} s",
+            "MB/min, 2nd half",
+        ],
         rss_rows,
     )
     results["targets"] = {

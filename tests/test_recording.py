@@ -1,13 +1,20 @@
 """Recorder: buffered samples reach the .rrd file, read back with Rerun's own reader."""
 
 import os
+import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from telemap import ConfigError
-from telemap.core.recording import Recorder, RecordingConfig, read_entities, read_scalars
+from telemap.core.recording import (
+    Recorder,
+    RecordingConfig,
+    read_entities,
+    read_scalars,
+    read_series,
+)
 from telemap.core.recording.writer import WRITER_NICE
 
 
@@ -38,6 +45,52 @@ def test_samples_events_and_objects_are_read_back(tmp_path: Path) -> None:
     np.testing.assert_allclose(t, np.arange(n) * 1e-3, atol=1e-9)
     np.testing.assert_allclose(v, np.arange(n) * 1e-4)
     assert rec.errors == 0
+
+
+def test_object_sets_of_a_file_recording_are_one_column_block(tmp_path: Path) -> None:
+    """A file-only recording sends the object sets (30 Hz while a board moves) with the next
+    block of columns, as one chunk (rerun's file sink keeps an index entry per chunk in
+    memory); every set comes back with its time, positions and labels."""
+    from rerun.chunk import RrdReader
+
+    path = tmp_path / "remote.rrd"
+    cfg = RecordingConfig(run_id="objects", path=path, flush_period_s=0.05, capacity=64)
+    rng = np.random.default_rng(1)
+    sets = [rng.normal(size=(4, 3)) for _ in range(8)]
+    with Recorder(cfg, "remote", scalars=("age_ms",)) as rec:
+        for k, objects in enumerate(sets):  # 1 s of simulated time per set
+            rec.objects(float(k), objects, ["a", "b", "c", "d"])
+            for i in range(100):
+                rec.sample(k + i * 1e-2, [1.0], np.zeros((2, 3)), np.array([1.0, 0, 0, 0]))
+            time.sleep(0.25)  # longer than Rerun's default batching tick (200 ms)
+    assert rec.errors == 0
+    t, pos = read_series(path, "remote/world/objects", "Points3D:positions")
+    np.testing.assert_allclose(t, np.repeat(np.arange(len(sets)), 4), atol=1e-9)
+    np.testing.assert_allclose(pos, np.concatenate(sets))
+    _, labels = _labels(path, "remote/world/objects")
+    assert labels == ["a", "b", "c", "d"] * len(sets)
+    chunks = [
+        c for c in RrdReader(str(path)).store().stream()
+        if c.entity_path.lstrip("/") == "remote/world/objects"
+    ]  # fmt: skip
+    assert len(chunks) == 1
+
+
+def _labels(path: Path, entity: str) -> tuple[list[int], list[str]]:
+    from rerun.chunk import RrdReader
+
+    times: list[int] = []
+    labels: list[str] = []
+    for chunk in RrdReader(str(path)).store().stream():
+        if chunk.entity_path.lstrip("/") != entity:
+            continue
+        batch = chunk.to_record_batch()
+        name = next(n for n in batch.schema.names if n.endswith("Points3D:labels"))
+        t = batch.column("sim_time").cast("int64").to_pylist()
+        for ti, row in zip(t, batch.column(name).to_pylist(), strict=True):
+            times += [ti] * len(row)
+            labels += row
+    return times, labels
 
 
 def test_two_sites_share_one_recording_id(tmp_path: Path) -> None:

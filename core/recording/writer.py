@@ -32,13 +32,22 @@ if TYPE_CHECKING:
 WRITER_NICE = 10
 """Nice increment of the writer process: the scheduler favours the control loop."""
 SITE_COLORS = {"local": (66, 135, 245), "remote": (245, 120, 66)}
+OBJECT_COLOR = (40, 180, 90)
+"""Colour of the perceived object positions (``<workspace>/world/objects``)."""
+OBJECT_RADIUS_M = 0.006
 FILE_BLOCK_S = 10.0
 """Recording to a file only, the writer sends the site's column blocks to Rerun in blocks
 of this much simulated time [s] (live, to a viewer, each block as it comes). Every
 ``send_columns`` call becomes one chunk of the ``.rrd`` file, and the file sink keeps an
 index entry per chunk in memory until it writes the footer: with the site's 0.5 s blocks
 the writer grew by about 6 MB a minute (``benchmarks.bench_soak``; rerun-sdk alone:
-``tools/rerun_memory.py``, 14.8 MB per 57 600 chunks against 1.3 MB per 2 880)."""
+``tools/rerun_memory.py``, 14.8 MB per 57 600 chunks against 1.3 MB per 2 880). The
+object sets (the remote's, at the perception's 30 Hz while a board moves) go with the
+next block too, as one more column, and Rerun's batcher gathers what is still logged item
+by item (events, the trajectory) every ``FILE_BLOCK_S`` rather than every 200 ms: a writer
+fed a site's rows and 30 object sets a second at real speed grew by 2.2 MB a minute
+logging each set, 0.9 with the sets as columns, the same as when it drops them unread
+(measured with a writer driven by synthetic rows, minutes 1–5)."""
 
 
 def _writer_main(
@@ -58,7 +67,14 @@ def _writer_main(
     _lowest_priority()
     import rerun as rr  # its threads, started below, inherit the policy
 
-    stream = rr.RecordingStream("telemap", recording_id=config.run_id)
+    file_only = config.connect_url is None and not config.spawn_viewer
+    stream = rr.RecordingStream(
+        "telemap",
+        recording_id=config.run_id,
+        # nobody watches live: Rerun's batcher gathers the logged items (objects, events,
+        # the trajectory) into chunks of FILE_BLOCK_S too, not of its default 200 ms
+        batcher_config=rr.ChunkBatcherConfig(flush_tick=FILE_BLOCK_S) if file_only else None,
+    )
     sinks: list[Any] = []
     if config.path is not None:
         sinks.append(rr.FileSink(str(config.path)))
@@ -73,7 +89,7 @@ def _writer_main(
             conn.send(("error", f"cannot open the recording's sinks: {exc}"))
             return
     writer = _Writer(rr, stream, site, scalar_names, vector_names, wall_anchor_ns)
-    if config.connect_url is None and not config.spawn_viewer:
+    if file_only:
         writer.block_s = FILE_BLOCK_S  # nobody watches live: fewer, larger chunks
     if scene is not None:
         from telemap.core.recording.draw import SceneDrawing
@@ -141,9 +157,14 @@ class _Writer:
         self.errors = 0
         self.block_s = 0.0
         self._pending: list[tuple[np.ndarray, ...]] = []
+        self._objects: dict[str, list[tuple[float, np.ndarray, list[str]]]] = {}
 
     def send_pending(self) -> None:
-        """Send the column blocks held back (see :data:`FILE_BLOCK_S`) as one block."""
+        """Send the column blocks and object sets held back (see :data:`FILE_BLOCK_S`), each
+        as one block."""
+        objects, self._objects = self._objects, {}
+        for ws, sets in objects.items():
+            self.object_columns(ws, sets)
         if not self._pending:
             return
         blocks, self._pending = self._pending, []
@@ -151,6 +172,22 @@ class _Writer:
             self.columns(*blocks[0])
         else:
             self.columns(*(np.concatenate(parts) for parts in zip(*blocks, strict=True)))
+
+    def object_columns(self, ws: str, sets: list[tuple[float, np.ndarray, list[str]]]) -> None:
+        """Log object sets of one workspace as one column block (one row per set)."""
+        rr = self.rr
+        pos = np.concatenate([p for _, p, _ in sets]).reshape(-1, 3)
+        self.stream.send_columns(
+            f"{ws}/world/objects",
+            indexes=[rr.TimeColumn("sim_time", duration=np.array([t for t, _, _ in sets]))],
+            columns=rr.Points3D.columns(
+                positions=pos,
+                labels=[label for _, _, labels in sets for label in labels],
+                radii=np.full(len(pos), OBJECT_RADIUS_M),
+                colors=np.tile(OBJECT_COLOR, (len(pos), 1)),
+            ).partition([len(p) for _, p, _ in sets]),
+            strict=True,
+        )
 
     def handle(self, item: tuple[Any, ...]) -> None:
         rr, stream, kind = self.rr, self.stream, item[0]
@@ -168,10 +205,13 @@ class _Writer:
             stream.log(f"events/{self.site}", rr.TextLog(text, level=level))
         elif kind == "objects":
             _, t, pos, labels, ws = item
+            if self.block_s > 0.0:  # with the next block of columns, as one more column
+                self._objects.setdefault(ws, []).append((t, pos, labels))
+                return
             stream.set_time("sim_time", duration=t)
             stream.log(
                 f"{ws}/world/objects",
-                rr.Points3D(pos, labels=labels, radii=0.006, colors=(40, 180, 90)),
+                rr.Points3D(pos, labels=labels, radii=OBJECT_RADIUS_M, colors=OBJECT_COLOR),
             )
         elif kind == "lines":
             _, path, strips = item
