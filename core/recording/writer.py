@@ -46,8 +46,9 @@ object sets (the remote's, at the perception's 30 Hz while a board moves) go wit
 next block too, as one more column, and Rerun's batcher gathers what is still logged item
 by item (events, the trajectory) every ``FILE_BLOCK_S`` rather than every 200 ms: a writer
 fed a site's rows and 30 object sets a second at real speed grew by 2.2 MB a minute
-logging each set, 0.9 with the sets as columns, the same as when it drops them unread
-(measured with a writer driven by synthetic rows, minutes 1–5)."""
+logging each set, 0.9 with the sets as columns, 1.0 when it drops them unread
+(a writer driven by synthetic rows, minutes 1–5, two busy processes beside it;
+``benchmarks.bench_writer``)."""
 
 
 def _writer_main(
