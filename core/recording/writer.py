@@ -42,7 +42,8 @@ of this much simulated time [s] (live, to a viewer, each block as it comes). Eve
 index entry per chunk in memory until it writes the footer: with the site's 0.5 s blocks
 the writer grew by about 6 MB a minute (``benchmarks.bench_soak``; rerun-sdk alone:
 ``tools/rerun_memory.py``, 14.8 MB per 57 600 chunks against 1.3 MB per 2 880). The
-object sets (the remote's, at the perception's 30 Hz while a board moves) go with the
+object sets (the remote's, at the perception's 30 Hz while a board moves, as in
+``moving-balls``) go with the
 next block too, as one more column, and Rerun's batcher gathers what is still logged item
 by item (events, the trajectory) every ``FILE_BLOCK_S`` rather than every 200 ms: a writer
 fed a site's rows and 30 object sets a second at real speed grew by 2.2 MB a minute
