@@ -83,6 +83,17 @@ def host_steal_s() -> float:
     return int(fields[8]) / os.sysconf("SC_CLK_TCK") if len(fields) > 8 else 0.0
 
 
+def rss_mb(pid: int) -> float | None:
+    """Resident memory (``VmRSS``) of process ``pid`` [MB], or None when it is gone."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
+
+
 def memory_figures(samples: list[tuple[float, float]], settle_s: float) -> dict[str, Any]:
     """A process's resident memory over the run: growth after ``settle_s`` (the target's
     figure), growth above the highest value before it (what a warm-up that first frees, then

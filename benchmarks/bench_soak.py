@@ -25,7 +25,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-from benchmarks._common import host_steal_s, memory_figures, print_table, write_results
+from benchmarks._common import (
+    host_steal_s,
+    memory_figures,
+    print_table,
+    rss_mb,
+    write_results,
+)
 
 JITTER_P99_TARGET_MS = 0.5
 OVERRUN_FRACTION_TARGET = 0.001
@@ -58,16 +64,6 @@ def _descendants(pid: int) -> list[int]:
             out.append(c)
             todo.append(c)
     return out
-
-
-def _rss_mb(pid: int) -> float | None:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    except OSError:
-        return None
-    return None
 
 
 def _label(pid: int, labels: dict[int, str]) -> str | None:
@@ -115,7 +111,7 @@ def run(duration_s: float, realtime: bool, keep: Path | None = None) -> dict[str
                     if name is None:
                         continue
                     labels[pid] = name
-                rss = _rss_mb(pid)
+                rss = rss_mb(pid)
                 if rss is not None:
                     series.setdefault(labels[pid], []).append((time.monotonic() - t0, rss))
             time.sleep(SAMPLE_EVERY_S)

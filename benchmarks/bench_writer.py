@@ -17,6 +17,7 @@ above the first minute's peak, slope over the second half.
 from __future__ import annotations
 
 import argparse
+import math
 import tempfile
 import time
 from pathlib import Path
@@ -24,18 +25,12 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks._common import memory_figures, print_table, write_results
+from benchmarks._common import memory_figures, print_table, rss_mb, write_results
 
 ROWS_PER_S = 200
-HAND_OVER_ROWS = 100
+HAND_OVER_S = 0.5
+"""A site hands its rows to the writer every 0.5 s (``RecordingConfig.flush_period_s``)."""
 SAMPLE_EVERY_ROWS = 5 * ROWS_PER_S
-
-
-def _rss_mb(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024.0
-    return float("nan")
 
 
 def run(minutes: float, objects_hz: float, events_hz: float, pace: float) -> dict[str, Any]:
@@ -53,8 +48,8 @@ def run(minutes: float, objects_hz: float, events_hz: float, pace: float) -> dic
     samples: list[tuple[float, float]] = []
     behind = 0
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = RecordingConfig(
-            run_id="bench-writer", path=Path(tmp) / "remote.rrd", capacity=10 * HAND_OVER_ROWS
+        cfg = RecordingConfig(  # a block per 0.5 simulated s, at any pace
+            run_id="bench-writer", path=Path(tmp) / "remote.rrd", flush_period_s=HAND_OVER_S / pace
         )
         rec = Recorder(cfg, "remote", SCALARS, VECTORS, scene=SceneSpec.of(ws))
         pid = rec._proc.pid
@@ -64,19 +59,17 @@ def run(minutes: float, objects_hz: float, events_hz: float, pace: float) -> dic
             t = i / ROWS_PER_S
             rec.sample(t, rng.random(len(SCALARS)), rng.random((len(VECTORS), 3)), quat,
                        rng.random(7), 0.04)  # fmt: skip
-            if i % HAND_OVER_ROWS == HAND_OVER_ROWS - 1:
-                rec._hand_over()  # what the site's 0.5 s flush period does
             if obj_every and i % obj_every == 0:
                 rec.objects(t, ws.positions_m + rng.normal(0, 1e-3, ws.positions_m.shape), labels)
             if ev_every and i % ev_every == 0:
                 rec.event(t, f"event {i}")
             if i % SAMPLE_EVERY_ROWS == 0:
-                samples.append((t, _rss_mb(pid)))
+                samples.append((t, rss_mb(pid) or math.nan))
                 behind = max(behind, rec._queue.qsize())
             lag = t / pace - (time.monotonic() - t0)
             if lag > 0:
                 time.sleep(lag)
-        samples.append((n_rows / ROWS_PER_S, _rss_mb(pid)))
+        samples.append((n_rows / ROWS_PER_S, rss_mb(pid) or math.nan))
         rec.close()
         wall_s = time.monotonic() - t0
     out = memory_figures(samples, 60.0)

@@ -43,13 +43,12 @@ index entry per chunk in memory until it writes the footer: with the site's 0.5 
 the writer grew by about 6 MB a minute (``benchmarks.bench_soak``; rerun-sdk alone:
 ``tools/rerun_memory.py``, 14.8 MB per 57 600 chunks against 1.3 MB per 2 880). The
 object sets (the remote's, at the perception's 30 Hz while a board moves, as in
-``moving-balls``) go with the
-next block too, as one more column, and Rerun's batcher gathers what is still logged item
-by item (events, the trajectory) every ``FILE_BLOCK_S`` rather than every 200 ms: a writer
-fed a site's rows and 30 object sets a second at real speed grew by 2.2 MB a minute
-logging each set, 0.9 with the sets as columns, 1.0 when it drops them unread
-(a writer driven by synthetic rows, minutes 1–5, two busy processes beside it;
-``benchmarks.bench_writer``)."""
+``moving-balls``) go with the next block too, as one more column, and Rerun's batcher
+gathers what is still logged item by item (events, the trajectory) every
+``FILE_BLOCK_S`` rather than every 200 ms: a writer fed a site's rows and 30 object sets
+a second at real speed grew by 2.2 MB a minute logging each set, 0.9 with the sets as
+columns, 1.0 when it drops them unread (a writer driven by synthetic rows, minutes 1–5,
+two busy processes beside it; ``benchmarks.bench_writer``)."""
 
 
 def _writer_main(
