@@ -3,7 +3,7 @@
 A site process is, every tick (paper eq. 3, one side of it)::
 
     read robot state → freshest valid peer state → map it → impedance law → torques
-    → publish own state → buffer a recording sample
+    → publish own state (as read) → step the physics → buffer a recording sample
 
 :class:`~telemap.core.tick.SiteCore` holds that skeleton and everything both sides need
 (robot, controller, link, watchdog, engagement, mapping, recorder, statistics);

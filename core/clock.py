@@ -50,8 +50,10 @@ class WallClock:
 class LockstepClock:
     """Control ticks in lockstep with the peer, through a link built with a ``Lockstep``.
 
-    :meth:`wait` closes the tick (publishes its frame), then blocks until the peer's
-    messages due at the next tick are known and delivers them. It never sleeps for time's
+    :meth:`wait` closes the tick (publishes its frame) unless the site's tick closed it
+    already, once it had sent everything (:meth:`telemap.core.tick.SiteCore.tick` does,
+    before its physics step), then blocks until the peer's messages due at the next tick
+    are known and delivers them. It never sleeps for time's
     sake: the two sites run as fast as their work and each other allow.
 
     Args:
@@ -89,7 +91,8 @@ class LockstepClock:
     def wait(self) -> LoopTiming:
         """Close this tick, then wait until the next one may be computed."""
         t0 = time.perf_counter_ns()
-        self._link.end_tick()
+        if self._ls.tick == self.tick:  # not closed by the site's tick itself (SiteCore.tick)
+            self._link.end_tick()
         self.tick += 1
         self._link.await_tick(self.tick, self._stopped)
         self.peer_finished = self._ls.peer_finished(self.tick)

@@ -93,6 +93,8 @@ class SiteBase:
         self._robot_can_fault = hasattr(robot, "fault")
         self.ctl = controller
         self.link = link
+        # in lockstep the tick closes itself once it has sent everything (see SiteCore.tick)
+        self._lockstep = getattr(link, "lockstep", None) is not None
         self.rec = recorder
         self.object_ids = object_ids
         self.watchdog = PeerWatchdog(round(opts.watchdog_s * 1e9))

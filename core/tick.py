@@ -99,7 +99,7 @@ class SiteCore(SiteBase):
 
     # -- the tick ------------------------------------------------------------------------
     def tick(self, now_ns: int) -> None:
-        """One control step (read → map → control → publish → record).
+        """One control step (read → map → control → publish → step → record).
 
         The phase and coupling that :meth:`~telemap.core.safety.Engagement.update` decides
         are read once and passed on (to the re-engagement figures and the own state), and
@@ -171,11 +171,17 @@ class SiteCore(SiteBase):
             tau = self.ctl.compute(target_u, mode)
             self.passivity.uncoupled()
         robot.write(tau)
+        # Everything the peer gets from this tick is decided: send it before the physics
+        # step (the state is the one read at the tick's start either way). In lockstep the
+        # tick closes here, so the peer's next tick can start while this one steps (at
+        # 0 ms the two sites wait for each other's frame every tick).
+        self._publish(ee, now_ns, coupled, phase)
+        if self._lockstep:
+            self.link.end_tick()
         robot.step()
         if coupled:
             self.reengagement.add(time_s, phase, self.ctl, self.uncoupled_force)
         self._prev_position[:] = ee.position_m
-        self._publish(ee, now_ns, coupled, phase)
         self._statistics(ee, js)
         if self._grid is not None and self._grid.busy:
             self._grid.step()
