@@ -126,6 +126,32 @@ def test_the_blueprint_opens_a_run_at_its_newest_tick_on_the_sim_time_timeline()
     assert str(panel.play_state).lower() == "following"
 
 
+def _environ(pid: int) -> dict[str, str]:
+    raw = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
+    return dict(kv.decode().split("=", 1) for kv in raw if b"=" in kv)
+
+
+def test_the_writer_starts_with_its_allocator_setting_unless_ours_has_one(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Rerun's mimalloc returns freed pages at once in the writer (WRITER_ENV); a value the
+    user set is passed on unchanged."""
+    from telemap.core.recording.recorder import WRITER_ENV
+
+    assert WRITER_ENV == {"MIMALLOC_PURGE_DELAY": "0"}
+    monkeypatch.delenv("MIMALLOC_PURGE_DELAY", raising=False)
+    monkeypatch.setenv("TELEMAP_TEST_MARK", "kept")
+    for ours, expected in ((None, "0"), ("25", "25")):
+        if ours is not None:
+            monkeypatch.setenv("MIMALLOC_PURGE_DELAY", ours)
+        cfg = RecordingConfig(path=tmp_path / "e.rrd", run_id="e")
+        with Recorder(cfg, "local", scalars=("age_ms",)) as rec:
+            env = _environ(rec._proc.pid)
+        assert env["MIMALLOC_PURGE_DELAY"] == expected
+        assert env["TELEMAP_TEST_MARK"] == "kept"  # the rest of the environment as ours
+        assert rec.errors == 0
+
+
 @pytest.mark.skipif(not hasattr(os, "SCHED_BATCH"), reason="SCHED_BATCH is Linux's")
 def test_the_writer_process_and_its_threads_run_as_batch_at_nice_10(tmp_path: Path) -> None:
     """The writer must not preempt a control loop when a column block wakes it up."""
@@ -151,15 +177,15 @@ def test_a_file_only_recording_sends_few_large_chunks_and_keeps_every_row(
 
     path = tmp_path / "f.rrd"
     cfg = RecordingConfig(path=path, run_id="f", capacity=500, flush_period_s=10.0)
-    n = 12_000  # 12 s at 1 ms, handed over in 24 blocks of 500 rows
+    assert FILE_BLOCK_S >= 10.0
+    n = round(1.2 * FILE_BLOCK_S * 1e3)  # 1.2 blocks at 1 ms, handed over 500 rows at a time
     with Recorder(cfg, "local", scalars=("age_ms",)) as rec:
         for i in range(n):
             rec.sample(i * 1e-3, [float(i)], np.zeros((2, 3)), np.array([1.0, 0, 0, 0]))
     chunks = [
         c for c in RrdReader(str(path)).store().stream() if c.entity_path == "/plots/age_ms/local"
     ]
-    assert FILE_BLOCK_S == 10.0
-    assert len(chunks) == 2  # 10 s, then the rest at the end (24 without coalescing)
+    assert len(chunks) == 2  # one block, then the rest at the end (a chunk per 500 rows without)
     _t, v = read_scalars(path, "plots/age_ms/local")
     np.testing.assert_allclose(v, np.arange(n, dtype=float))
     assert rec.errors == 0

@@ -7,6 +7,7 @@ the writer process (:mod:`telemap.core.recording.writer`). See :mod:`telemap.cor
 
 from __future__ import annotations
 
+import os
 import pickle
 import queue
 import subprocess
@@ -55,6 +56,22 @@ class _Columns:
             self.vectors[:n].copy(), self.quat_xyzw[:n].copy(), self.joints[:n].copy(),
             self.body_pos[:n].copy(), self.body_quat_wxyz[:n].copy(),
         )  # fmt: skip
+
+
+WRITER_ENV = {"MIMALLOC_PURGE_DELAY": "0"}
+"""Environment the recording writer starts with (a value already set in ours wins).
+
+rerun-sdk's bindings allocate with mimalloc, which by default purges freed memory (gives
+it back to the system) after a delay (its ``purge_delay``, 10 ms), and with 0 at once; in
+a long recording the default kept about twice as much resident: a writer fed a
+site's rows at 20× real speed (``benchmarks.bench_writer --pace 20 --minutes 40
+--objects-hz 0``) grew by 26.6–27.8 MB in 40 simulated minutes by default and by
+12.2–13.2 MB with ``MIMALLOC_PURGE_DELAY=0`` (two runs each)."""
+
+
+def writer_env() -> dict[str, str]:
+    """This process's environment with :data:`WRITER_ENV` added where not set."""
+    return {**WRITER_ENV, **os.environ}
 
 
 class Recorder:
@@ -129,6 +146,7 @@ class Recorder:
                 [sys.executable, "-m", "telemap.core.recording.writer", str(child.fileno())],
                 pass_fds=(child.fileno(),),
                 stdin=subprocess.DEVNULL,
+                env=writer_env(),
             )
         except OSError:
             self._conn.close()

@@ -38,17 +38,24 @@ OBJECT_RADIUS_M = 0.006
 FILE_BLOCK_S = 10.0
 """Recording to a file only, the writer sends the site's column blocks to Rerun in blocks
 of this much simulated time [s] (live, to a viewer, each block as it comes). Every
-``send_columns`` call becomes one chunk of the ``.rrd`` file, and the file sink keeps an
-index entry per chunk in memory until it writes the footer: with the site's 0.5 s blocks
-the writer grew by about 6 MB a minute (``benchmarks.bench_soak``; rerun-sdk alone:
-``tools/rerun_memory.py``, 14.8 MB per 57 600 chunks against 1.3 MB per 2 880). The
-object sets (the remote's, at the perception's 30 Hz while a board moves, as in
-``moving-balls``) go with the next block too, as one more column, and Rerun's batcher
-gathers what is still logged item by item (events, the trajectory) every
-``FILE_BLOCK_S`` rather than every 200 ms: a writer fed a site's rows and 30 object sets
-a second at real speed grew by 2.2 MB a minute logging each set, 0.9 with the sets as
-columns, 1.0 when it drops them unread (a writer driven by synthetic rows, minutes 1–5,
-two busy processes beside it; ``benchmarks.bench_writer``)."""
+``send_columns`` call becomes one chunk of the ``.rrd`` file (one per plotted series,
+about thirty a block), and the file sink keeps an index entry per chunk in memory until
+it writes the footer: with the site's 0.5 s blocks the writer grew by about 6 MB a minute
+(``benchmarks.bench_soak``; rerun-sdk alone: ``tools/rerun_memory.py``, 14.8 MB per
+57 600 chunks against 1.3 MB per 2 880). Larger blocks were tried (with the writer's
+:data:`~telemap.core.recording.recorder.WRITER_ENV`, ``benchmarks.bench_writer
+--objects-hz 0``, one run each): at 20× real speed for 40 simulated minutes 30 s blocks
+grew by 8.3 MB and 60 s blocks held about 20 MB more from the start, against 12.2–13.2 MB
+for 10 s; at real speed for 10 minutes 30 s blocks grew by 4.7 MB after the first minute
+(0.45 MB a minute over the second half) against 2.7 MB (0.31) for 10 s, which reach their
+working set sooner. A site that dies loses none of a block: the writer flushes what it
+holds when the pipe closes. The object sets (the remote's, at the perception's 30 Hz
+while a board moves, as in ``moving-balls``) go with the next block too, as one more
+column, and Rerun's batcher gathers what is still logged item by item (events, the
+trajectory) every ``FILE_BLOCK_S`` rather than every 200 ms: a writer fed a site's rows
+and 30 object sets a second at real speed grew by 2.2 MB a minute logging each set, 0.9
+with the sets as columns, 1.0 when it drops them unread (minutes 1–5, two busy processes
+beside it; ``benchmarks.bench_writer``)."""
 
 
 def _writer_main(
