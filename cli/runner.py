@@ -18,13 +18,16 @@ import os
 import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from telemap.core.options import SiteOptions, log
 from telemap.core.site_args import options_from_args
 from telemap.core.summary import write_summary
 from telemap.errors import TelemapError
 from telemap.signals import stop_on_signals
+
+if TYPE_CHECKING:
+    from telemap.protocol import InjectionConfig, Lockstep
 
 TARGET_SPEED_MAX_MPS = 1.0
 """Fastest a site's target may move [m/s]; faster target motion is slewed."""
@@ -156,14 +159,25 @@ def build_site(
     )
 
 
+def lockstep_of(opts: SiteOptions, injection: InjectionConfig) -> Lockstep | None:
+    """The site's :class:`~telemap.protocol.Lockstep` with ``--clock lockstep``, else None."""
+    from telemap.protocol import Lockstep
+
+    if opts.clock != "lockstep":
+        return None
+    return Lockstep(injection, round(1e9 / opts.rate_hz), timeout_s=opts.lockstep_timeout_s)
+
+
 @contextlib.contextmanager
 def site_in_process(
     argv: list[str], prepare_robot: Callable[[Any], None] | None = None
 ) -> Iterator[Any]:
     """The site ``telemap ARGV`` would run (``argv[0]`` is ``local`` or ``remote``), built in
-    this process with its robot, session and link, but no loop and no recording: for tools
-    and tests that tick it themselves. ``prepare_robot(robot)`` runs before the site is
-    built (e.g. to give the simulator a Franka's ``fault`` attribute)."""
+    this process with its robot, session and link (a lockstep link with ``--clock
+    lockstep``: the caller paces it with a :class:`~telemap.core.clock.LockstepClock`), but
+    no loop and no recording: for tools and tests that tick it themselves.
+    ``prepare_robot(robot)`` runs before the site is built (e.g. to give the simulator a
+    Franka's ``fault`` attribute)."""
     from telemap.cli import build_parser
     from telemap.protocol import Link, open_session
 
@@ -174,7 +188,12 @@ def site_in_process(
         prepare_robot(robot)
     peer = "remote" if site == "local" else "local"
     try:
-        with open_session(session_cfg) as zs, Link(zs, opts.session, site, peer, injection) as link:
+        with (
+            open_session(session_cfg) as zs,
+            Link(
+                zs, opts.session, site, peer, injection, lockstep=lockstep_of(opts, injection)
+            ) as link,
+        ):
             yield build_site(opts, scenario, ws, robot, ctl, link, None)
     finally:
         robot.close()
@@ -185,7 +204,7 @@ def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
     from telemap.core.loop import run_loop
     from telemap.core.recording import Recorder, RecordingConfig, SceneSpec, log_static_setup
     from telemap.core.site_base import SCALARS, VECTORS
-    from telemap.protocol import Link, Lockstep, open_session
+    from telemap.protocol import Link, open_session
 
     # A 1 kHz loop shares the GIL with Zenoh's callbacks and the recorder thread: hand the
     # GIL over often, so no other Python thread can hold the loop up for the default 5 ms.
@@ -229,15 +248,7 @@ def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
                     opts.site,
                     "remote" if opts.site == "local" else "local",
                     injection,
-                    lockstep=(
-                        Lockstep(
-                            injection,
-                            round(1e9 / opts.rate_hz),
-                            timeout_s=opts.lockstep_timeout_s,
-                        )
-                        if opts.clock == "lockstep"
-                        else None
-                    ),
+                    lockstep=lockstep_of(opts, injection),
                 ) as link,
             ):
                 # the robot (its URDF) and the objects are drawn too; see core/recording/scene
