@@ -1,4 +1,4 @@
-"""Throughput of ``telemap experiment`` on this machine (real-time clock, recording off).
+"""Throughput of ``telemap experiment`` on this machine (the sweep's lockstep clock, recording off).
 
 Runs N trials of the fig7 sweep's cell A (pick-and-place, locally linear, 0 ms) with the
 local pool at 1 and 2 workers (and on a local Ray instance of 1 and 2 CPUs when Ray is
