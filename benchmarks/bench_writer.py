@@ -52,7 +52,7 @@ def run(minutes: float, objects_hz: float, events_hz: float, pace: float) -> dic
             run_id="bench-writer", path=Path(tmp) / "remote.rrd", flush_period_s=HAND_OVER_S / pace
         )
         rec = Recorder(cfg, "remote", SCALARS, VECTORS, scene=SceneSpec.of(ws))
-        pid = rec._proc.pid
+        pid = rec.writer_pid
         quat = np.array([1.0, 0.0, 0.0, 0.0])
         t0 = time.monotonic()
         for i in range(n_rows):
@@ -65,7 +65,7 @@ def run(minutes: float, objects_hz: float, events_hz: float, pace: float) -> dic
                 rec.event(t, f"event {i}")
             if i % SAMPLE_EVERY_ROWS == 0:
                 samples.append((t, rss_mb(pid) or math.nan))
-                behind = max(behind, rec._queue.qsize())
+                behind = max(behind, rec.queued)
             lag = t / pace - (time.monotonic() - t0)
             if lag > 0:
                 time.sleep(lag)

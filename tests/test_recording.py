@@ -67,30 +67,13 @@ def test_object_sets_of_a_file_recording_are_one_column_block(tmp_path: Path) ->
     t, pos = read_series(path, "remote/world/objects", "Points3D:positions")
     np.testing.assert_allclose(t, np.repeat(np.arange(len(sets)), 4), atol=1e-9)
     np.testing.assert_allclose(pos, np.concatenate(sets))
-    _, labels = _labels(path, "remote/world/objects")
-    assert labels == ["a", "b", "c", "d"] * len(sets)
+    _, labels = read_series(path, "remote/world/objects", "Points3D:labels", dtype=str)
+    assert labels.tolist() == ["a", "b", "c", "d"] * len(sets)
     chunks = [
         c for c in RrdReader(str(path)).store().stream()
         if c.entity_path.lstrip("/") == "remote/world/objects"
     ]  # fmt: skip
     assert len(chunks) == 1
-
-
-def _labels(path: Path, entity: str) -> tuple[list[int], list[str]]:
-    from rerun.chunk import RrdReader
-
-    times: list[int] = []
-    labels: list[str] = []
-    for chunk in RrdReader(str(path)).store().stream():
-        if chunk.entity_path.lstrip("/") != entity:
-            continue
-        batch = chunk.to_record_batch()
-        name = next(n for n in batch.schema.names if n.endswith("Points3D:labels"))
-        t = batch.column("sim_time").cast("int64").to_pylist()
-        for ti, row in zip(t, batch.column(name).to_pylist(), strict=True):
-            times += [ti] * len(row)
-            labels += row
-    return times, labels
 
 
 def test_two_sites_share_one_recording_id(tmp_path: Path) -> None:
@@ -146,7 +129,7 @@ def test_the_writer_starts_with_its_allocator_setting_unless_ours_has_one(
             monkeypatch.setenv("MIMALLOC_PURGE_DELAY", ours)
         cfg = RecordingConfig(path=tmp_path / "e.rrd", run_id="e")
         with Recorder(cfg, "local", scalars=("age_ms",)) as rec:
-            env = _environ(rec._proc.pid)
+            env = _environ(rec.writer_pid)
         assert env["MIMALLOC_PURGE_DELAY"] == expected
         assert env["TELEMAP_TEST_MARK"] == "kept"  # the rest of the environment as ours
         assert rec.errors == 0
@@ -157,7 +140,7 @@ def test_the_writer_process_and_its_threads_run_as_batch_at_nice_10(tmp_path: Pa
     """The writer must not preempt a control loop when a column block wakes it up."""
     cfg = RecordingConfig(path=tmp_path / "w.rrd", run_id="w")
     with Recorder(cfg, "local", scalars=("age_ms",)) as rec:
-        pid = rec._proc.pid
+        pid = rec.writer_pid
         tids = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
         assert len(tids) > 1  # Rerun's threads have started
         for tid in tids:

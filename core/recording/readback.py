@@ -28,7 +28,11 @@ def read_entities(path: str | Path) -> dict[str, int]:
 
 
 def read_series(
-    path: str | Path, entity: str, component: str, timeline: str = "sim_time"
+    path: str | Path,
+    entity: str,
+    component: str,
+    timeline: str = "sim_time",
+    dtype: type = float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Read one component of an entity back: (time, values), sorted by time.
 
@@ -38,6 +42,7 @@ def read_series(
         component: Column name or its end, e.g. ``Scalars:scalars``, ``Points3D:positions``,
             ``Transform3D:translation``.
         timeline: ``sim_time`` (returned in [s]) or ``wall_time`` (returned in [ns]).
+        dtype: Type of the values (``str`` for labels, e.g. ``Points3D:labels``).
 
     Returns:
         Times (M,) and values (M, ...) with one row per logged instance.
@@ -61,7 +66,7 @@ def read_series(
                 continue
             for instance in row:
                 times.append(np.asarray(ti))
-                values.append(np.asarray(instance, dtype=float))
+                values.append(np.asarray(instance, dtype=dtype))
     if not times:
         raise ConfigError(f"recording {path}: no {component!r} of entity {entity!r}")
     t_all = np.array(times, dtype=np.int64)

@@ -225,6 +225,16 @@ class Recorder:
         """Draw the end-effector pose as axes of ``length_m`` [m] (static)."""
         self._queue.put(("axes", float(length_m)))
 
+    @property
+    def writer_pid(self) -> int:
+        """The writer process's id (for its resident memory, scheduling, environment)."""
+        return self._proc.pid
+
+    @property
+    def queued(self) -> int:
+        """Items waiting for the thread that pipes them to the writer (how far it is behind)."""
+        return self._queue.qsize()
+
     def close(self) -> None:
         """Send what is buffered, stop the writer (it flushes the sinks) and wait for it."""
         if self._closed:
