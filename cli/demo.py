@@ -40,10 +40,12 @@ from telemap.cli.demo_summary import direction_value, merge_summaries, print_sum
 from telemap.cli.processes import (
     HOST,
     LOCKSTEP_GRACE_S,
+    SITE_STOP_TIMEOUT_S,
     STARTUP_TIMEOUT_S,
     child_env,
     free_port,
     stop_process,
+    stop_processes,
     wait_ready,
 )
 from telemap.core.passivity import MODES as PASSIVITY_MODES
@@ -316,9 +318,12 @@ def run(args: argparse.Namespace) -> int:
                     break
                 time.sleep(0.05)
         finally:
-            for site in ("local", "remote", "router"):
-                if site in procs:
-                    codes[site] = stop_process(procs[site])
+            # both sites at once (each flushes its recording), then the router they talk through
+            sites_up = [s for s in ("local", "remote") if s in procs]
+            stopped = stop_processes([procs[s] for s in sites_up], SITE_STOP_TIMEOUT_S)
+            codes.update(zip(sites_up, stopped, strict=True))
+            if "router" in procs:
+                codes["router"] = stop_process(procs["router"])
             if throw_away and secure is not None:
                 remove_throw_away(secure, throw_away)
     interrupted = stop.stop

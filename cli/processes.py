@@ -9,11 +9,12 @@ import socket
 import ssl
 import subprocess
 import time
+from collections.abc import Sequence
 
 from telemap.errors import ConfigError
 
-__all__ = ["HOST", "LOCKSTEP_GRACE_S", "STARTUP_TIMEOUT_S", "answers", "child_env",
-           "free_port", "stop_process", "wait_ready"]  # fmt: skip
+__all__ = ["HOST", "LOCKSTEP_GRACE_S", "SITE_STOP_TIMEOUT_S", "STARTUP_TIMEOUT_S", "answers",
+           "child_env", "free_port", "stop_process", "stop_processes", "wait_ready"]  # fmt: skip
 
 HOST = "127.0.0.1"
 """The loopback address of the demo's router (``telemap certs`` makes it valid for it)."""
@@ -25,6 +26,9 @@ as hung. A lockstep run has no wall-clock deadline (a loaded machine only makes 
 and the result must not depend on that); what ends a hang is a site's own
 ``--lockstep-timeout`` (10 s by default: a tick that waited that long for the peer), then
 this grace for the other site."""
+SITE_STOP_TIMEOUT_S = 15.0
+"""How long the demo gives its two sites, stopped together, to exit cleanly (farewell,
+summary, the recording flushed) before it kills them [s]."""
 
 
 def child_env() -> dict[str, str]:
@@ -48,14 +52,24 @@ def free_port() -> int:
 
 def stop_process(proc: subprocess.Popen[bytes], timeout_s: float = 5.0) -> int:
     """SIGINT ``proc``, wait up to ``timeout_s`` [s], SIGKILL it if still there; its exit code."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
+    return stop_processes([proc], timeout_s)[0]
+
+
+def stop_processes(procs: Sequence[subprocess.Popen[bytes]], timeout_s: float) -> list[int]:
+    """SIGINT all of ``procs`` at once, give them ``timeout_s`` [s] together, SIGKILL those
+    still there; their exit codes, in order. Stopping a site flushes its recording, which on
+    a loaded machine took most of 5 s: one after the other, the second waited for the first."""
+    for proc in procs:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + timeout_s
+    for proc in procs:
         try:
-            proc.wait(timeout=timeout_s)
+            proc.wait(timeout=max(0.0, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
-    return int(proc.returncode)
+    return [int(proc.returncode) for proc in procs]
 
 
 def wait_ready(
