@@ -9,7 +9,14 @@ Targets (issue 11): p99 period jitter ≤ 0.5 ms, overruns ≤ 0.1 % of ticks, l
 streak ≤ 5, no hold (with ``--realtime``), and < 5 MB RSS growth per process after the
 first minute.
 
-    python -m benchmarks.bench_soak [--duration 600] [--mode both|realtime|plain]
+``--mode lockstep`` runs the same demo on the lockstep clock (``--clock lockstep``: as
+fast as the two sites go, about 2-3x real time here) to see the memory over a long
+session in less wall time, e.g. ``--duration 7200`` for two simulated hours. Everything
+a process keeps grows with the ticks and messages it handled, not with the wall clock, so
+the samples are put on the simulated time axis (the loop's speed, from the sites'
+summaries); its timing figures are not the realtime ones and are not reported.
+
+    python -m benchmarks.bench_soak [--duration 600] [--mode both|realtime|plain|lockstep]
 """
 
 from __future__ import annotations
@@ -82,7 +89,27 @@ def _label(pid: int, labels: dict[int, str]) -> str | None:
     return None
 
 
-def run(duration_s: float, realtime: bool, keep: Path | None = None) -> dict[str, Any]:
+def _on_sim_time(
+    series: dict[str, list[tuple[float, float]]], wall_s: float, summary: dict[str, Any]
+) -> dict[str, list[tuple[float, float]]]:
+    """Lockstep: sample times [s of wall clock from the start] → simulated seconds.
+
+    The loop ran for ``wall_s`` of the sites' lockstep (the slower site's) at the end of
+    the run; before it came start-up (sampled at simulated time 0)."""
+    loops = [summary["sites"][s]["timing"]["lockstep"] for s in ("local", "remote")]
+    loop_wall = max(float(ls["wall_s"]) for ls in loops)
+    sim = max(int(ls["ticks"]) for ls in loops) * 1e-3  # 1 kHz
+    start = max(wall_s - loop_wall, 0.0)
+    speed = sim / loop_wall if loop_wall > 0 else 1.0
+    return {
+        name: [(max(t - start, 0.0) * speed, rss) for t, rss in samples]
+        for name, samples in series.items()
+    }
+
+
+def run(
+    duration_s: float, realtime: bool, keep: Path | None = None, lockstep: bool = False
+) -> dict[str, Any]:
     """One soak; returns the timing figures of both sites and the RSS of every process.
 
     ``keep``: run the demo under this directory and leave its run there (summary, events,
@@ -99,6 +126,8 @@ def run(duration_s: float, realtime: bool, keep: Path | None = None) -> dict[str
         ]  # fmt: skip
         if realtime:
             cmd.append("--realtime")
+        if lockstep:
+            cmd += ["--clock", "lockstep"]
         steal0 = host_steal_s()
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         t0 = time.monotonic()
@@ -121,12 +150,17 @@ def run(duration_s: float, realtime: bool, keep: Path | None = None) -> dict[str
         if not path.exists():
             raise SystemExit(f"the demo exited with {proc.returncode}:\n{err}")
         summary = json.loads(path.read_text())
+        wall_s = time.monotonic() - t0
+    if lockstep:
+        series = _on_sim_time(series, wall_s, summary)
     out: dict[str, Any] = {"realtime": realtime, "holds": summary["holds"], "rss_mb": {}}
+    out["clock"] = "lockstep" if lockstep else "real time"
+    out["wall_s"] = wall_s
     out["demo_exit_code"] = proc.returncode  # 1 when a site overran its duration
     # CPU time the hypervisor gave to others while the VM wanted it, both CPUs [s]
     out["host_steal_s"] = steal_s
     out["realtime_warnings"] = [line for line in err.splitlines() if "realtime" in line]
-    for site in ("local", "remote"):
+    for site in ("local", "remote") if not lockstep else ():
         t = summary["sites"][site]["timing"]
         ticks = t["period_ms"]["n"]
         out[site] = {
@@ -148,17 +182,21 @@ def run(duration_s: float, realtime: bool, keep: Path | None = None) -> dict[str
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--duration", type=float, default=600.0, help="seconds per soak")
-    parser.add_argument("--mode", choices=("both", "realtime", "plain"), default="both")
+    parser.add_argument("--mode", choices=("both", "realtime", "plain", "lockstep"), default="both")
     parser.add_argument("--keep", type=Path, help="leave the demo runs (summaries, events) here")
     args = parser.parse_args()
-    modes = {"both": (True, False), "realtime": (True,), "plain": (False,)}[args.mode]
+    modes = {
+        "both": ("realtime", "plain"),
+        "realtime": ("realtime",),
+        "plain": ("plain",),
+        "lockstep": ("lockstep",),
+    }[args.mode]
     results: dict[str, Any] = {"duration_s": args.duration}
     timing_rows, rss_rows = [], []
-    for realtime in modes:
-        key = "realtime" if realtime else "plain"
-        r = run(args.duration, realtime, args.keep)
+    for key in modes:
+        r = run(args.duration, key == "realtime", args.keep, lockstep=key == "lockstep")
         results[key] = r
-        for site in ("local", "remote"):
+        for site in ("local", "remote") if key != "lockstep" else ():
             s = r[site]
             timing_rows.append([
                 key, site, s["jitter_p99_ms"], s["jitter_p99_after_warmup_ms"],
@@ -173,16 +211,20 @@ def main() -> None:
                              m["growth_after_settle"], m["above_warmup_peak"],
                              m["slope_second_half_mb_per_min"]])  # fmt: skip
         print(f"[{key}] host steal during the run: {r['host_steal_s']:.2f} s of CPU")
+        if key == "lockstep":
+            print(f"[{key}] {args.duration:.0f} s simulated in {r['wall_s']:.0f} s of wall clock; "
+                  f"memory on the simulated time axis; holds {r['holds']}")  # fmt: skip
         for line in r["realtime_warnings"]:
             print(f"[{key}] {line}")
-    print_table(
-        f"soak: router + both sites, {args.duration:.0f} s, recording on (targets: p99 jitter "
-        f"<= {JITTER_P99_TARGET_MS} ms, overruns <= {100 * OVERRUN_FRACTION_TARGET} %, "
-        f"streak <= {STREAK_TARGET}, no hold)",
-        ["mode", "site", "jitter p99 ms", "p99 after 3 s", "overruns after 3 s", "fraction",
-         "longest streak", "holds", "late ticks by cause (core.late_ticks)"],
-        timing_rows,
-    )  # fmt: skip
+    if timing_rows:
+        print_table(
+            f"soak: router + both sites, {args.duration:.0f} s, recording on (targets: p99 "
+            f"jitter <= {JITTER_P99_TARGET_MS} ms, overruns <= {100 * OVERRUN_FRACTION_TARGET} "
+            f"%, streak <= {STREAK_TARGET}, no hold)",
+            ["mode", "site", "jitter p99 ms", "p99 after 3 s", "overruns after 3 s", "fraction",
+             "longest streak", "holds", "late ticks by cause (core.late_ticks)"],
+            timing_rows,
+        )  # fmt: skip
     print_table(
         f"resident memory [MB] (target: growth < {GROWTH_TARGET_MB} MB after {SETTLE_S:.0f} s)",
         [
@@ -204,6 +246,8 @@ def main() -> None:
         "rss_growth_mb": GROWTH_TARGET_MB,
     }
     name = "bench_soak" if args.duration >= 600 else "bench_soak_short"
+    if args.mode == "lockstep":
+        name += "_lockstep"
     write_results(name, results)
 
 
