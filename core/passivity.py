@@ -38,9 +38,9 @@ W = E_out − E_in^peer − E_pc with a variable damper:
 
 A bounded reserve (an energy tank with an upper level, as in Franken, Stramigioli, Misra,
 Secchi, Macchelli 2011): the surplus a port may still give, E_in^peer + E_pc − E_out, is
-kept at most :data:`RESERVE_J`; what lies above is forgotten (counted in ``forgotten_j``,
-as if the network had dissipated it), which only makes the condition stricter, so the
-network stays passive. Without it the energy a delayed position-position coupling absorbs
+kept at most :data:`RESERVE_J` (smaller beyond a 0.42 s round trip: :func:`reserve`);
+what lies above is forgotten (counted in ``forgotten_j``, as if the network had dissipated
+it), which only makes the condition stricter, so the network stays passive. Without it the energy a delayed position-position coupling absorbs
 while the operator drags the arm against the lagging peer (8 J in a 1.5 s reach at 200 ms
 one way) becomes a budget the remote may later give back as an oscillation: the arms left
 alone after the hand lets go rang for 7 s at 200 ms one way with the unbounded reference,
@@ -125,11 +125,37 @@ translational floor over the 0.22 m that √:data:`ROTATION_SCALE_M2` stands for
 VELOCITY_FLOOR_M_S = 1e-3
 """The speed a deficit is divided by is at least this [m/s]."""
 RESERVE_J = 0.05
-"""Largest surplus a port keeps [J] (the spring energy of 1.8 cm of stretch at kp = 300 N/m):
-see the module docstring."""
+"""Largest surplus a port keeps [J] (the spring energy of 1.8 cm of stretch at kp = 300 N/m)
+up to a round trip of :data:`DAMPING_CAP_ROUND_TRIP_S`, smaller beyond it
+(:func:`reserve`): see the module docstring."""
 RESERVE_ROT_J = ROTATION_SCALE_M2 * 0.05
 """Largest surplus the rotational port keeps [J] (2.5 mJ: the spring energy of 1° of twist
-at kpr = 15 N m/rad)."""
+at kpr = 15 N m/rad), scaled like :data:`RESERVE_J` (:func:`rotational_reserve`)."""
+
+
+def reserve(round_trip_s: float | None) -> float:
+    """The reserve at this measured round trip [J] (None: not measured yet, the base
+    :data:`RESERVE_J`): the base up to :data:`DAMPING_CAP_ROUND_TRIP_S`, then the base times
+    (that round trip / the measured one)² (6 mJ at 600 ms one way, 2 mJ at 1 s).
+
+    What a port may give out ahead of its peer's energy is refilled whenever the peer's
+    port takes energy in, so a small oscillation whose losses the reserve covers goes on:
+    with 0.05 J at 1 s one way, 4 of 18 pick-and-place trials at 600 ms-1 s still rang at
+    16-19 mm/s at the end of their rest window (the remote at 0.92 Hz, 2-3 mm, losing 1-2
+    mW; its controller idle, the local's damper acting on half the ticks); with 5 mJ the
+    six trials at 1 s came to rest within 3.8-5.7 s (README, Delay stability). Up to 200
+    ms one way nothing changes."""
+    if round_trip_s is None or not round_trip_s > DAMPING_CAP_ROUND_TRIP_S:  # also NaN
+        return RESERVE_J
+    return RESERVE_J * (DAMPING_CAP_ROUND_TRIP_S / round_trip_s) ** 2
+
+
+def rotational_reserve(round_trip_s: float | None) -> float:
+    """The rotational port's reserve at this measured round trip [J]: :data:`RESERVE_ROT_J`
+    scaled as :func:`reserve`."""
+    return reserve(round_trip_s) * (RESERVE_ROT_J / RESERVE_J)
+
+
 DRIFT_MAX_M = 0.05
 """Largest remote drift per axis [m]."""
 DRIFT_RETURN_M_S = 0.02

@@ -49,7 +49,9 @@ from telemap.core.passivity import (
     ImpedancePC,
     PortObserver,
     damping_cap,
+    reserve,
     rotational_damping_cap,
+    rotational_reserve,
 )
 from telemap.robot import CartesianState, ImpedanceController
 
@@ -83,6 +85,7 @@ class SitePassivity:
         self.round_trip_s: float | None = None
         """The measured round trip, smoothed (:meth:`observe_round_trip`) [s]."""
         self.max_cap = DAMPING_MAX_N_S_PER_M
+        self.min_reserve = RESERVE_J
         if self.tdpa and (opts.site == "local" or opts.passivity == "tdpa"):
             self.impedance_pc = ImpedancePC(opts.dt_s)
         elif self.tdpa:
@@ -128,8 +131,8 @@ class SitePassivity:
 
     def observe_round_trip(self, rtt_ns: int) -> None:
         """A round trip measured from a peer state's echo [ns]: smoothed over about
-        :data:`RTT_SMOOTHING` states, it sets the controller's damping cap
-        (:func:`telemap.core.passivity.damping_cap`)."""
+        :data:`RTT_SMOOTHING` states, it sets the controllers' damping cap and reserve
+        (:func:`telemap.core.passivity.damping_cap`, :func:`~telemap.core.passivity.reserve`)."""
         if rtt_ns < 0:
             return
         x = rtt_ns * 1e-9
@@ -142,8 +145,12 @@ class SitePassivity:
             pc.damping_max = cap
             if cap > self.max_cap:
                 self.max_cap = cap
+            pc.reserve_j = res = reserve(r)
+            if res < self.min_reserve:
+                self.min_reserve = res
         if self.rot_pc is not None:
             self.rot_pc.damping_max = rotational_damping_cap(r)
+            self.rot_pc.reserve_j = rotational_reserve(r)
 
     def offer(self, energy_j: float, energy_rot_j: float, incarnation: int) -> bool:
         """The peer's energies of a new state (translational and rotational port): False if
@@ -245,6 +252,7 @@ class SitePassivity:
                 damping_cap_ceiling_n_s_per_m=DAMPING_CAP_CEILING_N_S_PER_M,
                 velocity_floor_m_s=VELOCITY_FLOOR_M_S,
                 reserve_j=RESERVE_J,
+                reserve_min_j=self.min_reserve,  # the smallest the round trip set
                 forgotten_j=pc.forgotten_j,
             )
         rot = self.port_rot
@@ -265,6 +273,7 @@ class SitePassivity:
                 damping_cap_n_m_s_per_rad=ROTATION_SCALE_M2 * self.max_cap,
                 velocity_floor_rad_s=VELOCITY_FLOOR_RAD_S,
                 reserve_j=RESERVE_ROT_J,
+                reserve_min_j=self.min_reserve * (RESERVE_ROT_J / RESERVE_J),
                 forgotten_j=self.rot_pc.forgotten_j,
             )
         if pc_r is not None:

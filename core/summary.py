@@ -380,7 +380,7 @@ def stability_object(
         energy[name] = {k: p.get(k, math.nan) for k in ("in_j", "out_j", "dissipated_j")}
         for k in (
             "max_damping_n_s_per_m", "damping_cap_n_s_per_m", "velocity_floor_m_s",
-            "reserve_j", "forgotten_j",
+            "reserve_j", "reserve_min_j", "forgotten_j",
         ):  # fmt: skip
             if k in p:
                 energy[name][k] = p[k]
@@ -392,7 +392,7 @@ def stability_object(
                 for k in (
                     "in_j", "out_j", "dissipated_j", "max_damping_n_m_s_per_rad",
                     "damping_cap_n_m_s_per_rad", "velocity_floor_rad_s", "reserve_j",
-                    "forgotten_j",
+                    "reserve_min_j", "forgotten_j",
                 )
                 if k in rot
             }  # fmt: skip

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import Any
 
@@ -13,11 +14,14 @@ from telemap.core.passivity import (
     DAMPING_CAP_ROUND_TRIP_S,
     DAMPING_MAX_N_S_PER_M,
     RESERVE_J,
+    RESERVE_ROT_J,
     DriftPC,
     EnergyReference,
     ImpedancePC,
     PortObserver,
     damping_cap,
+    reserve,
+    rotational_reserve,
 )
 
 DT = 1e-3
@@ -221,6 +225,23 @@ def test_the_damping_cap_grows_with_the_round_trip_beyond_200_ms_one_way() -> No
     assert damping_cap(1e3) == DAMPING_CAP_CEILING_N_S_PER_M
 
 
+def test_the_reserve_shrinks_with_the_round_trip_beyond_200_ms_one_way() -> None:
+    assert reserve(None) == RESERVE_J  # no echo yet
+    assert reserve(math.nan) == RESERVE_J
+    assert reserve(0.0) == reserve(0.1) == reserve(DAMPING_CAP_ROUND_TRIP_S) == RESERVE_J
+    assert reserve(2 * DAMPING_CAP_ROUND_TRIP_S) == pytest.approx(RESERVE_J / 4)
+    values = [reserve(x) for x in np.linspace(0.0, 5.0, 501)]
+    assert all(0.0 < b <= a for a, b in itertools.pairwise(values))
+    assert rotational_reserve(None) == RESERVE_ROT_J
+    assert rotational_reserve(2.0) == pytest.approx(reserve(2.0) * RESERVE_ROT_J / RESERVE_J)
+    # what it changes: the same surplus, a smaller part of it kept as a budget
+    v = np.array([0.3, 0.0, 0.0])
+    small = ImpedancePC(DT, reserve_j=reserve(2.0))
+    small.step(0.0, 10.0, v)
+    assert small.forgotten_j == pytest.approx(10.0 - reserve(2.0))
+    assert small.step(reserve(2.0) + 1e-3, 10.0, v)[0] < 0.0  # RESERVE_J would cover it
+
+
 def test_a_site_sets_its_controllers_cap_from_the_smoothed_round_trip() -> None:
     from types import SimpleNamespace
 
@@ -239,6 +260,11 @@ def test_a_site_sets_its_controllers_cap_from_the_smoothed_round_trip() -> None:
         sp.observe_round_trip(2_000_000_000)  # 1 s one way
     assert sp.round_trip_s == pytest.approx(2.0)
     assert pc.damping_max == pytest.approx(damping_cap(2.0))
+    assert pc.reserve_j == pytest.approx(reserve(2.0))  # and the reserve, both ports
+    assert sp.rot_pc is not None
+    assert sp.rot_pc.reserve_j == pytest.approx(rotational_reserve(2.0))
+    assert sp.summary()["reserve_min_j"] == pytest.approx(reserve(2.0), rel=0.05)
+    assert sp.summary()["reserve_j"] == RESERVE_J
     sp.observe_round_trip(20_000_000_000)  # one state 10x late moves it by a few percent
     assert pc.damping_max == pytest.approx(damping_cap(2.0), rel=0.05)
     assert sp.summary()["damping_cap_n_s_per_m"] >= damping_cap(2.0)

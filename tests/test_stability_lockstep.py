@@ -147,7 +147,7 @@ def test_at_1_s_one_way_the_layers_cap_follows_the_round_trip_and_the_arms_come_
     """Free space at 1 s one way: with a fixed 200 N s/m cap the controllers sat at it and
     the arms still rang 16 s later; the cap grown with the 2 s round trip keeps the channel
     passive and brings them to rest within the 8-round-trip window."""
-    from telemap.core.passivity import DAMPING_MAX_N_S_PER_M, damping_cap
+    from telemap.core.passivity import DAMPING_MAX_N_S_PER_M, damping_cap, reserve
     from telemap.core.summary import rest_run_s
 
     args = (
@@ -162,6 +162,7 @@ def test_at_1_s_one_way_the_layers_cap_follows_the_round_trip_and_the_arms_come_
         assert p["damping_cap_n_s_per_m"] == pytest.approx(damping_cap(2.0), rel=0.01)
         assert p["damping_cap_n_s_per_m"] > 4 * DAMPING_MAX_N_S_PER_M
         assert p["max_damping_n_s_per_m"] > DAMPING_MAX_N_S_PER_M  # it used the room
+        assert p["reserve_min_j"] == pytest.approx(reserve(2.0), rel=0.05)  # and the reserve
     st = s["stability"]
     assert st["verdict"] == "rest"
     assert not st["unstable"], st
