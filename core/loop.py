@@ -29,6 +29,12 @@ from telemap.signals import StopFlag
 
 WARMUP_S = 3.0
 """Start of the steady-state timing figures [s of loop time]."""
+LOCKSTEP_START_TIMEOUT_S = 60.0
+"""In lockstep, how long [s] a site waits for its peer's subscriber before tick 0 (at least
+its ``--lockstep-timeout``, which bounds each later tick's wait): a peer process started
+beside it may take longer than that to import its libraries on a loaded machine (more
+than 10 s was seen, an experiment trial's local on 2 cores beside another trial and a
+soak), and the run then failed without a tick."""
 
 
 def freeze_startup_objects() -> int:
@@ -86,9 +92,10 @@ def run_loop(
     # two getrusage a tick (for the late ones) would measure nothing.
     track_causes = lockstep is None
     frozen = freeze_startup_objects()
-    if lockstep is not None and not lockstep.start(opts.lockstep_timeout_s):
+    start_s = max(opts.lockstep_timeout_s, LOCKSTEP_START_TIMEOUT_S)
+    if lockstep is not None and not lockstep.start(start_s):
         stopped_by = "signal" if stop.stop else "lockstep_timeout"
-        core.event(f"lockstep: the peer did not subscribe within {opts.lockstep_timeout_s:g} s")
+        core.event(f"lockstep: the peer did not subscribe within {start_s:g} s")
     while stopped_by is None and not stop.stop and (max_ticks is None or core.ticks < max_ticks):
         t0 = monotonic_ns()
         if track_causes:

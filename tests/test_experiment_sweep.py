@@ -211,3 +211,23 @@ def test_the_instability_boundary_is_where_half_the_trials_are_unstable_not_wher
     assert [st["metrics"]["unstable"]["mean"] for _, st in pts] == [0.0, 0.0, 1.0, 1.0]
     assert instability_boundary(pts) == 200.0
     assert instability_boundary(pts[:2]) is None
+
+
+def test_a_lockstep_trial_the_wall_clock_ended_is_an_error_not_a_row() -> None:
+    """A site stopped on its lockstep timeout (here: its peer was too slow to start) ended
+    the run at a moment the wall clock chose; its row would be kept and never run again."""
+    from telemap.cli.experiment.trial import wall_clock_failure
+
+    def summary(stopped_by: str, events: list[str]) -> dict:
+        sites = {"local": {"timing": {"stopped_by": "peer_stopped"}, "events": []}}
+        sites["remote"] = {"timing": {"stopped_by": stopped_by}, "events": events}
+        return {"sites": sites}
+
+    late = summary("lockstep_timeout", ["[t=  0.000s] lockstep: the peer did not subscribe"])
+    why = wall_clock_failure({"clock": "lockstep"}, late)
+    assert why is not None
+    assert "remote" in why
+    assert "did not subscribe" in why
+    # a run that ended as planned, or one on the real-time clock, is a row
+    assert wall_clock_failure({"clock": "lockstep"}, summary("duration", [])) is None
+    assert wall_clock_failure({"clock": "realtime"}, late) is None

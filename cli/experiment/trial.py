@@ -238,7 +238,35 @@ def run_trial(config: dict[str, Any], out_dir: str | Path, record: bool = False)
     wall_s = time.monotonic() - t0
     summary = merge_summaries(run_dir, args, codes)
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    why = wall_clock_failure(config, summary)
+    if why is not None:
+        raise TrialError(f"{why} (see {run_dir / 'sites.log'}); not kept: the next run retries it")
     return row_of(config, summary, wall_s)
+
+
+class TrialError(Exception):
+    """A trial that gives no result row: a lockstep run the wall clock ended."""
+
+
+def wall_clock_failure(config: dict[str, Any], summary: dict[str, Any]) -> str | None:
+    """Why a lockstep trial's result would depend on the wall clock, or None.
+
+    A lockstep row is the same whatever the machine's load; a site that stopped on its
+    ``--lockstep-timeout`` (its peer's frame, or at the start its subscriber, did not come
+    in time: a peer that crashed, or one too slow to start on a loaded machine) ended the
+    run at a moment the wall clock chose. Such a trial is an error, not a failed trial:
+    its row would be kept and never run again."""
+    if config.get("clock") != "lockstep":
+        return None
+    for site in ("local", "remote"):
+        timing = summary.get("sites", {}).get(site, {}).get("timing", {})
+        if timing.get("stopped_by") == "lockstep_timeout":
+            events = summary["sites"][site].get("events") or []
+            last = next((e for e in reversed(events) if "lockstep" in str(e)), None)
+            return f"the {site} site stopped on its lockstep timeout" + (
+                f": {last}" if last else ""
+            )
+    return None
 
 
 def _num(value: Any) -> float:
@@ -337,6 +365,9 @@ def main() -> int:
         row = run_trial(config, ns.out_dir, ns.record)
     except TrialInterrupted:
         return 130
+    except TrialError as exc:
+        print(f"telemap experiment: error: {exc}", file=sys.stderr)
+        return 1
     except ConfigError as exc:
         print(f"telemap experiment: error: {exc}", file=sys.stderr)
         return 2
