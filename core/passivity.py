@@ -40,11 +40,12 @@ A bounded reserve (an energy tank with an upper level, as in Franken, Stramigiol
 Secchi, Macchelli 2011): the surplus a port may still give, E_in^peer + E_pc − E_out, is
 kept at most :data:`RESERVE_J` (smaller beyond a 0.42 s round trip: :func:`reserve`);
 what lies above is forgotten (counted in ``forgotten_j``, as if the network had dissipated
-it), which only makes the condition stricter, so the network stays passive. Without it the energy a delayed position-position coupling absorbs
-while the operator drags the arm against the lagging peer (8 J in a 1.5 s reach at 200 ms
-one way) becomes a budget the remote may later give back as an oscillation: the arms left
-alone after the hand lets go rang for 7 s at 200 ms one way with the unbounded reference,
-and came to rest within about 2 s with 0.05 J.
+it), which only makes the condition stricter, so the network stays passive. Without it
+the energy a delayed position-position coupling absorbs while the operator drags the arm
+against the lagging peer (8 J in a 1.5 s reach at 200 ms one way) becomes a budget the
+remote may later give back as an oscillation: the arms left alone after the hand lets go
+rang for 7 s at 200 ms one way with the unbounded reference, and came to rest within
+about 2 s with 0.05 J.
 
 Limits (in the site summary): α ≤ :func:`damping_cap` of the measured round trip
 (:data:`DAMPING_MAX_N_S_PER_M` up to :data:`DAMPING_CAP_ROUND_TRIP_S`, in proportion beyond,
