@@ -172,6 +172,8 @@ def run(
             "overrun_fraction_after_warmup": t["overruns_after_warmup"] / max(ticks, 1),
             "longest_overrun_streak": t["longest_overrun_streak"],
             "overrun_causes_after_warmup": t.get("overrun_causes_after_warmup"),
+            "late_bursts_after_warmup": t.get("late_bursts_after_warmup"),
+            "late_bursts_dropped": t.get("late_bursts_dropped"),
             "realtime": t.get("realtime"),
         }
     for name, samples in sorted(series.items()):
@@ -211,6 +213,15 @@ def main() -> None:
                              m["growth_after_settle"], m["above_warmup_peak"],
                              m["slope_second_half_mb_per_min"]])  # fmt: skip
         print(f"[{key}] host steal during the run: {r['host_steal_s']:.2f} s of CPU")
+        for site in ("local", "remote") if key != "lockstep" else ():
+            bursts = sorted(r[site]["late_bursts_after_warmup"] or [], key=lambda b: -b["ticks"])
+            if bursts:
+                top = ", ".join(
+                    f"{b['ticks']} at {b['start_s']:.1f}-{b['end_s']:.1f} s "
+                    f"({' '.join(f'{c} {n}' for c, n in b['causes'].items())})"
+                    for b in bursts[:5]
+                )
+                print(f"[{key}] {site}: largest bursts of late ticks: {top}")
         if key == "lockstep":
             print(f"[{key}] {args.duration:.0f} s simulated in {r['wall_s']:.0f} s of wall clock; "
                   f"memory on the simulated time axis; holds {r['holds']}")  # fmt: skip

@@ -26,6 +26,12 @@ On this project's 2-core VM, in ``--realtime`` runs, the long ticks were ``on_cp
 same moment, with ``mj_step`` alone taking 1–3 ms instead of 60 µs: the machine, not the
 site (``benchmarks/bench_soak.py`` prints the split).
 
+When: late ticks less than :data:`BURST_GAP_S` apart form a burst; the first
+:data:`MAX_BURSTS` bursts are kept with their start and end (seconds from the loop's
+first tick), their ticks and causes (:attr:`LateTickCauses.bursts`), so that a soak's
+late ticks can be set beside what else happened then (a recording's file block, another
+process, the host).
+
 Cost: two ``getrusage`` a tick (about 1.4 µs each here), and one more for a late tick.
 """
 
@@ -35,12 +41,16 @@ import resource
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["CAUSES", "ON_CPU_SHARE", "LateTickCauses"]
+__all__ = ["BURST_GAP_S", "CAUSES", "MAX_BURSTS", "ON_CPU_SHARE", "LateTickCauses"]
 
 CAUSES = ("woke_late", "woke_blocked", "on_cpu", "waited", "preempted", "off_cpu_unseen")
 """The causes a late tick is counted under (see the module docstring)."""
 ON_CPU_SHARE = 0.75
 """A switch-free late tick is ``on_cpu`` when the thread ran for at least this share of it."""
+BURST_GAP_S = 0.1
+"""Late ticks less than this apart [s] are one burst."""
+MAX_BURSTS = 200
+"""Bursts kept with their times (later ones are only counted: constant memory)."""
 
 
 def _thread_usage() -> resource.struct_rusage:
@@ -59,18 +69,29 @@ class LateTickCauses:
             test gives its own).
     """
 
-    __slots__ = ("_end_nvcsw", "_start", "_usage", "_wake_nvcsw", "counts")
+    __slots__ = (
+        "_end_nvcsw", "_start", "_t0", "_usage", "_wake_nvcsw", "bursts", "bursts_dropped",
+        "counts",
+    )  # fmt: skip
 
     def __init__(self, usage: Callable[[], Any] = _thread_usage) -> None:
         self._usage = usage
         self._start: tuple[int, float, int, int] | None = None
         self._end_nvcsw: int | None = None
         self._wake_nvcsw = 0
+        self._t0: int | None = None
         self.counts = dict.fromkeys(CAUSES, 0)
+        self.bursts: list[dict[str, Any]] = []
+        """``start_s``, ``end_s`` (from the first tick), ``ticks`` and ``causes`` of each of
+        the first :data:`MAX_BURSTS` bursts of late ticks."""
+        self.bursts_dropped = 0
+        """Late ticks of the bursts after those (counted, not kept)."""
 
     def tick_started(self, now_ns: int) -> None:
         """A tick's work starts at ``now_ns`` (monotonic)."""
         r = self._usage()
+        if self._t0 is None:
+            self._t0 = now_ns
         self._start = (now_ns, r.ru_utime + r.ru_stime, r.ru_nvcsw, r.ru_nivcsw)
         end = self._end_nvcsw
         self._wake_nvcsw = 0 if end is None else r.ru_nvcsw - end
@@ -93,7 +114,21 @@ class LateTickCauses:
                 r.ru_nivcsw - start[3], self._wake_nvcsw,
             )  # fmt: skip
         self.counts[cause] += 1
+        self._when(now_ns, cause)
         return cause
+
+    def _when(self, now_ns: int, cause: str) -> None:
+        t = 0.0 if self._t0 is None else round((now_ns - self._t0) * 1e-9, 4)
+        bursts = self.bursts
+        last = bursts[-1] if bursts else None
+        if last is not None and not self.bursts_dropped and t - last["end_s"] < BURST_GAP_S:
+            last["end_s"] = t
+            last["ticks"] += 1
+            last["causes"][cause] = last["causes"].get(cause, 0) + 1
+        elif len(bursts) < MAX_BURSTS:
+            bursts.append({"start_s": t, "end_s": t, "ticks": 1, "causes": {cause: 1}})
+        else:
+            self.bursts_dropped += 1
 
     @staticmethod
     def classify(

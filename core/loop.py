@@ -149,6 +149,9 @@ def run_loop(
         "overruns_after_warmup": late_after_warmup,
         # why (telemap.core.late_ticks): the work, a wait, another task, or the machine
         "overrun_causes_after_warmup": dict(causes.counts),
+        # when: bursts of late ticks, seconds from the first tick (core.late_ticks)
+        "late_bursts_after_warmup": causes.bursts,
+        "late_bursts_dropped": causes.bursts_dropped,
         "longest_overrun_streak": longest,
         "longest_overrun_streak_after_warmup": longest_after_warmup,
         "overruns": clock.overruns,

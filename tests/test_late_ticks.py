@@ -8,7 +8,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from telemap.core.late_ticks import CAUSES, LateTickCauses
+from telemap.core.late_ticks import BURST_GAP_S, CAUSES, MAX_BURSTS, LateTickCauses
 
 PERIOD_NS = 1_000_000
 
@@ -89,3 +89,33 @@ def test_a_tick_that_sleeps_is_told_apart_from_one_that_computes() -> None:
     # on a busy machine the scheduler may take the CPU away meanwhile: never "waited"
     assert causes.late(time.monotonic_ns(), PERIOD_NS) in ("on_cpu", "preempted", "off_cpu_unseen")
     assert sum(causes.counts.values()) == 2
+
+
+def test_late_ticks_close_together_are_one_burst_with_its_times_and_causes() -> None:
+    usage = SimpleNamespace(ru_utime=0.0, ru_stime=0.0, ru_nvcsw=0, ru_nivcsw=0)
+    causes = LateTickCauses(lambda: usage)
+    ms = 1_000_000
+    t0 = 7_000 * ms  # the monotonic clock's origin is not the loop's
+    causes.tick_started(t0)  # the first tick: time 0 of the bursts
+    for k in (2000, 2001, 2002, 2050):  # one burst at 2 s (gaps under BURST_GAP_S) ...
+        causes.tick_started(t0 + k * ms)
+        causes.late(t0 + k * ms + ms // 2, PERIOD_NS)
+    causes.tick_started(t0 + 2050 * ms + round(BURST_GAP_S * 1e9) + ms)  # ... a second one
+    causes.late(t0 + 2200 * ms, PERIOD_NS)
+    assert [(b["start_s"], b["ticks"]) for b in causes.bursts] == [(2.0005, 4), (2.2, 1)]
+    assert causes.bursts[0]["end_s"] == 2.0505
+    assert causes.bursts[0]["causes"] == {"woke_late": 4}
+    assert sum(b["ticks"] for b in causes.bursts) == sum(causes.counts.values())
+
+
+def test_bursts_beyond_the_cap_are_counted_not_kept() -> None:
+    causes = LateTickCauses(
+        lambda: SimpleNamespace(ru_utime=0.0, ru_stime=0.0, ru_nvcsw=0, ru_nivcsw=0)
+    )
+    causes.tick_started(0)
+    gap = round(2 * BURST_GAP_S * 1e9)
+    for i in range(MAX_BURSTS + 5):
+        causes.late((i + 1) * gap, PERIOD_NS)
+    assert len(causes.bursts) == MAX_BURSTS
+    assert causes.bursts_dropped == 5
+    assert sum(b["ticks"] for b in causes.bursts) + causes.bursts_dropped == MAX_BURSTS + 5
