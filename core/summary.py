@@ -457,6 +457,19 @@ def _rest_of(local: dict[str, Any], remote: dict[str, Any]) -> dict[str, Any] | 
     )
 
 
+MOTION_SAMPLES_MAX = 1 << 18
+"""Velocity samples a site keeps for its stability figures at most (with their times, 8 MB:
+43 min at 100 Hz). When the buffer is full, every other sample is dropped and the rate
+halves, down to :data:`MOTION_RATE_MIN_HZ`: a session of hours keeps the whole run, at a
+lower rate, in constant memory. (Sized by the run's duration alone, a 2 h lockstep soak's
+sites grew by 23 MB, 7200 s × 100 Hz × 32 bytes, and an unbounded session stopped keeping
+samples after its first hour.)"""
+MOTION_RATE_MIN_HZ = 10.0
+"""The rate the velocity samples are never thinned below [Hz] (5 Hz Nyquist, above the
+oscillation index's 2 Hz cut-off); a run longer than the buffer holds at it keeps its
+first part."""
+
+
 class MotionStats:
     """Per-tick figures of a site's motion and coupling, for experiments.
 
@@ -464,8 +477,10 @@ class MotionStats:
     work it does on the arm, W = Σ (f·v + m·ω) dt [J] (energy the coupling put into this
     arm; the channel generated energy when both sites' W add up to more than zero). Always:
     the end effector's path length [m]. Every ``decimate``-th coupled tick the velocity is
-    kept with its time (up to ``capacity`` samples) for :func:`oscillation_index` and
-    :func:`rest_envelope`. :meth:`add` is a few float operations.
+    kept with its time (``capacity`` samples; when full, every other one is dropped and
+    ``decimate`` doubles, see :data:`MOTION_SAMPLES_MAX`) for :func:`oscillation_index` and
+    :func:`rest_envelope`. The buffer is written through once at the start, so the
+    process's memory does not grow with the run. :meth:`add` is a few float operations.
 
     Args:
         dt_s: Control period [s].
@@ -476,8 +491,10 @@ class MotionStats:
     def __init__(self, dt_s: float, capacity: int = 1 << 16, decimate: int = 10) -> None:
         self._dt = dt_s
         self._decimate = decimate
-        self._velocity = np.empty((capacity, 3))
-        self._time = np.empty(capacity)
+        self._velocity = np.zeros((max(capacity, 2), 3))
+        self._time = np.zeros(max(capacity, 2))
+        self._velocity.fill(0.0)  # touch every page now: no growth (or page fault) later
+        self._time.fill(0.0)
         self._n_v = 0
         self._coupled_ticks = 0
         self._force_sq_sum = 0.0
@@ -490,8 +507,10 @@ class MotionStats:
     def for_options(cls, opts: Any) -> MotionStats:
         """Sized for a site's run (its ``duration_s`` and ``rate_hz``; 1 h if unbounded)."""
         decimate = max(1, round(opts.rate_hz / 100.0))
-        duration_s = opts.duration_s if opts.duration_s is not None else 3600.0
-        capacity = int(duration_s * opts.rate_hz / decimate) + 1
+        if opts.duration_s is None:
+            capacity = MOTION_SAMPLES_MAX
+        else:
+            capacity = min(int(opts.duration_s * opts.rate_hz / decimate) + 1, MOTION_SAMPLES_MAX)
         return cls(1.0 / opts.rate_hz, capacity=capacity, decimate=decimate)
 
     def add(
@@ -521,11 +540,27 @@ class MotionStats:
         if f2 > self._force_max:
             self._force_max = f2
         self._work_j += (fx * vx + fy * vy + fz * vz + mx * wx + my * wy + mz * wz) * self._dt
-        if self._coupled_ticks % self._decimate == 0 and self._n_v < len(self._velocity):
-            self._velocity[self._n_v] = (vx, vy, vz)
-            self._time[self._n_v] = time_s
-            self._n_v += 1
+        if self._coupled_ticks % self._decimate == 0:
+            if self._n_v == len(self._velocity):
+                self._thin()
+            # (after thinning, on the new grid only)
+            if self._n_v < len(self._velocity) and self._coupled_ticks % self._decimate == 0:
+                self._velocity[self._n_v] = (vx, vy, vz)
+                self._time[self._n_v] = time_s
+                self._n_v += 1
         self._coupled_ticks += 1
+
+    def _thin(self) -> None:
+        """The buffer is full: keep every other sample, at half the rate (see
+        :data:`MOTION_SAMPLES_MAX`), unless that falls below :data:`MOTION_RATE_MIN_HZ`."""
+        if 1.0 / (self._dt * self._decimate * 2) < MOTION_RATE_MIN_HZ:
+            return
+        n = self._n_v
+        kept = (n + 1) // 2
+        self._velocity[:kept] = self._velocity[0:n:2]
+        self._time[:kept] = self._time[0:n:2]
+        self._n_v = kept
+        self._decimate *= 2
 
     def summary(self, round_trip_s: float | None = None) -> dict[str, Any]:
         """The figures for the site's summary (NaN where nothing was coupled); the rest

@@ -197,3 +197,43 @@ def test_the_rest_window_decides_over_the_whole_run_index(tmp_path: Path) -> Non
     assert st["unstable"]
     assert st["rest"]["local"]["unstable"]
     assert not st["rest"]["remote"]["unstable"]
+
+
+def test_a_long_run_thins_its_velocity_samples_and_keeps_constant_memory() -> None:
+    """A run longer than the buffer keeps all of it at half the rate (then a quarter, ...):
+    the same figures as a buffer that held every sample, in the same memory."""
+    from telemap.core.summary import MOTION_RATE_MIN_HZ, MOTION_SAMPLES_MAX
+
+    t = np.arange(0.0, 40.0, 1.0 / RATE)  # 4000 samples at 100 Hz ...
+    ringing = _oscillation(0.05, t, f_hz=1.25) + _oscillation(0.01, t, f_hz=3.0)
+    full = _stats(ringing, t)
+    small = MotionStats(0.001, capacity=1001, decimate=10)  # ... into 1001: thinned twice
+    buffers = (small._velocity, small._time)
+    zero, wrench = np.zeros(3), np.zeros(6)
+    for k in range(len(t) * 10):
+        small.add(zero, ringing[k // 10], zero, wrench, True, time_s=k * 0.001)
+    assert small._velocity is buffers[0]  # no new allocation: constant memory
+    assert small._time is buffers[1]
+    assert small._decimate == 40  # 25 Hz now
+    times = small._time[: small._n_v]
+    assert times[0] == 0.0
+    assert times[-1] == pytest.approx(40.0 - 0.04)  # the whole run, not its first part
+    assert np.allclose(np.diff(times), 0.04)  # on one grid
+    a, b = full.summary()["oscillation"], small.summary()["oscillation"]
+    assert b["share_above_2hz"] == pytest.approx(a["share_above_2hz"], rel=0.02)
+    assert b["share_above_2hz"] > 0.01  # the 3 Hz part is seen at 25 Hz
+    # never thinner than MOTION_RATE_MIN_HZ: then it keeps the first part
+    tiny = MotionStats(0.001, capacity=10, decimate=10)
+    for k in range(100_000):
+        tiny.add(zero, zero, zero, wrench, True, time_s=k * 0.001)
+    assert 1.0 / (0.001 * tiny._decimate) >= MOTION_RATE_MIN_HZ
+    assert tiny._n_v == 10
+    # a site's buffer: sized by its duration, at most MOTION_SAMPLES_MAX
+    from types import SimpleNamespace
+
+    assert (
+        len(MotionStats.for_options(SimpleNamespace(rate_hz=1000.0, duration_s=20.0))._time) == 2001
+    )
+    for duration in (None, 7200.0):
+        opts = SimpleNamespace(rate_hz=1000.0, duration_s=duration)
+        assert len(MotionStats.for_options(opts)._time) == MOTION_SAMPLES_MAX
