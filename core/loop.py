@@ -92,7 +92,9 @@ def run_loop(
     # two getrusage a tick (for the late ones) would measure nothing.
     track_causes = lockstep is None
     frozen = freeze_startup_objects()
-    start_s = max(opts.lockstep_timeout_s, LOCKSTEP_START_TIMEOUT_S)
+    start_s = LOCKSTEP_START_TIMEOUT_S
+    if lockstep is not None:
+        start_s = max(opts.lockstep_timeout_s, start_s)
     if lockstep is not None and not lockstep.start(start_s):
         stopped_by = "signal" if stop.stop else "lockstep_timeout"
         core.event(f"lockstep: the peer did not subscribe within {start_s:g} s")
