@@ -96,9 +96,9 @@ def _on_sim_time(
 
     The loop ran for ``wall_s`` of the sites' lockstep (the slower site's) at the end of
     the run; before it came start-up (sampled at simulated time 0)."""
-    loops = [summary["sites"][s]["timing"]["lockstep"] for s in ("local", "remote")]
-    loop_wall = max(float(ls["wall_s"]) for ls in loops)
-    sim = max(int(ls["ticks"]) for ls in loops) * 1e-3  # 1 kHz
+    timing = [summary["sites"][s]["timing"] for s in ("local", "remote")]
+    loop_wall = max(float(t["lockstep"]["wall_s"]) for t in timing)
+    sim = max(int(t["lockstep"]["ticks"]) / float(t["rate_hz"]) for t in timing)
     start = max(wall_s - loop_wall, 0.0)
     speed = sim / loop_wall if loop_wall > 0 else 1.0
     return {

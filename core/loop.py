@@ -92,12 +92,11 @@ def run_loop(
     # two getrusage a tick (for the late ones) would measure nothing.
     track_causes = lockstep is None
     frozen = freeze_startup_objects()
-    start_s = LOCKSTEP_START_TIMEOUT_S
     if lockstep is not None:
-        start_s = max(opts.lockstep_timeout_s, start_s)
-    if lockstep is not None and not lockstep.start(start_s):
-        stopped_by = "signal" if stop.stop else "lockstep_timeout"
-        core.event(f"lockstep: the peer did not subscribe within {start_s:g} s")
+        start_s = max(opts.lockstep_timeout_s, LOCKSTEP_START_TIMEOUT_S)
+        if not lockstep.start(start_s):
+            stopped_by = "signal" if stop.stop else "lockstep_timeout"
+            core.event(f"lockstep: the peer did not subscribe within {start_s:g} s")
     while stopped_by is None and not stop.stop and (max_ticks is None or core.ticks < max_ticks):
         t0 = monotonic_ns()
         if track_causes:

@@ -491,10 +491,9 @@ class MotionStats:
     def __init__(self, dt_s: float, capacity: int = 1 << 16, decimate: int = 10) -> None:
         self._dt = dt_s
         self._decimate = decimate
-        self._velocity = np.zeros((max(capacity, 2), 3))
-        self._time = np.zeros(max(capacity, 2))
-        self._velocity.fill(0.0)  # touch every page now: no growth (or page fault) later
-        self._time.fill(0.0)
+        # written through now (np.full, not np.zeros' lazy pages): no growth or page fault later
+        self._velocity = np.full((max(capacity, 2), 3), 0.0)
+        self._time = np.full(max(capacity, 2), 0.0)
         self._n_v = 0
         self._coupled_ticks = 0
         self._force_sq_sum = 0.0
@@ -505,7 +504,8 @@ class MotionStats:
 
     @classmethod
     def for_options(cls, opts: Any) -> MotionStats:
-        """Sized for a site's run (its ``duration_s`` and ``rate_hz``; 1 h if unbounded)."""
+        """Sized for a site's run (its ``duration_s`` and ``rate_hz``), at most
+        :data:`MOTION_SAMPLES_MAX` (also when unbounded)."""
         decimate = max(1, round(opts.rate_hz / 100.0))
         if opts.duration_s is None:
             capacity = MOTION_SAMPLES_MAX
