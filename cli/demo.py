@@ -341,7 +341,8 @@ def run(args: argparse.Namespace) -> int:
         }
     summary = merge_summaries(run_dir, args, codes, router=endpoint, security=security)
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    print_summary(summary, run_dir)
+    recordings = None if args.no_record else (args.record or run_dir)
+    print_summary(summary, run_dir, recordings)
     if interrupted:
         return 130
     return 0 if codes.get("local") == 0 and codes.get("remote") == 0 else 1

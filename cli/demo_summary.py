@@ -87,8 +87,9 @@ def _fmt(value: Any, scale: float = 1.0, unit: str = "") -> str:
     return "n/a"
 
 
-def print_summary(summary: Any, run_dir: Path) -> None:
-    """Print the run's summary in a few lines."""
+def print_summary(summary: Any, run_dir: Path, recordings: Path | None = None) -> None:
+    """Print the run's summary in a few lines (``recordings``: the directory of the sites'
+    ``.rrd`` files, None when the run recorded nothing)."""
     task = summary["task"]
     lat = summary["latency_ms"]
     inj = summary["injected_latency_ms"]
@@ -126,4 +127,10 @@ def print_summary(summary: Any, run_dir: Path) -> None:
         )
     elif summary.get("router"):
         print(f"  router      {summary['router']}, not secured (see --secure)")
-    print(f"  results     {run_dir}/ (summary.json, *.rrd: telemap view {run_dir})")
+    if recordings is None:
+        print(f"  results     {run_dir}/ (summary.json; no recording)")
+    elif recordings == run_dir:
+        print(f"  results     {run_dir}/ (summary.json, *.rrd: telemap view {run_dir})")
+    else:
+        print(f"  results     {run_dir}/ (summary.json)")
+        print(f"  recording   {recordings}/ (*.rrd: telemap view {recordings})")

@@ -1,5 +1,7 @@
 """The command line: subcommands are listed, unknown ones refused, values parsed strictly."""
 
+from pathlib import Path
+
 import pytest
 
 from telemap import ConfigError, TelemapError
@@ -67,3 +69,31 @@ def test_bad_lengths_name_the_value(text: str) -> None:
 
 def test_config_error_is_a_telemap_error() -> None:
     assert issubclass(ConfigError, TelemapError)
+
+
+def test_the_demo_summary_names_the_recordings_only_where_there_are_some(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from telemap.cli.demo_summary import print_summary
+
+    summary = {
+        "scenario": "pick-and-place", "mapping": "locally-linear",
+        "task": {"completed": True, "progress": 1.0, "duration_s": 9.0},
+        "tracking_error_rms_m": 0.02, "tracking_error_max_m": 0.05,
+        "latency_ms": {}, "round_trip_ms": {}, "dropped": {}, "holds": {},
+        "injected_latency_ms": {"local_to_remote": 20.0, "remote_to_local": 20.0},
+        "exit_codes": {"local": 0, "remote": 0}, "router": None, "security": None,
+    }  # fmt: skip
+    run = tmp_path / "run"
+    print_summary(summary, run, None)
+    out = capsys.readouterr().out
+    assert "no recording" in out
+    assert ".rrd" not in out
+    assert "telemap view" not in out
+    print_summary(summary, run, run)
+    assert f"*.rrd: telemap view {run}" in capsys.readouterr().out
+    elsewhere = tmp_path / "rec"
+    print_summary(summary, run, elsewhere)
+    out = capsys.readouterr().out
+    assert f"telemap view {elsewhere}" in out
+    assert f"telemap view {run}" not in out
