@@ -23,7 +23,11 @@ remote's admittance-type controller with position-drift compensation,
 reserve it still runs into its 5 cm cap on every axis (pick-and-place: index 0.37/0.51,
 tracking error 42 mm against 16 mm with the damper; free space: envelope growth 0.19/0.44
 against 0.09/0.14). A drift kept as a spring offset acts like a preload that gives its
-energy back when the velocity turns, so it grows again the other way.
+energy back when the velocity turns, so it grows again the other way. Five variants
+(yielding along the motion, the drift set to the damper's equivalent each tick, applied
+through Jᵀ instead of the target, the deficit spread over 50-200 ms, and the last three
+together) were measured and not kept: none brought free space at 200 ms to rest (README,
+Delay stability).
 """
 
 from __future__ import annotations
