@@ -124,7 +124,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--passivity", default="none", choices=PASSIVITY_MODES,
         help="stability layer of both sites: none (the plain coupling), tdpa (time "
-        "domain passivity) or tdpa-drift (see telemap local --help)",
+        "domain passivity) or tdpa-damper (see telemap local --help)",
     )  # fmt: skip
     parser.add_argument("--quiet", action="store_true", help="print only the summary")
 

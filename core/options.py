@@ -70,8 +70,9 @@ class SiteOptions:
         lockstep_timeout_s: In lockstep, wall-clock time [s] a tick may wait for the peer
             before the site stops with an error.
         passivity: ``none`` (the plain coupling), ``tdpa`` (the Time Domain Passivity
-            layer, :mod:`telemap.core.passivity`; both sites must use a tdpa layer) or
-            ``tdpa-drift`` (its remote controller with position-drift compensation).
+            layer, :mod:`telemap.core.passivity`: a damper at the local, position-drift
+            compensation at the remote; both sites must use a tdpa layer) or
+            ``tdpa-damper`` (a damper at the remote too).
     """
 
     site: str

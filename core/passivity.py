@@ -29,12 +29,21 @@ W = E_out − E_in^peer − E_pc with a variable damper:
 - local (operator) side, impedance type (:class:`ImpedancePC`): a force f_pc = −α v added
   to the coupling force, α = W / (dt |v|²);
 - remote (robot) side, admittance type with position-drift compensation
-  (:class:`DriftPC`): the remote's target is moved back along its velocity by a drift d
-  (the spring then absorbs kp d·v per second: the same damping force, kp Δd = α v, kept
-  as a position offset); while the port has energy to spare and the controller has
-  dissipated more than it gave back, d is brought back to zero at
-  :data:`DRIFT_RETURN_M_S` at most, with the energy that costs taken from the surplus, so
-  the remote ends where the mapping puts it.
+  (:class:`DriftPC`): the same damper, acting on the remote's reference instead of its
+  torque: while the port is in deficit the target the remote tracks is moved back along
+  the arm's velocity by d = α v / kp, so the coupling spring's force changes by −kp d =
+  −α v, the damping force. When the deficit is paid, the shift left is the remote's
+  position drift (it no longer tracks the mapped pose); while the port has energy to
+  spare and the controller has dissipated more than it gave back, d is brought back to
+  zero at :data:`DRIFT_RETURN_M_S` at most, with the energy that costs taken from the
+  surplus, so the remote ends where the mapping puts it.
+
+  An earlier version added that shift up every tick (d += α v / kp, sized to absorb one
+  tick's deficit but kept afterwards), the textbook admittance-type step; in this soft
+  (kp = 300 N/m) coupling a kept offset is a preload, and the remote rang at rest at
+  200 ms one way (40 mm/s at the end of the rest window, its drift flipping between
+  ±5 cm with the sign of the velocity). Setting the shift instead of adding to it came to
+  rest like the damper (README, Delay stability).
 
 A bounded reserve (an energy tank with an upper level, as in Franken, Stramigioli, Misra,
 Secchi, Macchelli 2011): the surplus a port may still give, E_in^peer + E_pc − E_out, is
@@ -57,8 +66,9 @@ velocity); |d| ≤ :data:`DRIFT_MAX_M` per axis.
 Rotation is a second port of the same kind, per rotational axis: the law's coupling torque
 m (eq. 2's orientation part) and the hand's angular velocity ω, P = −m·ω, its own observer,
 its own cumulative input energy in the state (``EEState.passivity_energy_rot_j``), and an
-impedance-type controller (a rotational damper m_pc = −β ω) at both sites (with
-``tdpa-drift`` too: an orientation drift is not offered). Its limits follow the
+impedance-type controller (a rotational damper m_pc = −β ω) at both sites (the
+remote's reference orientation is not shifted: an orientation drift is not offered). Its
+limits follow the
 translational ones scaled by the ratio of the paper's gains kpr/kp
 (:data:`ROTATION_SCALE_M2`, 0.05 m²): the cap β ≤ 0.05 m² × :func:`damping_cap` (10 N m
 s/rad up to a 0.42 s round trip, at most 100: β dt / I = 1.2 at the Panda's smallest
@@ -76,11 +86,12 @@ from __future__ import annotations
 import math
 from typing import Any
 
-MODES = ("none", "tdpa", "tdpa-drift")
-"""What ``--passivity`` chooses: the plain coupling; the TDPA layer with an impedance-type
-controller (a damper, :class:`ImpedancePC`) at both ports; or the same with the remote's
-admittance-type controller with position-drift compensation (:class:`DriftPC`) instead
-(measured worse, see :mod:`telemap.core.site_passivity`)."""
+MODES = ("none", "tdpa", "tdpa-damper")
+"""What ``--passivity`` chooses: the plain coupling; the TDPA layer, an impedance-type
+controller (a damper, :class:`ImpedancePC`) at the local port and the admittance-type
+controller with position-drift compensation (:class:`DriftPC`) at the remote port; or
+the same layer with a damper at the remote too (the layer of the rounds before, kept to
+compare)."""
 DAMPING_MAX_N_S_PER_M = 200.0
 """Largest damping α a passivity controller applies [N s/m] up to a round trip of
 :data:`DAMPING_CAP_ROUND_TRIP_S` (the remote's braking kv: τ = m / α ≈ 25 ms at the Panda's
@@ -272,9 +283,10 @@ class DriftPC:
     The remote tracks its mapped target minus :attr:`drift_m`. The coupling force the law
     gives with that target is f = f_c − kp d (f_c: the network's force without the
     controller, which the observer sees: :meth:`network_force`); the controller absorbs
-    kp d·v dt a tick (:meth:`step` counts it, negative when it gives energy back). A deficit
-    moves d along v by Δd = W v / (kp |v|² dt) (capped as α = kp |Δd| / |v| ≤ the damping
-    cap), acting from the next tick on.
+    kp d·v dt a tick (:meth:`step` counts it, negative when it gives energy back). In
+    deficit W it sets d = α v / kp with the damper's α = W / (dt max(|v|, floor)²) (at most
+    the damping cap), acting from the next tick on; out of deficit it keeps d and brings it
+    back toward zero (:meth:`_compensate`).
 
     Args:
         dt_s: Control period [s].
@@ -346,9 +358,9 @@ class DriftPC:
             speed = math.sqrt(max(v2, self.velocity_floor * self.velocity_floor))
             alpha = min(-w / (dt * speed * speed), self.damping_max)
             self.damping = alpha
-            step = alpha / kp  # kp Δd = α v: one tick's damping force, kept as an offset
+            step = alpha / kp  # kp d = α v: the damping force, through the reference
             for i, v in enumerate((vx, vy, vz)):
-                d[i] = min(max(d[i] + step * v, -self.drift_max), self.drift_max)
+                d[i] = min(max(step * v, -self.drift_max), self.drift_max)
             self.active_ticks += 1
             if alpha > self.max_damping:
                 self.max_damping = alpha

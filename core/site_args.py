@@ -94,9 +94,9 @@ def add_site_arguments(parser: argparse.ArgumentParser, site: str) -> None:
         default="none",
         choices=PASSIVITY_MODES,
         help="stability layer: none (the plain coupling), tdpa (time domain passivity "
-        "observers and a damper at both ports; both sites must use a tdpa layer), or "
-        "tdpa-drift (the remote's controller with position-drift compensation instead of "
-        "its damper: for comparison, measured worse)",
+        "observers at both ports, a damper at the local's, position-drift compensation at "
+        "the remote's; both sites must use a tdpa layer), or tdpa-damper (a damper at "
+        "the remote's port too: the layer of earlier releases, to compare)",
     )
     g = parser.add_argument_group("robot")
     g.add_argument(

@@ -5,29 +5,22 @@ with it every tick (:class:`telemap.core.tick.SiteCore` holds one :class:`SitePa
 
 - every coupled tick, observe the port (the law's coupling force and the arm's velocity),
   in every mode, for the summary's energies;
-- with ``--passivity tdpa`` (or ``tdpa-drift``): run this side's controller against the
-  newest energy the peer sent (a damper through Jᵀ, saturated like the law's torque, or
-  with ``tdpa-drift`` the remote's drift), and
-  send this port's cumulative input energy with the state;
+- with ``--passivity tdpa`` (or ``tdpa-damper``): run this side's controller against the
+  newest energy the peer sent (the local's damper through Jᵀ, saturated like the law's
+  torque; the remote's drift, which shifts the target it tracks, or with ``tdpa-damper``
+  a damper like the local's), and send this port's cumulative input energy with the
+  state;
 - accept the peer's energy only if it does not decrease within one peer incarnation (a new
   incarnation starts a new stream: this port's energies count from there);
 - the same for the rotational port (the law's coupling torque and the angular velocity):
   its observer in every mode, with tdpa a rotational damper at both sites, its energy
   sent and checked beside the translational one.
 
-Why ``tdpa`` (a damper at the remote too) is the layer to use and ``tdpa-drift`` (the
-remote's admittance-type controller with position-drift compensation,
-:class:`telemap.core.passivity.DriftPC`) is offered for comparison only: in lockstep at
-200 ms one way the drift controller chattered at its drift cap (velocity power above 1 Hz
-0.33/0.45 local/remote against 0.14/0.17 plain), the damper did not; with the bounded
-reserve it still runs into its 5 cm cap on every axis (pick-and-place: index 0.37/0.51,
-tracking error 42 mm against 16 mm with the damper; free space: envelope growth 0.19/0.44
-against 0.09/0.14). A drift kept as a spring offset acts like a preload that gives its
-energy back when the velocity turns, so it grows again the other way. Five variants
-(yielding along the motion, the drift set to the damper's equivalent each tick, applied
-through Jᵀ instead of the target, the deficit spread over 50-200 ms, and the last three
-together) were measured and not kept: none brought free space at 200 ms to rest (README,
-Delay stability).
+Why the remote's controller shifts its target (``tdpa``) and not its torque
+(``tdpa-damper``, the layer of the rounds before): the issue's design, a remote with
+position-drift compensation, and measured alike (README, Delay stability). Its first
+version added the shift up every tick and rang at rest; that one and five other variants
+are described in the README.
 """
 
 from __future__ import annotations
@@ -90,7 +83,7 @@ class SitePassivity:
         """The measured round trip, smoothed (:meth:`observe_round_trip`) [s]."""
         self.max_cap = DAMPING_MAX_N_S_PER_M
         self.min_reserve = RESERVE_J
-        if self.tdpa and (opts.site == "local" or opts.passivity == "tdpa"):
+        if self.tdpa and (opts.site == "local" or opts.passivity == "tdpa-damper"):
             self.impedance_pc = ImpedancePC(opts.dt_s)
         elif self.tdpa:
             self.drift_pc = DriftPC(opts.dt_s, controller.gains.kp)

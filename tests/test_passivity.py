@@ -130,7 +130,7 @@ def test_with_a_lossless_delay_free_channel_the_controllers_never_act() -> None:
 
 
 def test_the_drift_controller_keeps_the_port_passive_and_returns_its_drift() -> None:
-    # A port that gives out energy with nothing coming in: the drift grows along the
+    # A port that gives out energy with nothing coming in: the drift is set along the
     # velocity (the spring then absorbs), the port's balance stays >= 0 up to one tick.
     kp = 300.0
     pc = DriftPC(DT, kp=kp)

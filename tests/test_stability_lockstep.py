@@ -95,6 +95,13 @@ def test_at_200_ms_the_plain_coupling_oscillates_and_the_tdpa_layer_keeps_it_sta
         assert st["envelope_growth"][site] < STABILITY_DECAY_MAX  # it rings down
     assert st["channel_generated_j"] < 0.0  # passive
     assert st["energy"]["remote"]["dissipated_j"] > 0.0  # the remote's controller acted
+    # the layer's remote shifts its target (position-drift compensation), the local damps
+    remote, local = tdpa["sites"]["remote"]["passivity"], tdpa["sites"]["local"]["passivity"]
+    assert remote["controller"] == "admittance with drift compensation"
+    assert local["controller"] == "impedance"
+    drift = remote["drift"]
+    assert 0.0 < drift["max_m"] <= drift["cap_m"]
+    assert drift["final_m"] < 0.1 * drift["max_m"]  # brought back once the arms rest
     for s in (plain, tdpa):  # the hand let go early enough: the rest window decides
         assert s["stability"]["verdict"] == "rest"
     assert plain["stability"]["rest"]["local"]["last_m_s"] > REST_SETTLED_M_S
@@ -208,25 +215,22 @@ def test_the_free_space_case_runs_with_every_mapping(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_tdpa_drift_runs_the_remote_s_drift_controller_and_keeps_the_channel_passive(
+def test_tdpa_damper_runs_a_damper_at_the_remote_too_and_keeps_the_channel_passive(
     tmp_path: Path,
 ) -> None:
-    """``--passivity tdpa-drift``: the remote's admittance-type controller with position-drift
-    compensation instead of its damper (offered for comparison: its drift runs into the cap
-    and the remote keeps chattering, which the rest window shows), the local's damper as in
-    ``tdpa``; the channel stays passive."""
-    s, _ = run_demo(tmp_path, "drift", *ARGS, "--passivity", "tdpa-drift")
+    """``--passivity tdpa-damper``: the layer of earlier releases, a damper at the remote
+    instead of its drift; the channel stays passive and the arms come to rest."""
+    s, _ = run_demo(tmp_path, "damper", *ARGS, "--passivity", "tdpa-damper")
     st = s["stability"]
-    assert st["passivity"] == "tdpa-drift"
+    assert st["passivity"] == "tdpa-damper"
     remote, local = s["sites"]["remote"]["passivity"], s["sites"]["local"]["passivity"]
-    assert remote["mode"] == local["mode"] == "tdpa-drift"
-    assert remote["controller"] == "admittance with drift compensation"
-    assert local["controller"] == "impedance"
-    drift = st["energy"]["remote"]["drift"]
-    assert 0.0 < drift["max_m"] <= drift["cap_m"]
+    assert remote["mode"] == local["mode"] == "tdpa-damper"
+    assert remote["controller"] == local["controller"] == "impedance"
+    assert "drift" not in remote
     assert st["energy"]["remote"]["dissipated_j"] > 0.0  # it acted
-    assert st["channel_generated_j"] < CHANNEL_ENERGY_MAX_J  # passive
+    assert st["channel_generated_j"] < 0.0  # passive
     assert st["verdict"] == "rest"
+    assert not st["unstable"], st
 
 
 @pytest.mark.slow
@@ -240,7 +244,7 @@ def test_the_recording_shows_each_port_s_energies_damping_and_drift(tmp_path: Pa
     from telemap.core.recording import read_scalars
 
     args = [a for a in ARGS if a != "--no-record"]
-    s, _ = run_demo(tmp_path, "rec", *args, "--passivity", "tdpa-drift")
+    s, _ = run_demo(tmp_path, "rec", *args, "--passivity", "tdpa")
     run = tmp_path / "rec"
     for site in ("local", "remote"):
         p = s["sites"][site]["passivity"]

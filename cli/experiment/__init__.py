@@ -44,7 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--layer", "--passivity", dest="layer", default=None,
         help="stability layer: none (the plain coupling), tdpa (time domain passivity), "
-        "tdpa-drift (its remote with drift compensation), or a list: none,tdpa",
+        "tdpa-damper (a damper at its remote too), or a list: none,tdpa",
     )  # fmt: skip
     g = parser.add_argument_group("execution")
     g.add_argument("--workers", type=int, default=None, help="trials at once (default: cores / 2)")
