@@ -35,8 +35,8 @@ W = E_out − E_in^peer − E_pc with a variable damper:
   −α v, the damping force. When the deficit is paid, the shift left is the remote's
   position drift (it no longer tracks the mapped pose); while the port has energy to
   spare and the controller has dissipated more than it gave back, d is brought back to
-  zero at :data:`DRIFT_RETURN_M_S` at most, with the energy that costs taken from the
-  surplus, so the remote ends where the mapping puts it.
+  zero as fast as that surplus pays for it (at most :data:`DRIFT_RETURN_M_S`), so the
+  remote ends where the mapping puts it.
 
   An earlier version added that shift up every tick (d += α v / kp, sized to absorb one
   tick's deficit but kept afterwards), the textbook admittance-type step; in this soft
@@ -170,8 +170,12 @@ def rotational_reserve(round_trip_s: float | None) -> float:
 
 DRIFT_MAX_M = 0.05
 """Largest remote drift per axis [m]."""
-DRIFT_RETURN_M_S = 0.02
-"""Fastest drift compensation [m/s]."""
+DRIFT_RETURN_M_S = 1.0
+"""Fastest drift compensation [m/s]: fast enough that what limits the return is the energy
+surplus that pays for it, not the rate. At 20 mm/s the held drift kept the remote off the
+mapped pose for longer than the damper would: the diffeomorphic mapping's tracking error
+at 10 / 20 ms one way grew by +10.2 / +15.3 % over the plain coupling's (100 mm/s: +6.2 /
++10.7 %; 1 m/s: +5.3 / +9.6 %, five trials each)."""
 
 
 class PortObserver:
