@@ -68,8 +68,7 @@ m (eq. 2's orientation part) and the hand's angular velocity ω, P = −m·ω, i
 its own cumulative input energy in the state (``EEState.passivity_energy_rot_j``), and an
 impedance-type controller (a rotational damper m_pc = −β ω) at both sites (the
 remote's reference orientation is not shifted: an orientation drift is not offered). Its
-limits follow the
-translational ones scaled by the ratio of the paper's gains kpr/kp
+limits follow the translational ones scaled by the ratio of the paper's gains kpr/kp
 (:data:`ROTATION_SCALE_M2`, 0.05 m²): the cap β ≤ 0.05 m² × :func:`damping_cap` (10 N m
 s/rad up to a 0.42 s round trip, at most 100: β dt / I = 1.2 at the Panda's smallest
 rotational inertia at the hand, about 0.08 kg m², still inside the explicit damper's limit

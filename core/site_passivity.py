@@ -48,7 +48,6 @@ from telemap.core.passivity import (
     damping_cap,
     reserve,
     rotational_damping_cap,
-    rotational_reserve,
 )
 from telemap.robot import CartesianState, ImpedanceController
 
@@ -137,17 +136,19 @@ class SitePassivity:
         r = x if r is None else r + (x - r) / RTT_SMOOTHING
         self.round_trip_s = r
         pc = self.impedance_pc or self.drift_pc
-        if pc is not None:
-            cap = damping_cap(r)
-            pc.damping_max = cap
-            if cap > self.max_cap:
-                self.max_cap = cap
-            pc.reserve_j = res = reserve(r)
-            if res < self.min_reserve:
-                self.min_reserve = res
-        if self.rot_pc is not None:
-            self.rot_pc.damping_max = rotational_damping_cap(r)
-            self.rot_pc.reserve_j = rotational_reserve(r)
+        if pc is None:
+            return
+        cap = damping_cap(r)
+        pc.damping_max = cap
+        if cap > self.max_cap:
+            self.max_cap = cap
+        pc.reserve_j = res = reserve(r)
+        if res < self.min_reserve:
+            self.min_reserve = res
+        rot = self.rot_pc
+        if rot is not None:  # the same figures, scaled (rotational_damping_cap, _reserve)
+            rot.damping_max = ROTATION_SCALE_M2 * cap
+            rot.reserve_j = res * (RESERVE_ROT_J / RESERVE_J)
 
     def offer(self, energy_j: float, energy_rot_j: float, incarnation: int) -> bool:
         """The peer's energies of a new state (translational and rotational port): False if
