@@ -159,13 +159,22 @@ def build_site(
     )
 
 
-def lockstep_of(opts: SiteOptions, injection: InjectionConfig) -> Lockstep | None:
-    """The site's :class:`~telemap.protocol.Lockstep` with ``--clock lockstep``, else None."""
+def lockstep_of(
+    opts: SiteOptions, injection: InjectionConfig, *, low_latency: bool = False
+) -> Lockstep | None:
+    """The site's :class:`~telemap.protocol.Lockstep` with ``--clock lockstep``, else None
+    (``low_latency``: its frames must fit the low-latency transport's one batch)."""
     from telemap.protocol import Lockstep
+    from telemap.protocol.lockstep import LOW_LATENCY_FRAME_BYTES, MAX_FRAME_BYTES
 
     if opts.clock != "lockstep":
         return None
-    return Lockstep(injection, round(1e9 / opts.rate_hz), timeout_s=opts.lockstep_timeout_s)
+    return Lockstep(
+        injection,
+        round(1e9 / opts.rate_hz),
+        timeout_s=opts.lockstep_timeout_s,
+        max_frame_bytes=LOW_LATENCY_FRAME_BYTES if low_latency else MAX_FRAME_BYTES,
+    )
 
 
 @contextlib.contextmanager
@@ -191,7 +200,12 @@ def site_in_process(
         with (
             open_session(session_cfg) as zs,
             Link(
-                zs, opts.session, site, peer, injection, lockstep=lockstep_of(opts, injection)
+                zs,
+                opts.session,
+                site,
+                peer,
+                injection,
+                lockstep=lockstep_of(opts, injection, low_latency=session_cfg.low_latency),
             ) as link,
         ):
             yield build_site(opts, scenario, ws, robot, ctl, link, None)
@@ -248,7 +262,7 @@ def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
                     opts.site,
                     "remote" if opts.site == "local" else "local",
                     injection,
-                    lockstep=lockstep_of(opts, injection),
+                    lockstep=lockstep_of(opts, injection, low_latency=session_cfg.low_latency),
                 ) as link,
             ):
                 # the robot (its URDF) and the objects are drawn too; see core/recording/scene
@@ -298,6 +312,9 @@ def run_site(opts: SiteOptions, session_cfg: Any, injection: Any) -> int:
         os._exit(0)
     if stopped_by == "lockstep_timeout":
         log(opts.site, "error: the lockstep peer stopped answering (see the last event)")
+        return 1
+    if stopped_by == "lockstep_frame_too_large":
+        log(opts.site, "error: a lockstep frame did not fit the transport (see the last event)")
         return 1
     return 0
 

@@ -101,7 +101,14 @@ def run_loop(
         t0 = monotonic_ns()
         if track_causes:
             causes.tick_started(t0)
-        core.tick(now_ns())
+        try:
+            core.tick(now_ns())
+        except TelemapError as exc:
+            if lockstep is None or getattr(exc, "reason", None) != "too_large":
+                raise
+            core.event(str(exc), "ERROR")  # a frame the transport cannot carry: nothing sent
+            stopped_by = "lockstep_frame_too_large"
+            break
         work.add((monotonic_ns() - t0) * 1e-6)
         if on_tick is not None and not on_tick(core.ticks):
             break

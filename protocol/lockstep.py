@@ -93,6 +93,16 @@ MAX_ITEMS = 4 * MAX_BATCH
 """Most items one frame may carry (a tick sends a state, maybe objects, a few commands)."""
 MAX_FRAME_BYTES = 256 * 1024
 """Largest accepted frame [bytes] (a few messages of at most 64 KiB each)."""
+FRAME_FILL_BYTES = 4 * 1024
+"""A frame is closed once its payloads reach this many bytes, whatever its tick count (a
+state is about 0.3 KiB: ten ticks at 20 ms one way, three frames a batch at 1 s), so that
+with one more tick's messages in it (the largest object set is 33 KiB) it stays within
+:data:`LOW_LATENCY_FRAME_BYTES`. Frame bounds do not change what is delivered when."""
+LOW_LATENCY_FRAME_BYTES = 44_000
+"""Largest frame [bytes] sent over Zenoh's low-latency transport. It has no fragmentation
+(one 64 KiB batch), and here (zenoh-python 1.10, TCP on loopback) it lost the first message
+of 48–50 KB that followed small ones, while up to 47.5 KB came through; a larger frame is an
+error where it is made (the run stops with the reason), not a frame the peer never sees."""
 MAX_LOOKAHEAD = 1_000_000
 MAX_AHEAD = 4096
 """Most of the peer's frames kept while the frames before them are missing."""
@@ -256,9 +266,18 @@ class Lockstep:
         injection: This site's outgoing injection (decided here, in ticks).
         period_ns: Duration of one tick [ns].
         timeout_s: Wall-clock time [s] a tick may wait for the peer before it is an error.
+        max_frame_bytes: Largest frame this site may send (:data:`MAX_FRAME_BYTES`;
+            :data:`LOW_LATENCY_FRAME_BYTES` over Zenoh's low-latency transport).
     """
 
-    def __init__(self, injection: InjectionConfig, period_ns: int, *, timeout_s: float = 10.0):
+    def __init__(
+        self,
+        injection: InjectionConfig,
+        period_ns: int,
+        *,
+        timeout_s: float = 10.0,
+        max_frame_bytes: int = MAX_FRAME_BYTES,
+    ):
         if isinstance(period_ns, bool) or not isinstance(period_ns, int) or period_ns < 1:
             raise ProtocolError("value", f"lockstep period must be >= 1 ns, got {period_ns!r}")
         if not (isinstance(timeout_s, (int, float)) and math.isfinite(timeout_s) and timeout_s > 0):
@@ -266,12 +285,20 @@ class Lockstep:
         self.injection = injection
         self.period_ns = period_ns
         self.timeout_s = float(timeout_s)
+        if not (type(max_frame_bytes) is int and 1024 <= max_frame_bytes <= MAX_FRAME_BYTES):
+            raise ProtocolError(
+                "value",
+                f"lockstep max_frame_bytes must be in [1024, {MAX_FRAME_BYTES}], "
+                f"got {max_frame_bytes!r}",
+            )
+        self.max_frame_bytes = max_frame_bytes
         self.lookahead = min_delay_ticks(injection, period_ns)
         self.batch = max(1, min(self.lookahead // 2, MAX_BATCH))
         self._first = 0  # the first tick not yet sent in a frame
         self.injector = Injector(injection, unit_ns=period_ns)
         self.tick = 0
         self._items: list[tuple[int, Stream, bytes]] = []
+        self._item_bytes = 0  # the payloads' bytes in _items
         self._cond = threading.Condition()
         self._pending: list[tuple[int, int, int, Stream, bytes]] = []
         self._peer_tick = -1
@@ -294,12 +321,17 @@ class Lockstep:
             return None
         due = max(due, self.tick + 1)  # a message is seen the tick after it is sent
         self._items.append((due, stream, payload))
+        self._item_bytes += len(payload)
         return due
 
     def close_tick(self) -> bool:
         """This tick is done; the next begins. True when a frame is due (:meth:`take_frame`)."""
         self.tick += 1
-        return self.tick - self._first >= self.batch or len(self._items) >= MAX_ITEMS - 8
+        return (
+            self.tick - self._first >= self.batch
+            or len(self._items) >= MAX_ITEMS - 8
+            or self._item_bytes >= FRAME_FILL_BYTES
+        )
 
     @property
     def unsent(self) -> bool:
@@ -307,16 +339,29 @@ class Lockstep:
         return self.tick > self._first
 
     def take_frame(self, site: Site, incarnation: int, *, last: bool = False) -> bytes:
-        """The encoded frame of the closed ticks not yet sent (at least one)."""
+        """The encoded frame of the closed ticks not yet sent (at least one).
+
+        Raises:
+            ProtocolError: ``reason="too_large"``: the frame exceeds :attr:`max_frame_bytes`
+                (the ticks sent more than the transport carries; nothing is sent).
+        """
         if not self.unsent:
             raise ProtocolError("value", "take_frame: no closed tick to send")
         frame = Frame(
             site=site, incarnation=incarnation, first=self._first, tick=self.tick - 1,
             lookahead=self.lookahead, items=tuple(self._items), last=last, ack=self._peer_tick,
         )  # fmt: skip
-        self._items.clear()
-        self._first = self.tick
         data = encode_frame(frame)
+        if len(data) > self.max_frame_bytes:
+            raise ProtocolError(
+                "too_large",
+                f"lockstep: the frame of ticks {frame.first}..{frame.tick} is {len(data)} "
+                f"bytes ({len(frame.items)} messages), more than the {self.max_frame_bytes} "
+                "this transport carries (Zenoh's low-latency transport does not fragment)",
+            )
+        self._items.clear()
+        self._item_bytes = 0
+        self._first = self.tick
         unacked = self._unacked
         while unacked and (unacked[0][0] <= self._peer_ack or len(unacked) >= MAX_UNACKED):
             unacked.popleft()

@@ -18,6 +18,17 @@ Network defaults (where the JSON5 file leaves Zenoh's own default):
    (:data:`CONNECT_RETRY`; Zenoh's default is 1 s doubling up to 4 s), so sites are
    coupled again well within 1 s after a restarted router is back.
 
+``low_latency`` (``--low-latency``) selects Zenoh's low-latency unicast transport: a put is
+written to the socket by the calling thread, with no batching queue and no transmit task
+between (about 40 µs less per trip between two Python processes here, see
+``benchmarks/bench_lockstep.py``). It has one priority for everything (Zenoh requires its
+QoS off with it) and no fragmentation, so every message must fit one batch (64 KiB; telemap's
+largest, a lockstep frame, is kept within
+:data:`telemap.protocol.lockstep.LOW_LATENCY_FRAME_BYTES`).
+Both ends of a link must ask for it, or Zenoh keeps its ordinary transport. The lockstep
+trials of ``telemap experiment`` use it (two peers on loopback, one key each way, nothing to
+prioritise); real-time sites keep the ordinary transport, whose priorities they use.
+
 A zenoh-python process with an open session and a Python callback subscriber may never
 exit, so a session is always used as a context manager (``with open_session(cfg) as s:``)
 or closed in ``finally``.
@@ -126,6 +137,7 @@ class SessionConfig:
         security: TLS, user/password and (router) access control from a ``telemap certs``
             directory (:class:`telemap.protocol.security.Security`), applied last; a
             secured site must be a client connecting over ``tls/`` with scouting off.
+        low_latency: Zenoh's low-latency unicast transport (see the module docstring).
     """
 
     mode: Mode = "peer"
@@ -137,6 +149,7 @@ class SessionConfig:
     config_file: Path | None = None
     session_name: str = DEFAULT_SESSION_NAME
     security: Security | None = None
+    low_latency: bool = False
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -163,6 +176,8 @@ class SessionConfig:
                 raise ProtocolError("value", f"Zenoh config file {str(path)!r} does not exist")
             object.__setattr__(self, "config_file", path)
         validate_session_name(self.session_name)
+        if type(self.low_latency) is not bool:
+            raise ProtocolError("value", f"low_latency {self.low_latency!r} must be a bool")
         if self.security is not None and self.security.role != "router":
             if self.mode != "client":
                 raise ProtocolError("value", "--secure: a secured site runs in client mode")
@@ -206,6 +221,9 @@ class SessionConfig:
         if self.connect:
             conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
         conf.insert_json5("transport/link/tx/lease", json.dumps(int(self.lease_s * 1000)))
+        if self.low_latency:  # Zenoh refuses it with QoS on
+            conf.insert_json5("transport/unicast/lowlatency", "true")
+            conf.insert_json5("transport/unicast/qos/enabled", "false")
         if self.security is not None:
             self.security.apply(conf)
         return conf

@@ -102,6 +102,12 @@ def add_session_arguments(parser: argparse.ArgumentParser, *, router: bool = Fal
             "(default: 10s; start order does not matter within it)",
         )
     g.add_argument(
+        "--low-latency",
+        action="store_true",
+        help="Zenoh's low-latency transport: no send queue, one priority, messages below "
+        "64 KiB; the other end must ask for it too (telemap experiment's lockstep trials do)",
+    )
+    g.add_argument(
         "--scouting",
         action="store_true",
         help="enable UDP multicast scouting (off by default: use explicit endpoints)",
@@ -204,4 +210,5 @@ def session_config_from_args(
         config_file=args.config,
         session_name=args.session,
         security=security,
+        low_latency=bool(getattr(args, "low_latency", False)),
     )

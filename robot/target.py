@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -86,18 +87,18 @@ def _floats(name: str, value: object, n: int) -> Sequence[float]:
     A tuple or list comes back as it is (the caller only reads it): a decoded message's
     fields are tuples, and copying them is most of what this would cost.
     """
-    if isinstance(value, np.ndarray):
-        value = value.tolist()
-    if type(value) is not tuple and type(value) is not list:
+    # Any: what it is is checked here, at run time (and mypy versions narrow type() apart)
+    seq: Any = value.tolist() if isinstance(value, np.ndarray) else value
+    if type(seq) is not tuple and type(seq) is not list:
         try:
-            value = list(value)  # type: ignore[call-overload]
+            seq = list(seq)
         except TypeError:
             raise RobotError(
                 f"CartesianTarget.{name}: cannot read {value!r} as {n} numbers"
             ) from None
-    if len(value) != n:  # type: ignore[arg-type]
+    if len(seq) != n:
         raise RobotError(f"CartesianTarget.{name}: expected {n} numbers, got {value!r}")
-    return value  # type: ignore[return-value]
+    return seq
 
 
 def _target_fields(

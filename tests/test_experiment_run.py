@@ -222,9 +222,11 @@ def test_a_site_command_line_becomes_a_peer_pair_on_the_same_endpoint() -> None:
     argv = ["python", "-m", "telemap", "remote", "--seed", "1", "--connect", ep, "--no-record"]
     assert peer_to_peer(argv, ep, listen=True) == [
         "python", "-m", "telemap", "remote", "--seed", "1",
-        "--mode", "peer", "--listen", ep, "--no-record",
+        "--mode", "peer", "--listen", ep, "--low-latency", "--no-record",
     ]  # fmt: skip
-    assert peer_to_peer(argv, ep, listen=False)[6:10] == ["--mode", "peer", "--connect", ep]
+    assert peer_to_peer(argv, ep, listen=False)[6:11] == [
+        "--mode", "peer", "--connect", ep, "--low-latency",
+    ]  # fmt: skip
     with pytest.raises(ValueError, match="expected --connect"):
         peer_to_peer(argv, "tcp/127.0.0.1:1", listen=True)
 

@@ -16,13 +16,18 @@ import pytest
 import zenoh
 
 from telemap.protocol import (
+    Command,
+    CommandKind,
     EEState,
     InjectionConfig,
     Injector,
     Link,
+    ObjectSet,
     ProtocolError,
+    encode,
     lockstep,
 )
+from telemap.protocol.fields import MAX_INT
 from telemap.protocol.lockstep import (
     Frame,
     Lockstep,
@@ -31,6 +36,7 @@ from telemap.protocol.lockstep import (
     lockstep_key,
     min_delay_ticks,
 )
+from telemap.protocol.schema import MAX_OBJECTS
 
 PERIOD_NS = 1_000_000
 
@@ -421,3 +427,127 @@ def test_a_frame_after_a_gap_waits_for_its_turn_and_one_too_far_ahead_is_refused
     assert got == [("state", b"s", 5 * PERIOD_NS)]
     assert ls.on_frame(frame(3, 4)) is None  # its resend: ignored
     assert ls.duplicates == 1
+
+
+def test_a_frame_closes_once_its_payloads_fill_it_and_one_too_large_is_refused() -> None:
+    """Frames stay small enough for the low-latency transport (no fragmentation), whatever
+    the lookahead; a frame larger than the transport carries is an error, nothing sent."""
+    from telemap.protocol.lockstep import FRAME_FILL_BYTES, LOW_LATENCY_FRAME_BYTES
+
+    far = InjectionConfig(delay_s=1.0)  # lookahead 1000 ticks: 32 ticks a frame by count
+    ls = Lockstep(far, PERIOD_NS, max_frame_bytes=LOW_LATENCY_FRAME_BYTES)
+    assert ls.batch == 32
+    frames = []
+    for _ in range(9):
+        ls.offer("state", b"x" * 1500, reliable=False)
+        if ls.close_tick():
+            frames.append(decode_frame(ls.take_frame("local", 7)))
+    assert [(f.first, f.tick) for f in frames] == [(0, 2), (3, 5), (6, 8)]  # 4.5 KB each
+    assert 3 * 1500 >= FRAME_FILL_BYTES > 2 * 1500
+
+    # the largest tick there can be (256 objects with 64-character ids, a state, commands
+    # with 200-character reasons) after a frame filled just below its bound still fits
+    objects = ObjectSet(
+        site="local", seq=MAX_INT, stamp_ns=MAX_INT, incarnation=MAX_INT,
+        ids=tuple(f"{i:064d}" for i in range(MAX_OBJECTS)),
+        positions_m=((-1.2345678901234567e300, 2.2e-308, 3.3),) * MAX_OBJECTS,
+        orientations_wxyz=((0.5, -0.5, 0.5, -0.5),) * MAX_OBJECTS,
+    )  # fmt: skip
+    command = Command(
+        kind=CommandKind.STOP, site="local", seq=MAX_INT, stamp_ns=MAX_INT, reason="é" * 200
+    )
+    ls = Lockstep(far, PERIOD_NS, max_frame_bytes=LOW_LATENCY_FRAME_BYTES)
+    ls.offer("state", b"s" * (FRAME_FILL_BYTES - 1), reliable=False)
+    assert not ls.close_tick()  # just below the bound: the frame goes on
+    ls.offer("state", encode(_state("local", MAX_INT, 1)), reliable=False)
+    ls.offer("objects", encode(objects), reliable=True)
+    for _ in range(8):
+        ls.offer("cmd", encode(command), reliable=True)
+    assert ls.close_tick()
+    assert len(ls.take_frame("local", MAX_INT)) <= LOW_LATENCY_FRAME_BYTES
+
+    small = Lockstep(InjectionConfig(), PERIOD_NS, max_frame_bytes=2048)
+    small.offer("objects", b"o" * 3000, reliable=True)
+    small.close_tick()
+    with pytest.raises(ProtocolError, match=r"3[0-9]{3} bytes .*more than the 2048") as err:
+        small.take_frame("local", 7)
+    assert err.value.reason == "too_large"
+    assert small.unsent  # nothing was taken: the tick is still to send
+    with pytest.raises(ProtocolError, match="max_frame_bytes"):
+        Lockstep(InjectionConfig(), PERIOD_NS, max_frame_bytes=10**9)
+
+
+def test_lockstep_over_the_low_latency_transport_delivers_the_same_ticks() -> None:
+    """Both peers on Zenoh's low-latency transport, as an experiment trial runs them: the
+    ticks at which each state is seen are the ones the sender's injector decided."""
+    from protocol_peer import free_port
+
+    from telemap.protocol import SessionConfig, open_session
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    l2r = InjectionConfig(delay_s=0.02, jitter_s=0.005, loss=0.25, seed=11)
+    r2l = InjectionConfig()
+    ticks = 300
+    with (
+        open_session(SessionConfig(listen=(endpoint,), low_latency=True)) as a,
+        open_session(SessionConfig(connect=(endpoint,), low_latency=True)) as b,
+    ):
+        seen_l, seen_r, local, remote = _run_pair(a, b, "ll", l2r, r2l, ticks, 5)
+        try:
+            assert seen_r == _expected_seen(l2r, ticks)
+            assert seen_l == [k - 1 for k in range(ticks)]
+            assert local.snapshot()["remote_to_local"]["dropped"] == {}
+        finally:
+            local.close()
+            remote.close()
+
+
+def test_a_frame_too_large_for_the_transport_stops_the_loop_with_the_reason() -> None:
+    """run_loop around a stand-in site whose fourth tick sends more than its lockstep's
+    transport carries: the loop ends (``lockstep_frame_too_large``) with the reason as an
+    event, instead of a traceback or a frame the peer would never see."""
+    from types import SimpleNamespace
+
+    from telemap.core.loop import run_loop
+    from telemap.signals import StopFlag
+
+    ls = Lockstep(InjectionConfig(), PERIOD_NS, max_frame_bytes=2048)
+    sent: list[bytes] = []
+
+    def end_tick(*, last: bool = False) -> None:
+        ls.close_tick()
+        sent.append(ls.take_frame("local", 7, last=last))
+
+    link = SimpleNamespace(
+        lockstep=ls,
+        wait_matched=lambda timeout_s, stopped=None: True,
+        await_tick=lambda tick, stopped=None: True,
+        end_tick=end_tick,
+    )
+    events: list[str] = []
+    core = SimpleNamespace(
+        opts=SimpleNamespace(
+            rate_hz=1000.0, duration_s=1.0, realtime=False, cpu=None, site="local",
+            clock="lockstep", lockstep_timeout_s=1.0,
+        ),
+        link=link, robot=SimpleNamespace(), ticks=0, slack_ms=0.0, peer="remote",
+        event=lambda text, level="INFO": events.append(f"{level} {text}"),
+    )  # fmt: skip
+
+    def tick(now_ns: int) -> None:
+        big = core.ticks == 3
+        ls.offer("objects" if big else "state", b"o" * (3000 if big else 300), reliable=True)
+        link.end_tick()
+        core.ticks += 1
+
+    core.tick = tick
+    result: list[dict[str, object]] = []
+    # in a thread of its own: the loop tightens its thread's timer slack for good
+    loop = threading.Thread(target=lambda: result.append(run_loop(core, StopFlag())))  # type: ignore[arg-type]
+    loop.start()
+    loop.join(30.0)
+    (timing,) = result
+    assert timing["stopped_by"] == "lockstep_frame_too_large"
+    assert core.ticks == 3
+    assert len(sent) == 3
+    assert events[-1].startswith("ERROR lockstep: the frame of ticks 3..3 is 30")

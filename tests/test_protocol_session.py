@@ -233,3 +233,16 @@ def test_the_connect_timeout_option_reaches_the_zenoh_config() -> None:
     assert json.loads(conf.get_json("connect/timeout_ms"))["client"] == 2500
     with pytest.raises(ProtocolError, match="--connect-timeout"):
         session_config_from_args(parser.parse_args(["--connect-timeout=-1s"]))
+
+
+def test_low_latency_selects_zenoh_s_low_latency_transport_without_qos() -> None:
+    assert json.loads(SessionConfig().to_zenoh().get_json("transport/unicast/lowlatency")) is False
+    conf = SessionConfig(low_latency=True).to_zenoh()
+    assert json.loads(conf.get_json("transport/unicast/lowlatency")) is True
+    assert json.loads(conf.get_json("transport/unicast/qos/enabled")) is False  # Zenoh needs it
+    parser = argparse.ArgumentParser()
+    add_session_arguments(parser)
+    assert session_config_from_args(parser.parse_args(["--low-latency"])).low_latency is True
+    assert session_config_from_args(parser.parse_args([])).low_latency is False
+    with pytest.raises(ProtocolError, match="low_latency"):
+        SessionConfig(low_latency="yes")  # type: ignore[arg-type]

@@ -24,7 +24,9 @@ trial, whose results do not depend on network timing, runs the two sites as Zeno
 on loopback, the remote listening on ``127.0.0.1`` and the local connecting to it, no
 router (:func:`peer_to_peer`): at 0 ms the sites wait for each other's frame every tick,
 and a router's hop and its process on the same cores made that trial about 30 % slower
-(``benchmarks/bench_lockstep.py``).
+(``benchmarks/bench_lockstep.py``). The two peers use Zenoh's low-latency transport
+(``--low-latency``: a frame is written to the socket by the loop that sends it, no send
+queue; about a third off the 0 ms tick's wait for the peer's frame).
 """
 
 from __future__ import annotations
@@ -66,13 +68,14 @@ def peer_to_peer(argv: list[str], endpoint: str, *, listen: bool) -> list[str]:
 
     The listening peer binds ``endpoint`` (``tcp/127.0.0.1:PORT``) and nothing else; the
     other connects to it (Zenoh retries until it listens). Scouting stays off, as in
-    every telemap session, so neither looks for anybody else.
+    every telemap session, so neither looks for anybody else. Both ask for the
+    low-latency transport (the one key each way needs no priorities).
     """
     i = argv.index("--connect")
     if argv[i + 1] != endpoint:
         raise ValueError(f"peer_to_peer: expected --connect {endpoint}, got {argv[i + 1]!r}")
     role = ["--listen", endpoint] if listen else ["--connect", endpoint]
-    return [*argv[:i], "--mode", "peer", *role, *argv[i + 2 :]]
+    return [*argv[:i], "--mode", "peer", *role, "--low-latency", *argv[i + 2 :]]
 
 
 class TrialInterrupted(Exception):  # noqa: N818 (not an error: a stop)
