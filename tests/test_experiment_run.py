@@ -286,3 +286,17 @@ def test_a_trial_until_rest_ends_once_the_arms_were_left_alone_long_enough(
     rt = trial_mod.run_trial({**config, "clock": "realtime"}, tmp_path / "realtime")
     assert rt["clean_exit"], rt
     assert rt["sim_time_s"] < done + rest_s + 5.0
+
+
+def test_lockstep_sweeps_run_a_trial_per_core_real_time_ones_a_trial_per_two(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A lockstep trial's sites wait for each other (about 1.7 of 2 cores busy), so a
+    second trial fills the rest; a real-time trial's loops need their cores."""
+    import os
+
+    from telemap.cli.experiment.executors import default_workers
+
+    for cores, lockstep, realtime in ((2, 2, 1), (8, 8, 4), (1, 1, 1), (None, 1, 1)):
+        monkeypatch.setattr(os, "cpu_count", lambda n=cores: n)
+        assert (default_workers("lockstep"), default_workers("realtime")) == (lockstep, realtime)

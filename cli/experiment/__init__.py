@@ -47,7 +47,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "tdpa-damper (a damper at its remote too), or a list: none,tdpa",
     )  # fmt: skip
     g = parser.add_argument_group("execution")
-    g.add_argument("--workers", type=int, default=None, help="trials at once (default: cores / 2)")
+    g.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="trials at once (default: the cores, or cores / 2 with --clock realtime)",
+    )
     g.add_argument(
         "--ray", default=None, metavar="auto|ADDRESS|local",
         help="run each trial as a Ray task (pip install 'telemap[cluster]')",
@@ -140,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
     store = _open_store(args.out)  # the first thing written: after every check
     todo = [t for t in sweep.trials if t["key"] not in store]
     done_before = len(sweep.trials) - len(todo)
-    workers = args.workers or default_workers()
+    workers = args.workers or default_workers(sweep.clock)
     where = f"Ray ({args.ray})" if args.ray else f"{workers} local workers"
     print(
         f"telemap experiment: {sweep.name}: {len(sweep.cells)} cells, {len(sweep.trials)} "

@@ -60,11 +60,18 @@ def check_ray_address(address: str) -> str:
     return address
 
 
-def default_workers() -> int:
-    """Trials run at once by default: one per two cores (a trial is two 1 kHz site
-    processes; on 2 cores, two trials at once made the loops fall behind and the tasks
-    fail, see ``benchmarks/bench_experiment.py``)."""
-    return max(1, (os.cpu_count() or 1) // 2)
+def default_workers(clock: str = "lockstep") -> int:
+    """Trials run at once by default.
+
+    Lockstep: one per core. A trial is two site processes that wait for each other's frame
+    (every tick at 0 ms), so one trial keeps about 1.7 of 2 cores busy; a second one fills
+    the rest: ``experiments/fig7.toml --trials 1`` took 157–169 s with two at once against
+    197–205 s with one on 2 cores (the same rows). Real time: one per two cores (its loops
+    must keep their 1 kHz; on 2 cores, two trials at once made them fall behind and the
+    tasks fail, see ``benchmarks/bench_experiment.py``).
+    """
+    cores = os.cpu_count() or 1
+    return cores if clock == "lockstep" else max(1, cores // 2)
 
 
 def run_local(
