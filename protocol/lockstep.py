@@ -13,7 +13,9 @@ real Zenoh; what changes is who decides when a message arrives:
   carries what they sent, even nothing: an empty frame is the heartbeat that announces
   "these ticks are done, nothing more was sent in them", so a dropped message is
   announced too and no wait is unbounded. With a lookahead ``L >= 2`` a frame closes up
-  to ``min(L // 2, MAX_BATCH)`` ticks (fewer puts; the peer is that far behind anyway),
+  to ``min(L // 2, MAX_BATCH)`` ticks (fewer puts; the peer is that far behind anyway), or
+  fewer once its payloads reach :data:`FRAME_FILL_BYTES` (Zenoh's low-latency transport,
+  which the experiment's trials use, does not fragment: :data:`LOW_LATENCY_FRAME_BYTES`),
   and a site about to wait for its peer first sends what it has, so two sites never wait
   on each other's unsent frames. Frames go on one key per site (:func:`lockstep_key`),
   reliable and blocking (:data:`LOCKSTEP_QOS`), in order.
