@@ -4,7 +4,8 @@ Pick-and-place with the locally linear mapping and the virtual operator, at 0 ms
 20 ms one-way delay, in the two topologies telemap runs lockstep in:
 
 - ``trial``: an experiment trial (:func:`telemap.cli.experiment.trial.run_trial`), the two
-  sites as Zenoh peers on loopback, no router; it ends ``settle`` after the task is done.
+  sites as Zenoh peers on loopback over Zenoh's low-latency transport, no router; it ends
+  ``settle`` after the task is done.
 - ``demo``: ``telemap demo --clock lockstep`` (a router and both sites, the sites its
   clients) for ``--duration`` of simulated time.
 
