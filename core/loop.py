@@ -37,6 +37,11 @@ than 10 s was seen, an experiment trial's local on 2 cores beside another trial 
 soak), and the run then failed without a tick."""
 
 
+LOCKSTEP_STOPS = {"lockstep_timeout": "lockstep_timeout", "too_large": "lockstep_frame_too_large"}
+"""A lockstep error's reason -> the loop's ``stopped_by``: the peer's frame did not come in
+time, or this site's frame would not fit its transport (nothing sent)."""
+
+
 def freeze_startup_objects() -> int:
     """Collect once, then move every object alive now out of the collector's reach.
 
@@ -103,24 +108,19 @@ def run_loop(
             causes.tick_started(t0)
         try:
             core.tick(now_ns())
-        except TelemapError as exc:
-            if lockstep is None or getattr(exc, "reason", None) != "too_large":
-                raise
-            core.event(str(exc), "ERROR")  # a frame the transport cannot carry: nothing sent
-            stopped_by = "lockstep_frame_too_large"
-            break
-        work.add((monotonic_ns() - t0) * 1e-6)
-        if on_tick is not None and not on_tick(core.ticks):
-            break
-        if track_causes:
-            causes.tick_ended()
-        try:
+            work.add((monotonic_ns() - t0) * 1e-6)
+            if on_tick is not None and not on_tick(core.ticks):
+                break
+            if track_causes:
+                causes.tick_ended()
             timing = clock.wait()
         except TelemapError as exc:
-            if getattr(exc, "reason", None) != "lockstep_timeout":
+            # the lockstep's ends, wherever a frame is sent or awaited (the tick closes its
+            # own; the clock closes one the tick did not, and flushes before a wait)
+            stopped_by = LOCKSTEP_STOPS.get(getattr(exc, "reason", None) or "")
+            if lockstep is None or stopped_by is None:
                 raise
             core.event(str(exc), "ERROR")
-            stopped_by = "lockstep_timeout"
             break
         if lockstep is not None and lockstep.peer_finished:
             core.event(f"lockstep: the peer {core.peer} stopped; stopping at tick {core.ticks}")

@@ -508,6 +508,8 @@ def test_a_frame_too_large_for_the_transport_stops_the_loop_with_the_reason() ->
     event, instead of a traceback or a frame the peer would never see."""
     from types import SimpleNamespace
 
+    from own_thread import in_own_thread
+
     from telemap.core.loop import run_loop
     from telemap.signals import StopFlag
 
@@ -541,12 +543,8 @@ def test_a_frame_too_large_for_the_transport_stops_the_loop_with_the_reason() ->
         core.ticks += 1
 
     core.tick = tick
-    result: list[dict[str, object]] = []
     # in a thread of its own: the loop tightens its thread's timer slack for good
-    loop = threading.Thread(target=lambda: result.append(run_loop(core, StopFlag())))  # type: ignore[arg-type]
-    loop.start()
-    loop.join(30.0)
-    (timing,) = result
+    timing = in_own_thread(lambda: run_loop(core, StopFlag()))  # type: ignore[arg-type]
     assert timing["stopped_by"] == "lockstep_frame_too_large"
     assert core.ticks == 3
     assert len(sent) == 3

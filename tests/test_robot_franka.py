@@ -32,6 +32,8 @@ pylibfranka = pytest.importorskip(
     "pylibfranka", reason="pylibfranka (telemap[franka], wheels for CPython 3.11) not importable"
 )
 
+from own_thread import in_own_thread  # noqa: E402
+
 from telemap.core.clock import WallClock, tick_source  # noqa: E402
 from telemap.core.loop import run_loop  # noqa: E402
 from telemap.errors import TelemapError  # noqa: E402
@@ -265,8 +267,10 @@ def test_libfranka_s_own_refusal_is_one_line_too() -> None:
         assert srv.stdout.readline().strip() == "ready"
         with pytest.raises(
             RobotConnectionError, match=r"^--robot-host 127\.0\.0\.1: libfranka: TCP"
-        ):
-            connect(FrankaConfig(host=LOOPBACK, realtime_enforce=False, gripper=False))
+        ):  # in a thread of its own: Robot() puts its calling thread under SCHED_FIFO
+            in_own_thread(
+                lambda: connect(FrankaConfig(host=LOOPBACK, realtime_enforce=False, gripper=False))
+            )
     finally:
         srv.kill()
         srv.wait(10)
@@ -411,7 +415,7 @@ def test_run_loop_reports_the_hold_and_resets_the_controller_after_recovery() ->
         core.ticks += 1
 
     core.tick = tick
-    timing = run_loop(core, StopFlag())  # type: ignore[arg-type]
+    timing = in_own_thread(lambda: run_loop(core, StopFlag()))  # type: ignore[arg-type]
     assert core.ticks == 20
     assert timing["period_ms"]["p50"] == pytest.approx(1.0)  # the robot's Duration
     assert any(e.startswith("WARN robot fault, holding: ControlException") for e in events)
