@@ -12,7 +12,9 @@ Pick-and-place with the locally linear mapping and the virtual operator, at 0 ms
 The two alternate run by run (the VM's speed drifts by tens of percent within minutes:
 back-to-back blocks would compare the drift). Reported, as the range over ``--repeat``
 runs: the loop's speed (``timing.lockstep.speed_x_real_time``: simulated time over the
-loop's wall time, the slower site's) and the whole run's (process start-up included).
+loop's wall time, the slower site's) and the whole run's (process start-up included);
+then, for the trial, each site's ticks per second and where its ticks' wall time goes
+(``timing.phases_ms``: the tick's parts, the wait for the peer's frame, the rest).
 Targets (issue 12): a pick-and-place trial >= 5x real time at 20 ms, >= 3x at 0 ms.
 
 python -m benchmarks.bench_lockstep [--repeat 3] [--duration 10]
@@ -31,19 +33,29 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks._common import print_table, write_results
+from telemap.core.site_base import TICK_PHASES
 
 TARGETS = {"0ms": 3.0, "20ms": 5.0}
 TOPOLOGIES = ("trial", "demo")
+SITES = ("local", "remote")
 
 
 def _figures(summary: dict[str, Any], sim_s: float, wall: float) -> dict[str, float]:
-    sites = [summary["sites"][s] for s in ("local", "remote")]
-    return {
+    sites = [summary["sites"][s] for s in SITES]
+    out = {
         "loop_speed_x": min(s["timing"]["lockstep"]["speed_x_real_time"] for s in sites),
         "run_speed_x": sim_s / wall,
         "work_p50_ms": max(s["timing"]["work_ms"]["p50"] for s in sites),
         "tick_wait_p50_ms": max(s["timing"]["lockstep"]["wait_ms"]["p50"] for s in sites),
     }
+    for name, s in zip(SITES, sites, strict=True):
+        lockstep = s["timing"]["lockstep"]
+        out[f"{name}_ticks_per_s"] = lockstep["ticks"] / lockstep["wall_s"]
+        # where a tick's wall time goes, mean per tick (core.loop: the tick's parts, the
+        # wait for the peer's frame, the rest of the loop)
+        for phase, ms in s["timing"]["phases_ms"].items():
+            out[f"{name}_{phase}_ms"] = ms
+    return out
 
 
 def _demo(latency: str, duration_s: float, out: Path, name: str) -> dict[str, float]:
@@ -113,12 +125,28 @@ def main() -> None:
                 f">= {TARGETS[latency]:g}x: {verdict}" if topo == "trial" else "",
             ])  # fmt: skip
     results["load_average_1min_after"] = os.getloadavg()[0]
+    columns = [(latency, site) for latency in TARGETS for site in SITES]
+    where = [["ticks/s"] + [
+        "{:.0f}-{:.0f}".format(*results["trial"][lat][f"{site}_ticks_per_s"])
+        for lat, site in columns
+    ]]  # fmt: skip
+    for phase in (*TICK_PHASES, "wait", "rest", "loop"):
+        where.append([phase] + [
+            "{:.3f}-{:.3f}".format(*results["trial"][lat][f"{site}_{phase}_ms"])
+            for lat, site in columns
+        ])  # fmt: skip
     print_table(
         f"lockstep speed, pick-and-place, {ns.duration:g} s simulated, {ns.repeat} runs "
         "(min-max)",
         ["topology", "one-way", "loop x real time", "run x (start-up incl.)", "tick work p50 [ms]",
          "tick wait p50 [ms]", "target"],
         rows,
+    )  # fmt: skip
+    print_table(
+        "where a trial's tick goes: ticks/s per site, then mean wall time per tick [ms] "
+        "(min-max over the runs; wait = for the peer's frame, loop = all of it)",
+        ["", *(f"{site} {lat}" for lat, site in columns)],
+        where,
     )  # fmt: skip
     write_results("bench_lockstep", results)
 

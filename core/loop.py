@@ -97,11 +97,13 @@ def run_loop(
     # two getrusage a tick (for the late ones) would measure nothing.
     track_causes = lockstep is None
     frozen = freeze_startup_objects()
+    wait_ns = 0
     if lockstep is not None:
         start_s = max(opts.lockstep_timeout_s, LOCKSTEP_START_TIMEOUT_S)
         if not lockstep.start(start_s):
             stopped_by = "signal" if stop.stop else "lockstep_timeout"
             core.event(f"lockstep: the peer did not subscribe within {start_s:g} s")
+    loop_start_ns = monotonic_ns()
     while stopped_by is None and not stop.stop and (max_ticks is None or core.ticks < max_ticks):
         t0 = monotonic_ns()
         if track_causes:
@@ -113,7 +115,9 @@ def run_loop(
                 break
             if track_causes:
                 causes.tick_ended()
+            t1 = monotonic_ns()
             timing = clock.wait()
+            wait_ns += monotonic_ns() - t1
         except TelemapError as exc:
             # the lockstep's ends, wherever a frame is sent or awaited (the tick closes its
             # own; the clock closes one the tick did not, and flushes before a wait)
@@ -140,6 +144,7 @@ def run_loop(
                 late_after_warmup += 1
                 causes.late(monotonic_ns(), period_ns)
                 longest_after_warmup = max(longest_after_warmup, streak)
+    loop_ns = monotonic_ns() - loop_start_ns
     if realtime is not None:
         leave_realtime()  # teardown (flushing, closing) need not preempt anybody
     timing_summary = {
@@ -165,10 +170,24 @@ def run_loop(
         "overruns": clock.overruns,
         "stopped_by": stopped_by or ("signal" if stop.stop else "duration"),
         "clock": opts.clock,
+        "phases_ms": _phases_ms(core, wait_ns, loop_ns),
     }
     if lockstep is not None:
         timing_summary["lockstep"] = lockstep.summary()
     return timing_summary
+
+
+def _phases_ms(core: SiteCore, wait_ns: int, loop_ns: int) -> dict[str, float]:
+    """Where a tick's wall time went: mean [ms] per tick of the tick's parts
+    (:data:`telemap.core.site_base.TICK_PHASES`), the clock's ``wait`` (in lockstep, for the
+    peer's frame; in real time, for the next period), and the ``rest`` of the loop (its
+    figures, ``on_tick``); they add up to ``loop`` (the loop's wall time over its ticks)."""
+    n = max(core.ticks, 1)
+    out = core.phase_means_ms()
+    out["wait"] = wait_ns * 1e-6 / n
+    out["rest"] = max(loop_ns * 1e-6 / n - sum(out.values()), 0.0)
+    out["loop"] = loop_ns * 1e-6 / n
+    return out
 
 
 def _on_fault(core: SiteCore, before: str | None, now: str | None) -> str | None:

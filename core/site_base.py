@@ -58,6 +58,19 @@ VECTORS = ("ee", "target")
 """The 3-vectors a site records: its end effector and its controller's target [m]."""
 
 
+TICK_PHASES = (
+    "robot_in", "receive", "inputs", "engagement", "control", "publish", "send", "physics",
+    "after",
+)  # fmt: skip
+"""The parts of :meth:`telemap.core.tick.SiteCore.tick`, in order, whose wall time the
+tick adds up (the summary's ``timing.phases_ms``): the joint state and the model
+(``robot_in``), the peer's messages, the site's inputs (the operator, perception), the
+watchdog and engagement, the target, law, passivity and torque write (``control``), the own
+messages, the lockstep frame's put (``send``; in real time the puts are in ``publish``),
+the physics step, and the re-engagement figures and statistics (``after``). Up to ten
+clock reads a tick, about 1 µs."""
+
+
 class SiteBase:
     """A site's parts, counters and record; :class:`telemap.core.tick.SiteCore` ticks it.
 
@@ -111,6 +124,8 @@ class SiteBase:
         self.objects_seq = 0
         self.command_seq = 0
         self.ticks = 0
+        self.phase_ns = [0] * len(TICK_PHASES)
+        """Wall time [ns] spent in each of :data:`TICK_PHASES` so far."""
         self.time_s = 0.0
         self.ee: CartesianState | None = None
         self.peer_state: EEState | None = None

@@ -17,13 +17,14 @@ files: all of that happens in ``SiteBase.__init__``.
 from __future__ import annotations
 
 import math
+from time import perf_counter_ns
 from typing import Any
 
 import numpy as np
 
 from telemap.core.options import monotonic_ns
 from telemap.core.safety import Phase
-from telemap.core.site_base import FloatArray, SiteBase
+from telemap.core.site_base import TICK_PHASES, FloatArray, SiteBase
 from telemap.protocol import Command, CommandKind, EEState, ObjectSet
 from telemap.robot import CartesianState, CartesianTarget, ControlMode
 
@@ -105,6 +106,8 @@ class SiteCore(SiteBase):
         are read once and passed on (to the re-engagement figures and the own state), and
         the parts used several times are local names: a tick runs a thousand times a second.
         """
+        acc = self.phase_ns  # where the time goes: t and t1 alternate at the parts' borders
+        t = perf_counter_ns()
         robot = self.robot
         eng = self.engagement
         js = robot.read()
@@ -115,8 +118,14 @@ class SiteCore(SiteBase):
         if last_ns and now_ns - last_ns > self._stall_ns:
             self._stall(now_ns - last_ns, ee)
         self._last_tick_ns = now_ns
+        t1 = perf_counter_ns()
+        acc[0] += t1 - t
         self._receive(now_ns)
+        t = perf_counter_ns()
+        acc[1] += t - t1
         self.inputs(ee, now_ns)
+        t1 = perf_counter_ns()
+        acc[2] += t1 - t
         alive = self.link.peer_alive
         if alive != self.peer_alive_before:
             self.event(f"peer {self.peer} {'appeared' if alive else 'is gone (liveliness)'}")
@@ -160,6 +169,8 @@ class SiteCore(SiteBase):
                 )
             self.event(f"{before.value} -> {phase.value}{why}")
         self._prev_gap_ns = gap if gap is not None else 0
+        t = perf_counter_ns()
+        acc[3] += t - t1
         self.mapped_position.fill(math.nan)  # target() sets it when it maps
         coupled = eng.coupled
         if coupled and peer is not None:
@@ -171,14 +182,23 @@ class SiteCore(SiteBase):
             tau = self.ctl.compute(target_u, mode)
             self.passivity.uncoupled()
         robot.write(tau)
+        t1 = perf_counter_ns()
+        acc[4] += t1 - t
         # Everything the peer gets from this tick is decided: send it before the physics
         # step (the state is the one read at the tick's start either way). In lockstep the
         # tick closes here, so the peer's next tick can start while this one steps (at
         # 0 ms the two sites wait for each other's frame every tick).
         self._publish(ee, now_ns, coupled, phase)
+        t = perf_counter_ns()
+        acc[5] += t - t1
         if self._lockstep:
             self.link.end_tick()
+            t1 = perf_counter_ns()
+            acc[6] += t1 - t
+            t = t1
         robot.step()
+        t1 = perf_counter_ns()
+        acc[7] += t1 - t
         if coupled:
             self.reengagement.add(time_s, phase, self.ctl, self.uncoupled_force)
         self._prev_position[:] = ee.position_m
@@ -186,6 +206,12 @@ class SiteCore(SiteBase):
         if self._grid is not None and self._grid.busy:
             self._grid.step()
         self.ticks += 1
+        acc[8] += perf_counter_ns() - t1
+
+    def phase_means_ms(self) -> dict[str, float]:
+        """Mean wall time per tick [ms] of each of :data:`TICK_PHASES` (0.0 before a tick)."""
+        n = max(self.ticks, 1)
+        return {name: ns * 1e-6 / n for name, ns in zip(TICK_PHASES, self.phase_ns, strict=True)}
 
     def passivity_drift(self) -> list[float] | None:
         """The remote passivity controller's drift [m] to subtract from the target, or None."""

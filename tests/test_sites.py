@@ -21,6 +21,7 @@ import pytest
 
 from telemap.core.late_ticks import CAUSES
 from telemap.core.recording import read_entities, read_series
+from telemap.core.site_base import TICK_PHASES
 from telemap.mapping import LocallyLinearMapping
 from telemap.robot.scene import load_scenario
 from tests.site_procs import Router, env, run_demo, start_site, stop, telemap, wait_for_line
@@ -186,6 +187,25 @@ def test_the_summary_holds_every_field(pick_and_place: tuple[Path, Any]) -> None
         causes = s["timing"]["overrun_causes_after_warmup"]
         assert set(causes) == set(CAUSES)
         assert sum(causes.values()) == s["timing"]["overruns_after_warmup"]
+        _check_phases(s["timing"]["phases_ms"], lockstep=False)
+
+
+def _check_phases(phases: dict[str, float], *, lockstep: bool) -> None:
+    """Where the ticks' wall time went (core.loop): every part measured, none counted twice."""
+    assert list(phases) == [*TICK_PHASES, "wait", "rest", "loop"]
+    for part in ("robot_in", "receive", "inputs", "engagement", "control", "publish",
+                 "physics", "after", "wait"):  # fmt: skip
+        assert phases[part] > 0.0, (part, phases)
+    # a lockstep tick puts its frame itself; in real time the puts are the messages'
+    assert (phases["send"] > 0.0) is lockstep, phases
+    measured = sum(phases[p] for p in (*TICK_PHASES, "wait"))
+    assert measured <= phases["loop"] * (1 + 1e-9), phases
+    assert phases["rest"] == pytest.approx(phases["loop"] - measured, abs=1e-9)
+
+
+def test_a_lockstep_summary_says_where_the_ticks_went(pick_and_place_lockstep: Any) -> None:
+    for site in ("local", "remote"):
+        _check_phases(pick_and_place_lockstep["sites"][site]["timing"]["phases_ms"], lockstep=True)
 
 
 def test_the_recording_holds_both_trajectories_the_objects_and_latency(
