@@ -17,6 +17,8 @@ import gc
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+
 from telemap.core.clock import LockstepClock, tick_source
 from telemap.core.histogram import LogHistogram
 from telemap.core.late_ticks import LateTickCauses
@@ -60,6 +62,20 @@ def freeze_startup_objects() -> int:
     return gc.get_freeze_count()
 
 
+def warm_up_blas() -> None:
+    """Have numpy's BLAS set up its work buffer now, in the loop's thread, not in a tick.
+
+    OpenBLAS maps a 32 MB buffer at a thread's first matrix product. Under ``mlockall``
+    (``--realtime``) the kernel fills and locks it at once: the first 3x3 product then took
+    16 ms in a bare process, and 14-88 ms in the local site's tick that first ran the
+    operator's hand (``robot.operator_hand``: right after engaging), which the remote saw
+    as a 50 ms silence and held (one 10-minute soak). Done before :func:`enter_realtime`, the
+    buffer is mapped before the memory is locked, and locked with the rest at start.
+    """
+    a = np.eye(3)
+    a.dot(a)
+
+
 def run_loop(
     core: SiteCore, stop: StopFlag, on_tick: Callable[[int], bool] | None = None
 ) -> dict[str, Any]:
@@ -75,6 +91,7 @@ def run_loop(
     tighten_timer_slack()
     if opts.cpu is not None:
         pin_to_cpu(opts.cpu)  # before SCHED_FIFO: the loop never runs on another core
+    warm_up_blas()
     realtime = enter_realtime() if opts.realtime else None
     if realtime is not None and (warning := realtime.warning()) is not None:
         log(opts.site, f"warning: {warning}")

@@ -88,3 +88,38 @@ def test_freezing_the_start_up_objects_takes_them_out_of_a_full_collection() -> 
         assert tracked < frozen  # what a full collection still walks
     finally:
         gc.unfreeze()  # the rest of the test session collects as before
+
+
+_BLAS_PROBE = """
+import sys
+import numpy as np
+
+def vm_kb():
+    for line in open("/proc/self/status"):
+        if line.startswith("VmSize:"):
+            return int(line.split()[1])
+
+if sys.argv[1] == "warm":
+    from telemap.core.loop import warm_up_blas
+    warm_up_blas()
+a = np.random.default_rng(0).random((3, 3))
+before = vm_kb()
+a.dot(a.T)  # the operator's hand does this every tick (robot.operator_hand)
+print(vm_kb() - before)
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads /proc")
+def test_the_loop_sets_up_numpy_s_blas_before_its_first_tick() -> None:
+    """A thread's first matrix product maps OpenBLAS's buffer, which ``mlockall`` then fills
+    inside the tick that makes it (core.loop.warm_up_blas): after the loop's warm-up, the
+    operator's 3x3 product maps nothing."""
+    grown = {
+        mode: int(subprocess.run(
+            [sys.executable, "-c", _BLAS_PROBE, mode], capture_output=True, text=True,
+            check=True,
+        ).stdout)
+        for mode in ("cold", "warm")
+    }  # fmt: skip
+    assert grown["cold"] >= 8 * 1024, grown  # what the warm-up is for (32 MB with OpenBLAS)
+    assert grown["warm"] < 1024, grown
