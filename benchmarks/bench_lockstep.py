@@ -130,7 +130,7 @@ def main() -> None:
         "{:.0f}-{:.0f}".format(*results["trial"][lat][f"{site}_ticks_per_s"])
         for lat, site in columns
     ]]  # fmt: skip
-    for phase in (*TICK_PHASES, "wait", "rest", "loop"):
+    for phase in (*TICK_PHASES, "deliver", "wait", "rest", "loop"):
         where.append([phase] + [
             "{:.3f}-{:.3f}".format(*results["trial"][lat][f"{site}_{phase}_ms"])
             for lat, site in columns
@@ -144,7 +144,7 @@ def main() -> None:
     )  # fmt: skip
     print_table(
         "where a trial's tick goes: ticks/s per site, then mean wall time per tick [ms] "
-        "(min-max over the runs; wait = for the peer's frame, loop = all of it)",
+        "(min-max over the runs; deliver = the peer's messages due, wait = blocked for its frame)",
         ["", *(f"{site} {lat}" for lat, site in columns)],
         where,
     )  # fmt: skip

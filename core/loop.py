@@ -196,12 +196,17 @@ def run_loop(
 
 def _phases_ms(core: SiteCore, wait_ns: int, loop_ns: int) -> dict[str, float]:
     """Where a tick's wall time went: mean [ms] per tick of the tick's parts
-    (:data:`telemap.core.site_base.TICK_PHASES`), the clock's ``wait`` (in lockstep, for the
-    peer's frame; in real time, for the next period), and the ``rest`` of the loop (its
-    figures, ``on_tick``); they add up to ``loop`` (the loop's wall time over its ticks)."""
+    (:data:`telemap.core.site_base.TICK_PHASES`), the lockstep clock's own work (``deliver``:
+    flushing this site's unsent ticks, delivering the peer's messages due; 0 in real time),
+    the clock's ``wait`` (blocked: in lockstep for the peer's frame, in real time for the
+    next period) and the ``rest`` of the loop (its figures, ``on_tick``); they add up to
+    ``loop`` (the loop's wall time over its ticks)."""
     n = max(core.ticks, 1)
     out = core.phase_means_ms()
-    out["wait"] = wait_ns * 1e-6 / n
+    ls = getattr(core.link, "lockstep", None)
+    blocked_ns = wait_ns if ls is None else min(ls.wait_ns, wait_ns)
+    out["deliver"] = (wait_ns - blocked_ns) * 1e-6 / n
+    out["wait"] = blocked_ns * 1e-6 / n
     out["rest"] = max(loop_ns * 1e-6 / n - sum(out.values()), 0.0)
     out["loop"] = loop_ns * 1e-6 / n
     return out

@@ -192,13 +192,15 @@ def test_the_summary_holds_every_field(pick_and_place: tuple[Path, Any]) -> None
 
 def _check_phases(phases: dict[str, float], *, lockstep: bool) -> None:
     """Where the ticks' wall time went (core.loop): every part measured, none counted twice."""
-    assert list(phases) == [*TICK_PHASES, "wait", "rest", "loop"]
+    assert list(phases) == [*TICK_PHASES, "deliver", "wait", "rest", "loop"]
     for part in ("robot_in", "receive", "inputs", "engagement", "control", "publish",
                  "physics", "after", "wait"):  # fmt: skip
         assert phases[part] > 0.0, (part, phases)
-    # a lockstep tick puts its frame itself; in real time the puts are the messages'
+    # a lockstep tick puts its frame itself, and its clock delivers the peer's messages;
+    # in real time the puts are the messages' and the link's callbacks deliver
     assert (phases["send"] > 0.0) is lockstep, phases
-    measured = sum(phases[p] for p in (*TICK_PHASES, "wait"))
+    assert (phases["deliver"] > 0.0) is lockstep, phases
+    measured = sum(phases[p] for p in (*TICK_PHASES, "deliver", "wait"))
     assert measured <= phases["loop"] * (1 + 1e-9), phases
     assert phases["rest"] == pytest.approx(phases["loop"] - measured, abs=1e-9)
 
