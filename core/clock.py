@@ -84,6 +84,12 @@ class LockstepClock:
         self._t_start = self._last = time.perf_counter_ns()
         return bool(self._link.await_tick(0, self._stopped))
 
+    @property
+    def blocked_ns(self) -> int:
+        """Wall time [ns] the waits spent blocked for the peer's frame so far (in
+        :meth:`wait`, besides delivering the peer's messages and flushing this site's)."""
+        return int(self._ls.wait_ns)
+
     def now_ns(self) -> int:
         """The time of the current tick [ns]: ``tick × period`` (the same in every run)."""
         return self.tick * self.period_ns

@@ -187,14 +187,16 @@ def run_loop(
         "overruns": clock.overruns,
         "stopped_by": stopped_by or ("signal" if stop.stop else "duration"),
         "clock": opts.clock,
-        "phases_ms": _phases_ms(core, wait_ns, loop_ns),
+        "phases_ms": _phases_ms(
+            core, wait_ns, loop_ns, wait_ns if lockstep is None else lockstep.blocked_ns
+        ),
     }
     if lockstep is not None:
         timing_summary["lockstep"] = lockstep.summary()
     return timing_summary
 
 
-def _phases_ms(core: SiteCore, wait_ns: int, loop_ns: int) -> dict[str, float]:
+def _phases_ms(core: SiteCore, wait_ns: int, loop_ns: int, blocked_ns: int) -> dict[str, float]:
     """Where a tick's wall time went: mean [ms] per tick of the tick's parts
     (:data:`telemap.core.site_base.TICK_PHASES`), the lockstep clock's own work (``deliver``:
     flushing this site's unsent ticks, delivering the peer's messages due; 0 in real time),
@@ -203,8 +205,7 @@ def _phases_ms(core: SiteCore, wait_ns: int, loop_ns: int) -> dict[str, float]:
     ``loop`` (the loop's wall time over its ticks)."""
     n = max(core.ticks, 1)
     out = core.phase_means_ms()
-    ls = getattr(core.link, "lockstep", None)
-    blocked_ns = wait_ns if ls is None else min(ls.wait_ns, wait_ns)
+    blocked_ns = min(blocked_ns, wait_ns)
     out["deliver"] = (wait_ns - blocked_ns) * 1e-6 / n
     out["wait"] = blocked_ns * 1e-6 / n
     out["rest"] = max(loop_ns * 1e-6 / n - sum(out.values()), 0.0)

@@ -533,6 +533,7 @@ def test_a_frame_too_large_for_the_transport_stops_the_loop_with_the_reason() ->
             clock="lockstep", lockstep_timeout_s=1.0,
         ),
         link=link, robot=SimpleNamespace(), ticks=0, slack_ms=0.0, peer="remote",
+        phase_means_ms=dict,
         event=lambda text, level="INFO": events.append(f"{level} {text}"),
     )  # fmt: skip
 

@@ -400,7 +400,7 @@ def test_run_loop_reports_the_hold_and_resets_the_controller_after_recovery() ->
                 rate_hz=1000.0, duration_s=0.02, realtime=False, cpu=None, site="local",
                 clock="realtime",
             ),
-        robot=b, ticks=0, slack_ms=0.0, events=events,
+        robot=b, ticks=0, slack_ms=0.0, events=events, phase_means_ms=dict,
         ctl=SimpleNamespace(reset=lambda: resets.append(core.ticks)),
         event=lambda text, level="INFO": events.append(f"{level} {text}"),
     )  # fmt: skip
