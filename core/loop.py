@@ -121,6 +121,8 @@ def run_loop(
             stopped_by = "signal" if stop.stop else "lockstep_timeout"
             core.event(f"lockstep: the peer did not subscribe within {start_s:g} s")
     loop_start_ns = monotonic_ns()
+    # the loop's own share of the lockstep's blocked time (tick 0's, in start(), is not)
+    blocked_start_ns = 0 if lockstep is None else lockstep.blocked_ns
     while stopped_by is None and not stop.stop and (max_ticks is None or core.ticks < max_ticks):
         t0 = monotonic_ns()
         if track_causes:
@@ -188,7 +190,10 @@ def run_loop(
         "stopped_by": stopped_by or ("signal" if stop.stop else "duration"),
         "clock": opts.clock,
         "phases_ms": _phases_ms(
-            core, wait_ns, loop_ns, wait_ns if lockstep is None else lockstep.blocked_ns
+            core,
+            wait_ns,
+            loop_ns,
+            wait_ns if lockstep is None else lockstep.blocked_ns - blocked_start_ns,
         ),
     }
     if lockstep is not None:
@@ -197,7 +202,8 @@ def run_loop(
 
 
 def _phases_ms(core: SiteCore, wait_ns: int, loop_ns: int, blocked_ns: int) -> dict[str, float]:
-    """Where a tick's wall time went: mean [ms] per tick of the tick's parts
+    """Where a tick's wall time went (``wait_ns``: in the clock's waits, ``blocked_ns`` of
+    it blocked): mean [ms] per tick of the tick's parts
     (:data:`telemap.core.site_base.TICK_PHASES`), the lockstep clock's own work (``deliver``:
     flushing this site's unsent ticks, delivering the peer's messages due; 0 in real time),
     the clock's ``wait`` (blocked: in lockstep for the peer's frame, in real time for the
@@ -205,7 +211,6 @@ def _phases_ms(core: SiteCore, wait_ns: int, loop_ns: int, blocked_ns: int) -> d
     ``loop`` (the loop's wall time over its ticks)."""
     n = max(core.ticks, 1)
     out = core.phase_means_ms()
-    blocked_ns = min(blocked_ns, wait_ns)
     out["deliver"] = (wait_ns - blocked_ns) * 1e-6 / n
     out["wait"] = blocked_ns * 1e-6 / n
     out["rest"] = max(loop_ns * 1e-6 / n - sum(out.values()), 0.0)
