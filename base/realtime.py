@@ -23,6 +23,15 @@ peer's states to the loop's mailbox) get a higher normal priority (nice
 wait behind every other process, and the peer's states with it; under SCHED_FIFO Zenoh's
 threads used up the kernel's realtime budget (95 % of each second) and every realtime
 thread, the loops too, was then throttled for 50 ms each second (measured here).
+
+And it asks the kernel to keep every CPU's wake-up latency at 0 µs while the process lives
+(:func:`hold_wakeup_latency`: PM QoS through ``/dev/cpu_dma_latency``, as ``cyclictest``
+does), so an idle CPU polls instead of halting. A halted virtual CPU is woken through its
+host, and late: on this 2-core VM (``cpuidle`` driver ``haltpoll``) two bare paced loops
+(``benchmarks/bench_machine.py``, 2 minutes, two pairs interleaved) woke late 21–44 times
+per CPU without it and 6–16 times with it. The request is the open file: the kernel drops
+it when the process closes it or ends, however it ends, so a killed site leaves nothing
+behind. Its cost is power: the machine's idle CPUs spin while a realtime site runs.
 """
 
 from __future__ import annotations
@@ -43,6 +52,12 @@ NETWORK_NICE = -10
 
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
 
+CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
+"""Linux's PM QoS request for the CPUs' wake-up latency (the kernel's ``pm_qos_interface``)."""
+
+_latency_request: int | None = None
+"""The open request of this process (a file descriptor), or None."""
+
 
 @dataclass(frozen=True)
 class RealtimeStatus:
@@ -51,17 +66,24 @@ class RealtimeStatus:
     Attributes:
         fifo_priority: The SCHED_FIFO priority of the loop thread, or None if refused.
         memory_locked: Whether ``mlockall`` succeeded.
+        wakeup_latency_us: The CPUs' wake-up latency this process holds them to [µs]
+            (:func:`hold_wakeup_latency`), or None if refused.
         problems: One short reason per refused step (empty when everything worked).
     """
 
     fifo_priority: int | None
     memory_locked: bool
+    wakeup_latency_us: int | None = None
     problems: tuple[str, ...] = ()
 
     @property
     def complete(self) -> bool:
-        """Both steps worked."""
-        return self.fifo_priority is not None and self.memory_locked
+        """Every step worked."""
+        return (
+            self.fifo_priority is not None
+            and self.memory_locked
+            and self.wakeup_latency_us is not None
+        )
 
     def warning(self) -> str | None:
         """One line for the log when a step was refused, else None."""
@@ -74,6 +96,7 @@ class RealtimeStatus:
         return {
             "fifo_priority": self.fifo_priority,
             "memory_locked": self.memory_locked,
+            "wakeup_latency_us": self.wakeup_latency_us,
             "problems": list(self.problems),
         }
 
@@ -81,7 +104,8 @@ class RealtimeStatus:
 def enter_realtime(
     priority: int | None = DEFAULT_PRIORITY, *, other_threads: int | None = NETWORK_NICE
 ) -> RealtimeStatus:
-    """Make the calling thread SCHED_FIFO at ``priority`` and lock all memory.
+    """Make the calling thread SCHED_FIFO at ``priority``, lock all memory and hold the
+    CPUs' wake-up latency at 0 µs (:func:`hold_wakeup_latency`).
 
     Args:
         priority: SCHED_FIFO priority, 1..99, or None to lock memory only.
@@ -127,7 +151,56 @@ def enter_realtime(
                 )
         except (OSError, AttributeError) as exc:
             problems.append(f"mlockall unavailable ({exc})")
-    return RealtimeStatus(fifo, locked, tuple(problems))
+    latency: int | None = 0
+    refused = hold_wakeup_latency(0)
+    if refused is not None:
+        latency = None
+        problems.append(refused)
+    return RealtimeStatus(fifo, locked, latency, tuple(problems))
+
+
+def hold_wakeup_latency(us: int = 0, device: str = CPU_LATENCY_DEVICE) -> str | None:
+    """Ask the kernel to keep every CPU's wake-up latency at most ``us`` microseconds for
+    as long as this process lives (or until :func:`release_wakeup_latency`).
+
+    A PM QoS request: ``device`` open, a 32-bit value written to it. The kernel honours the
+    smallest of all open requests, and drops this one when the file is closed, which it
+    does itself when the process ends, however it ends. One request per process: a second
+    call replaces the first.
+
+    Returns:
+        None when held, else one short reason (never raises for a refused privilege or a
+        missing device).
+    """
+    global _latency_request
+    import struct
+
+    if not 0 <= us <= 2**31 - 1:
+        raise ValueError(f"wake-up latency must be in 0..{2**31 - 1} µs, got {us}")
+    if not sys.platform.startswith("linux"):
+        return f"CPU wake-up latency is Linux's PM QoS, not available on {sys.platform}"
+    try:
+        fd = os.open(device, os.O_WRONLY | os.O_CLOEXEC)
+    except OSError as exc:
+        hint = "needs root" if isinstance(exc, PermissionError) else "no PM QoS device here"
+        return f"CPU wake-up latency {us} µs refused ({device}: {exc.strerror}; {hint})"
+    try:
+        os.write(fd, struct.pack("=i", us))
+    except OSError as exc:
+        os.close(fd)
+        return f"CPU wake-up latency {us} µs refused ({device}: {exc.strerror})"
+    release_wakeup_latency()
+    _latency_request = fd
+    return None
+
+
+def release_wakeup_latency() -> None:
+    """Drop this process's wake-up latency request, if it holds one."""
+    global _latency_request
+    if _latency_request is not None:
+        with contextlib.suppress(OSError):
+            os.close(_latency_request)
+        _latency_request = None
 
 
 def thread_ids() -> list[int]:
@@ -202,7 +275,9 @@ def _other_threads_nice(nice: int, include_me: bool = False) -> list[str]:
 
 
 def leave_realtime() -> None:
-    """Put the calling thread back under SCHED_OTHER (e.g. before a slow teardown)."""
+    """Put the calling thread back under SCHED_OTHER (e.g. before a slow teardown) and drop
+    the wake-up latency request."""
+    release_wakeup_latency()
     if hasattr(os, "sched_setscheduler"):
         with contextlib.suppress(OSError):
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))

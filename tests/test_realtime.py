@@ -72,6 +72,7 @@ def test_a_realtime_demo_runs_each_site_under_fifo_on_a_cpu_of_its_own(tmp_path:
         rt = timing[site]["realtime"]
         # root (as on the CI machine) gets SCHED_FIFO 80; elsewhere the refusal is named
         assert rt["fifo_priority"] == 80 or any("SCHED_FIFO" in p for p in rt["problems"]), rt
+        assert rt["wakeup_latency_us"] == 0 or any("wake-up" in p for p in rt["problems"]), rt
     assert summary["exit_codes"] == {"local": 0, "remote": 0, "router": 0}, out
 
 
@@ -123,3 +124,66 @@ def test_the_loop_sets_up_numpy_s_blas_before_its_first_tick() -> None:
     }  # fmt: skip
     assert grown["cold"] >= 8 * 1024, grown  # what the warm-up is for (32 MB with OpenBLAS)
     assert grown["warm"] < 1024, grown
+
+
+_LATENCY_DEVICE = Path("/dev/cpu_dma_latency")
+
+_LATENCY_PROBE = """
+import json, sys
+from telemap.realtime import enter_realtime
+status = enter_realtime(None, other_threads=None)
+print(json.dumps(status.as_dict()), flush=True)
+sys.stdin.read()  # held until the test kills this process
+"""
+
+
+def _cpu_latency_us() -> int:
+    """The kernel's wake-up latency target now: the smallest open request [µs]."""
+    import struct
+
+    with _LATENCY_DEVICE.open("rb") as f:
+        return int(struct.unpack("=i", f.read(4))[0])
+
+
+@pytest.mark.skipif(
+    not (_LATENCY_DEVICE.exists() and os.access(_LATENCY_DEVICE, os.R_OK | os.W_OK)),
+    reason="needs Linux's PM QoS device /dev/cpu_dma_latency, and root",
+)
+def test_realtime_holds_the_cpus_awake_for_the_process_s_life_and_a_kill_releases_it() -> None:
+    """``--realtime`` keeps idle CPUs polling (wake-up latency 0 µs) while the process runs;
+    a kill -9 leaves no request behind (the kernel drops it with the process's files)."""
+    import signal
+
+    before = _cpu_latency_us()
+    assert before > 0  # nothing else holds the machine at 0 µs now
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _LATENCY_PROBE], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+        text=True,
+    )  # fmt: skip
+    try:
+        assert proc.stdout is not None
+        status = json.loads(proc.stdout.readline())
+        assert status["wakeup_latency_us"] == 0, status
+        assert not any("wake-up" in p for p in status["problems"]), status
+        assert _cpu_latency_us() == 0
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    assert _cpu_latency_us() == before
+
+
+def test_a_refused_wakeup_latency_request_is_one_reason_naming_the_device(
+    tmp_path: Path,
+) -> None:
+    from telemap.realtime import hold_wakeup_latency
+
+    missing = tmp_path / "no-such-device"
+    reason = hold_wakeup_latency(0, device=str(missing))
+    assert reason is not None
+    assert str(missing) in reason
+    assert "refused" in reason
+    reason = hold_wakeup_latency(0, device=str(tmp_path))  # a directory: not writable
+    assert reason is not None
+    assert str(tmp_path) in reason
+    with pytest.raises(ValueError, match="wake-up latency must be in"):
+        hold_wakeup_latency(-1)
