@@ -151,12 +151,10 @@ def enter_realtime(
                 )
         except (OSError, AttributeError) as exc:
             problems.append(f"mlockall unavailable ({exc})")
-    latency: int | None = 0
     refused = hold_wakeup_latency(0)
     if refused is not None:
-        latency = None
         problems.append(refused)
-    return RealtimeStatus(fifo, locked, latency, tuple(problems))
+    return RealtimeStatus(fifo, locked, None if refused else 0, tuple(problems))
 
 
 def hold_wakeup_latency(us: int = 0, device: str = CPU_LATENCY_DEVICE) -> str | None:

@@ -6,10 +6,10 @@ demo --realtime`` runs the sites (each pinned to its own CPU, SCHED_FIFO 80, mem
 locked, the CPUs' wake-up latency held at 0 µs, timer slack 1 µs, paced by the sites'
 :class:`telemap.rate.RateLimiter`), each doing a fixed amount of work a tick — ``mj_step``
 of the bare Panda model, repeated as many times as takes ``--work-ms`` (the sites' tick
-work) at start — and no Python between
-the steps, no Zenoh, no other thread, no GIL to share. A late tick here is the machine's:
-its timer, its scheduler or its host. Each is counted under its cause
-(:mod:`telemap.core.late_ticks`), beside the host's steal time over the run.
+work) at start — and no Python between the steps, no Zenoh, no other thread, no GIL to
+share. A late tick here is the machine's: its timer, its scheduler or its host. Each is
+counted under its cause (:mod:`telemap.core.late_ticks`), beside the host's steal time
+over the run.
 
     python -m benchmarks.bench_machine [--duration 600] [--work-ms 0.45]
 """
